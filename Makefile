@@ -1,0 +1,61 @@
+# Two commands do all the set-up on a fresh machine: `make run` and `make test`.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+NETNS  ?= crane-bench
+
+.PHONY: setup sysdeps run test busload bench-codec vcan netns-up netns-down uml-run clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --disable-pip-version-check -e '.[test]'
+	touch $(STAMP)
+
+# Debian packages for the test buses: user-mode Linux with its CAN modules,
+# insmod, and iproute2 for network namespaces. Installed only when absent and root.
+sysdeps:
+	@missing=""; \
+	command -v linux  >/dev/null 2>&1 || missing="$$missing user-mode-linux"; \
+	command -v insmod >/dev/null 2>&1 || missing="$$missing kmod"; \
+	command -v ip     >/dev/null 2>&1 || missing="$$missing iproute2"; \
+	if [ -n "$$missing" ]; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	    echo "installing:$$missing"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null; \
+	  else \
+	    echo "not installing$$missing (needs root and apt-get): the tests that need them will skip"; \
+	  fi; \
+	fi
+
+run: setup sysdeps
+	$(BIN)/python -m drivers.selftest --auto
+
+test: setup sysdeps
+	$(BIN)/python -m pytest -q
+
+busload: setup
+	$(BIN)/python -m drivers.busload
+
+bench-codec: setup
+	$(BIN)/python tests/bench/bench_codec.py --out build/bench/codec.json
+
+# A real vcan0 (needs root and a kernel with vcan; not these CI machines).
+vcan:
+	ip link show vcan0 >/dev/null 2>&1 || { modprobe vcan 2>/dev/null; ip link add dev vcan0 type vcan; }
+	ip link set up vcan0
+
+netns-up: setup
+	$(BIN)/python -m drivers.netns up $(NETNS)
+
+netns-down: setup
+	$(BIN)/python -m drivers.netns down $(NETNS)
+
+# make uml-run CMD='.venv/bin/python -m drivers.selftest --spawn-echo'
+uml-run: setup sysdeps
+	$(BIN)/python -m drivers.uml -- $(CMD)
+
+clean:
+	rm -rf build .pytest_cache

@@ -1,0 +1,63 @@
+"""Bus load of the synchronous cycle, computed from the DBC.
+
+    python -m drivers.busload [--bitrate BPS] [--dbc FILE]
+
+Worst-case bit stuffing for a classical frame with an 11-bit identifier and
+s data bytes: 8s + 47 + floor((34 + 8s - 1) / 4) bits (interframe space
+included). Frames sent every n-th SYNC count 1/n of their bits in the
+sustained load; the worst cycle is the one where most of them coincide, given
+their phases.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from dataclasses import dataclass
+
+from .codec import Codec
+from .dbc import CYCLE_S, load_database
+
+
+def frame_bits_worst(data_bytes: int) -> int:
+    """Bits on the wire of one standard-identifier frame, worst-case stuffing."""
+    return 8 * data_bytes + 47 + (34 + 8 * data_bytes - 1) // 4
+
+
+@dataclass(frozen=True)
+class BusLoad:
+    sustained_pct: float
+    worst_cycle_pct: float
+    bits_per_cycle: float
+    frames: list[tuple[str, int, int, int]]  # name, bytes, bits, divider
+
+
+def compute(codec: Codec, bitrate_bps: int = 1_000_000) -> BusLoad:
+    cycle_bits = bitrate_bps * CYCLE_S
+    frames = [(s.name, s.length, frame_bits_worst(s.length), s.schedule.divider)
+              for s in codec.specs.values()]
+    sustained = sum(bits / divider for _, _, bits, divider in frames)
+    period = math.lcm(*(s.schedule.divider for s in codec.specs.values()))
+    worst = max(sum(frame_bits_worst(s.length) for s in codec.specs.values()
+                    if s.schedule.due(cycle)) for cycle in range(period))
+    return BusLoad(100 * sustained / cycle_bits, 100 * worst / cycle_bits, sustained, frames)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m drivers.busload", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--bitrate", type=int, default=1_000_000, help="bit/s (default 1 M)")
+    parser.add_argument("--dbc", help="DBC file (default: the product's)")
+    args = parser.parse_args(argv)
+    load = compute(Codec(load_database(args.dbc)), args.bitrate)
+    print(f"{'frame':16} {'bytes':>5} {'bits':>5} {'every':>6}")
+    for name, length, bits, divider in load.frames:
+        print(f"{name:16} {length:5d} {bits:5d} {divider:5d}x")
+    print(f"bits per cycle (sustained): {load.bits_per_cycle:.1f} of {args.bitrate * CYCLE_S:.0f}")
+    print(f"worst cycle: {load.worst_cycle_pct:.1f} %")
+    print(f"bus load: {load.sustained_pct:.1f} %")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

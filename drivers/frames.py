@@ -1,0 +1,165 @@
+"""Typed frame contents in SI units.
+
+Field names are the DBC signal names (the E2E signals ``crc`` and ``counter``
+are the packer's business and never appear here), so the DBC stays the single
+source of truth: a test checks that every frame's fields match its signals.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from enum import IntEnum, IntFlag
+
+
+class ControlWord(IntFlag):
+    """The five control bits a velocity-mode drive gets (CiA 402 bits 0-3, 7)."""
+
+    SWITCH_ON = 0x01
+    ENABLE_VOLTAGE = 0x02
+    QUICK_STOP_N = 0x04  # active low: 0 requests a quick stop
+    ENABLE_OPERATION = 0x08
+    FAULT_RESET = 0x10  # CiA 402 bit 7, carried as bit 4 on our wire
+
+
+#: Control words of the CiA 402 device state machine.
+CW_DISABLE_VOLTAGE = ControlWord(0)
+CW_QUICK_STOP = ControlWord.ENABLE_VOLTAGE
+CW_SHUTDOWN = ControlWord.ENABLE_VOLTAGE | ControlWord.QUICK_STOP_N
+CW_SWITCH_ON = CW_SHUTDOWN | ControlWord.SWITCH_ON
+CW_ENABLE_OPERATION = CW_SWITCH_ON | ControlWord.ENABLE_OPERATION
+CW_FAULT_RESET = ControlWord.FAULT_RESET
+
+
+class StatusWord(IntFlag):
+    """CiA 402 status word, low byte."""
+
+    READY_TO_SWITCH_ON = 0x01
+    SWITCHED_ON = 0x02
+    OPERATION_ENABLED = 0x04
+    FAULT = 0x08
+    VOLTAGE_ENABLED = 0x10
+    QUICK_STOP_N = 0x20  # 0 while a quick stop is active
+    SWITCH_ON_DISABLED = 0x40
+    WARNING = 0x80
+
+
+class ModeRequest(IntEnum):
+    NONE = 0
+    IDLE = 1
+    COOPERATION = 2
+    AUTONOMOUS = 3
+
+
+class FirmwareMode(IntEnum):
+    STARTUP = 0
+    IDLE = 1
+    COOPERATION = 2
+    AUTONOMOUS = 3
+    CONTROLLED_STOP = 4
+    FAULT = 5
+    FLOAT_ONLY = 6
+
+
+@dataclass(frozen=True, slots=True)
+class Sync:
+    """CANopen SYNC: no data."""
+
+
+@dataclass(frozen=True, slots=True)
+class DriveCommand:
+    control_word: int
+    target_velocity_mps: float
+
+
+@dataclass(frozen=True, slots=True)
+class CableAngle:
+    theta1_enc_rad: float
+    theta2_enc_rad: float
+    theta1_hall_rad: float
+    theta2_hall_rad: float
+
+
+@dataclass(frozen=True, slots=True)
+class WinchSensor:
+    cable_enc_m: float
+    cable_hall_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class LoadCell:
+    tension_N: float
+    overrange: int
+
+
+@dataclass(frozen=True, slots=True)
+class Accelerometer:
+    accel_x_mps2: float
+    accel_y_mps2: float
+    accel_z_mps2: float
+
+
+@dataclass(frozen=True, slots=True)
+class DriveStatus:
+    status_word: int
+    position_m: float
+    velocity_mps: float
+
+
+@dataclass(frozen=True, slots=True)
+class Pendant:
+    deadman: int
+    mode_request: int
+    float_request: int
+    fault_reset: int
+    stop_request: int
+    target_x_m: float
+    target_y_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class FirmwareStatus:
+    mode: int
+    float_active: int
+    unloaded: int
+    lift_inhibited: int
+    deadman_active: int
+    fault_bits: int
+    mass_est_kg: float
+    cable_length_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class LoopStats:
+    jitter_max_us: int
+    compute_max_us: int
+    latency_max_us: int
+    overruns: int
+    missed_cycles: int
+
+
+#: The dataclass of every frame of the DBC, by frame name.
+FRAME_TYPES: dict[str, type] = {
+    "SYNC": Sync,
+    "DRIVE_X_CMD": DriveCommand,
+    "DRIVE_Y_CMD": DriveCommand,
+    "DRIVE_Z_CMD": DriveCommand,
+    "CABLE_ANGLE": CableAngle,
+    "WINCH_SENSOR": WinchSensor,
+    "LOAD_CELL": LoadCell,
+    "ACCELEROMETER": Accelerometer,
+    "DRIVE_X_STATUS": DriveStatus,
+    "DRIVE_Y_STATUS": DriveStatus,
+    "DRIVE_Z_STATUS": DriveStatus,
+    "PENDANT": Pendant,
+    "FW_STATUS": FirmwareStatus,
+    "FW_LOOP_STATS": LoopStats,
+}
+
+AXES = ("X", "Y", "Z")
+DRIVE_COMMANDS = tuple(f"DRIVE_{a}_CMD" for a in AXES)
+DRIVE_STATUSES = tuple(f"DRIVE_{a}_STATUS" for a in AXES)
+#: Frames the sensor nodes and drives send on every SYNC.
+SENSOR_FRAMES = ("CABLE_ANGLE", "WINCH_SENSOR", "LOAD_CELL", "ACCELEROMETER", *DRIVE_STATUSES)
+
+
+def field_names(frame_type: type) -> tuple[str, ...]:
+    return tuple(f.name for f in fields(frame_type))

@@ -1,0 +1,160 @@
+"""Receive checks: one monitor per source, trusting nothing unchecked.
+
+A frame updates a source's data only when its length, CRC, alive counter and
+value ranges are good. Each source counts its errors and goes invalid when no
+good frame came for more than its timeout, counted in cycles (SYNC periods).
+Nothing here raises on bad input: every frame fed in lands in exactly one
+counter, so a test can account for all of them.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import can
+
+from .codec import Codec, FrameError, FrameSpec
+from .e2e import counter_delta
+
+
+@dataclass(slots=True)
+class SourceHealth:
+    """Error counters of one source; the first five partition its frames."""
+
+    frames_ok: int = 0
+    length_errors: int = 0
+    crc_errors: int = 0
+    decode_errors: int = 0
+    range_errors: int = 0
+    repeats: int = 0
+    #: counter jumps seen and the frames they imply were lost (diagnostic)
+    counter_jumps: int = 0
+    lost_frames: int = 0
+    #: times the source went from valid to stale
+    timeouts: int = 0
+
+    def frames_seen(self) -> int:
+        return (self.frames_ok + self.length_errors + self.crc_errors + self.decode_errors
+                + self.range_errors + self.repeats)
+
+    def errors(self) -> int:
+        """Everything that should not happen on a healthy bus."""
+        return self.frames_seen() - self.frames_ok + self.counter_jumps
+
+
+class SourceMonitor:
+    """The latest good frame of one source, its age in cycles and its health."""
+
+    def __init__(self, spec: FrameSpec, timeout_cycles: int):
+        if timeout_cycles < 1:
+            raise ValueError(f"{spec.name}: timeout_cycles must be at least 1")
+        self.spec = spec
+        self.timeout_cycles = timeout_cycles
+        self.health = SourceHealth()
+        self.latest = None
+        self.latest_timestamp_s: float | None = None
+        self.age_cycles = 0
+        #: a good frame arrived since the last tick
+        self.fresh = False
+        #: an error was seen since the last tick (for the safety logic)
+        self.error_this_cycle = False
+        self._counter: int | None = None
+        self._valid = False
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    @property
+    def valid(self) -> bool:
+        """A good frame is at hand and it is no older than the timeout."""
+        return self._valid
+
+    def _reject(self, kind: str) -> None:
+        setattr(self.health, f"{kind}_errors", getattr(self.health, f"{kind}_errors") + 1)
+        self.error_this_cycle = True
+
+    def accept(self, codec: Codec, data: bytes | bytearray, timestamp_s: float | None) -> bool:
+        """Check and take one frame's data; False if it was not used."""
+        try:
+            frame, counter = codec.decode(self.spec, data)
+        except FrameError as exc:
+            self._reject(exc.kind)
+            return False
+        if counter is not None and self._counter is not None:
+            delta = counter_delta(self._counter, counter)
+            if delta == 0:
+                self.health.repeats += 1
+                self.error_this_cycle = True
+                return False
+            if delta > 1:
+                self.health.counter_jumps += 1
+                self.health.lost_frames += delta - 1
+                self.error_this_cycle = True
+        self._counter = counter
+        self.health.frames_ok += 1
+        self.latest = frame
+        self.latest_timestamp_s = timestamp_s
+        self.age_cycles = 0
+        self.fresh = True
+        self._valid = True
+        return True
+
+    def tick(self) -> None:
+        """End of one cycle: age the data and decide validity for the next."""
+        if not self.fresh:
+            self.age_cycles += 1
+            if self._valid and self.age_cycles > self.timeout_cycles:
+                self._valid = False
+                self.health.timeouts += 1
+        self.fresh = False
+        self.error_this_cycle = False
+
+
+@dataclass(slots=True)
+class BusCounters:
+    """Frames that belong to no monitored source."""
+
+    unknown_ids: int = 0
+    not_monitored: int = 0
+    #: error frames, remote frames, extended or CAN FD frames: never data
+    not_data: int = 0
+    unknown_id_set: set[int] = field(default_factory=set)
+
+
+class Receiver:
+    """Dispatches received frames to the monitors of the sources it watches."""
+
+    def __init__(self, codec: Codec, timeouts_cycles: dict[str, int]):
+        self.codec = codec
+        self.monitors: dict[str, SourceMonitor] = {
+            name: SourceMonitor(codec.specs[name], t) for name, t in timeouts_cycles.items()}
+        self._by_id = {m.spec.frame_id: m for m in self.monitors.values()}
+        self.counters = BusCounters()
+
+    def feed(self, msg: can.Message) -> str | None:
+        """Take one received frame; returns its name if its data was used."""
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.is_fd:
+            self.counters.not_data += 1
+            return None
+        monitor = self._by_id.get(msg.arbitration_id)
+        if monitor is None:
+            if msg.arbitration_id in self.codec.by_id:
+                self.counters.not_monitored += 1
+            else:
+                self.counters.unknown_ids += 1
+                if len(self.counters.unknown_id_set) < 64:
+                    self.counters.unknown_id_set.add(msg.arbitration_id)
+            return None
+        return monitor.name if monitor.accept(self.codec, msg.data, msg.timestamp) else None
+
+    def tick(self) -> None:
+        for monitor in self.monitors.values():
+            monitor.tick()
+
+    def latest(self, name: str):
+        """The last good frame of ``name`` if it is valid, else None."""
+        monitor = self.monitors[name]
+        return monitor.latest if monitor.valid else None
+
+    def __getitem__(self, name: str) -> SourceMonitor:
+        return self.monitors[name]

@@ -1,0 +1,93 @@
+"""Benchmark: encode and decode one whole cycle's frames (make bench-codec).
+
+One cycle is what crosses the bus every 2 ms: the seven sensor and drive
+frames the nodes answer a SYNC with, the SYNC and the three drive commands.
+Encoding packs them (counter and CRC); decoding runs them through the receive
+checks (length, CRC, counter, ranges) into dataclasses. Writes p50/p99 in us.
+"""
+import argparse
+import gc
+import json
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+from drivers.codec import Codec, Packer
+from drivers.frames import (CW_ENABLE_OPERATION, Accelerometer, CableAngle, DriveCommand,
+                            DriveStatus, Sync, WinchSensor, LoadCell)
+from drivers.receiver import Receiver
+
+
+def cycle_frames(k: int):
+    s = math.sin(k * 0.01)
+    return [
+        ("SYNC", Sync()),
+        ("CABLE_ANGLE", CableAngle(0.02 * s, -0.01 * s, 0.021 * s, -0.011 * s)),
+        ("WINCH_SENSOR", WinchSensor(0.1 * s, 1.25 + 0.1 * s)),
+        ("LOAD_CELL", LoadCell(441.0 + 5 * s, 0)),
+        ("ACCELEROMETER", Accelerometer(0.3 * s, -0.2 * s, -9.81 + 0.1 * s)),
+        ("DRIVE_X_STATUS", DriveStatus(0x37, 1.6 + 0.2 * s, 0.3 * s)),
+        ("DRIVE_Y_STATUS", DriveStatus(0x37, 1.0 - 0.2 * s, -0.3 * s)),
+        ("DRIVE_Z_STATUS", DriveStatus(0x37, 1.25, 0.05 * s)),
+        ("DRIVE_X_CMD", DriveCommand(int(CW_ENABLE_OPERATION), 0.3 * s)),
+        ("DRIVE_Y_CMD", DriveCommand(int(CW_ENABLE_OPERATION), -0.3 * s)),
+        ("DRIVE_Z_CMD", DriveCommand(int(CW_ENABLE_OPERATION), 0.05 * s)),
+    ]
+
+
+def pct(values, q):
+    values = sorted(values)
+    return values[min(len(values) - 1, int(q * len(values)))]
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--cycles", type=int, default=100_000)
+    parser.add_argument("--out", default="build/bench/codec.json")
+    args = parser.parse_args(argv)
+    codec = Codec()
+    packer = Packer(codec)
+    rx = Receiver(codec, {name: 10 for name, _ in cycle_frames(0)})
+    inputs = [cycle_frames(k) for k in range(1000)]
+    enc_us, dec_us = [], []
+    clock = time.perf_counter_ns
+    gc.disable()
+    for k in range(args.cycles):
+        frames = inputs[k % 1000]
+        t0 = clock()
+        msgs = [packer.pack(name, frame) for name, frame in frames]
+        t1 = clock()
+        for msg in msgs:
+            rx.feed(msg)
+        rx.tick()
+        t2 = clock()
+        enc_us.append((t1 - t0) / 1000)
+        dec_us.append((t2 - t1) / 1000)
+        if k % 10_000 == 0:
+            gc.collect()
+    gc.enable()
+    errors = sum(m.health.errors() for m in rx.monitors.values())
+    if errors:
+        print(f"bench-codec: {errors} receive errors: the benchmark's frames are wrong", file=sys.stderr)
+        return 1
+    total = [a + b for a, b in zip(enc_us, dec_us)]
+    result = {
+        "cycles": args.cycles, "frames_per_cycle": len(inputs[0]),
+        "p50_us": round(pct(total, 0.50), 1), "p99_us": round(pct(total, 0.99), 1),
+        "max_us": round(max(total), 1),
+        "encode_p50_us": round(pct(enc_us, 0.50), 1), "encode_p99_us": round(pct(enc_us, 0.99), 1),
+        "decode_p50_us": round(pct(dec_us, 0.50), 1), "decode_p99_us": round(pct(dec_us, 0.99), 1),
+        "mean_us": round(statistics.fmean(total), 1),
+        "python": sys.version.split()[0],
+    }
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
