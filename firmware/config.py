@@ -1,0 +1,316 @@
+"""Firmware configuration: one TOML file, typed sections, validated on load.
+
+Every parameter has its default here and only here, with its unit in its name
+and its allowed range beside it. Loading reports every bad field at once, one
+line each: the field, the value given and what is allowed. Unknown sections and
+keys are errors, so a typo never silently leaves a default in force.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import MISSING, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+DEFAULT_PATH = Path(__file__).parent / "config" / "default.toml"
+
+
+class ConfigError(ValueError):
+    """A configuration that must not be used; ``problems`` lists one line per field."""
+
+    def __init__(self, problems: list[str], source: str = "configuration"):
+        self.problems = problems
+        super().__init__(f"{source}: " + "; ".join(problems))
+
+
+def num(default: float, lo: float = -math.inf, hi: float = math.inf, *, lo_open: bool = False,
+        hi_open: bool = False, doc: str = ""):
+    """A number in [lo, hi] (either end open if asked)."""
+    return field(default=default, metadata={"lo": lo, "hi": hi, "lo_open": lo_open,
+                                             "hi_open": hi_open, "doc": doc})
+
+
+def choice(default: str, options: tuple[str, ...], doc: str = ""):
+    return field(default=default, metadata={"options": options, "doc": doc})
+
+
+def flag(default: bool, doc: str = ""):
+    return field(default=default, metadata={"doc": doc})
+
+
+@dataclass(frozen=True)
+class CycleConfig:
+    rate_hz: float = num(500.0, 50.0, 2000.0, doc="cycle rate; the paper runs at 500 Hz")
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+@dataclass(frozen=True)
+class GeometryConfig:
+    accel_distance_m: float = num(0.9, 0.05, 5.0, doc="L_a, pivot to accelerometer")
+    payload_cm_offset_m: float = num(0.1, 0.0, 2.0, doc="delta_cm, attachment point to payload centre of mass (eq. 28)")
+    workspace_x_m: float = num(3.3, 0.5, 50.0)
+    workspace_y_m: float = num(2.15, 0.5, 50.0)
+    cable_length_min_m: float = num(0.4, 0.1, 10.0, doc="shortest plausible cable (pivot to attachment)")
+    cable_length_max_m: float = num(3.5, 0.2, 20.0, doc="longest plausible cable")
+
+
+@dataclass(frozen=True)
+class AngleSensorConfig:
+    hall1_offset_rad: float = num(0.0, -0.2, 0.2, doc="Hall XZ reading at a vertical cable")
+    hall1_gain: float = num(1.0, 0.5, 1.5, doc="Hall XZ gain against the nominal transfer")
+    hall2_offset_rad: float = num(0.0, -0.2, 0.2)
+    hall2_gain: float = num(1.0, 0.5, 1.5)
+    homing_time_s: float = num(0.5, 0.02, 10.0, doc="Hall averaging at start-up to zero the encoders")
+    homing_max_motion_deg: float = num(2.0, 0.1, 20.0, doc="cable must be this still while homing")
+    disagreement_limit_deg: float = num(2.0, 0.2, 20.0, doc="encoder vs Hall")
+    disagreement_time_s: float = num(0.2, 0.0, 5.0, doc="how long a disagreement must last to be a fault")
+    angle_limit_deg: float = num(30.0, 2.0, 45.0, doc="cable angle beyond which motion stops")
+
+
+@dataclass(frozen=True)
+class KalmanConfig:
+    model: str = choice("pendulum", ("pendulum", "kinematic3"),
+                        doc="process model: linearised cable driven by cart acceleration, or constant-jerk kinematics")
+    encoder_noise_deg: float = num(0.026, 1e-4, 5.0, lo_open=True, doc="0.09 deg quantisation / sqrt(12)")
+    hall_noise_deg: float = num(0.3, 1e-3, 10.0, doc="Hall noise, 1 sigma")
+    pendulum_accel_noise_radps2: float = num(1.0, 1e-4, 1e3, doc="unmodelled angular acceleration (operator, coupling)")
+    kinematic_jerk_noise_radps3: float = num(20.0, 1e-3, 1e5, doc="white jerk of the kinematic model")
+
+
+@dataclass(frozen=True)
+class AngleProcessingConfig:
+    deadband_deg: float = num(1.0, 0.0, 10.0, doc="theta_db1 of eq. 1 (paper: 1 deg)")
+    rate_rise_degps: float = num(15.0, 0.1, 1e4, doc="rising limit of |theta_p1|")
+    rate_fall_degps: float = num(300.0, 0.1, 1e5, doc="falling limit of |theta_p1|")
+    sway_path: bool = flag(True, doc="damp sway smaller than the deadband through a high-passed angle")
+    sway_highpass_hz: float = num(0.05, 0.001, 2.0, doc="corner of the sway path's high-pass; an offset decays through it")
+
+
+@dataclass(frozen=True)
+class HorizontalConfig:
+    controller: str = choice("adaptive", ("adaptive", "fixed_gain"),
+                             doc="adaptive: the paper's gains from the cable length; fixed_gain: velocity proportional to angle")
+    zeta: float = num(0.9, 0.05, 2.0, doc="damping of the complex poles")
+    cooperation_omega_ratio: float = num(1.5, 1.0, 10.0, lo_open=True, doc="omega_n / sqrt(g/L), above 1 (eq. 21)")
+    cooperation_angle_rate_gain: bool = flag(False, doc="use K_theta_p in cooperation, placing p1 = omega_n")
+    autonomous_omega_ratio: float = num(1.2, 1.0, 10.0, doc="omega_n / sqrt(g/L); p1 = omega_n (eq. 26)")
+    reference_tau_s: float = num(0.8, 0.0, 10.0, doc="first-order low-pass on the autonomous target")
+    cart_position_gain_per_s: float = num(4.0, 0.0, 100.0, doc="k_p of v_cmd = v_d + k_p (x_d - x)")
+    baseline_tuned_length_m: float = num(2.5, 0.2, 10.0, doc="fixed-gain baseline: length it is tuned for")
+    baseline_zeta: float = num(0.7, 0.05, 3.0, doc="fixed-gain baseline: damping at its tuned length")
+
+
+@dataclass(frozen=True)
+class LimitsConfig:
+    velocity_max_mps: float = num(1.0, 0.01, 1.6, doc="cart speed, each axis (wire limit 1.64 m/s)")
+    acceleration_max_mps2: float = num(2.0, 0.05, 20.0, doc="cart acceleration, each axis")
+    wall_margin_m: float = num(0.05, 0.0, 1.0, doc="virtual walls stand this far inside the workspace")
+    winch_velocity_max_mps: float = num(0.6, 0.01, 1.6)
+    winch_acceleration_max_mps2: float = num(2.0, 0.05, 20.0)
+
+
+@dataclass(frozen=True)
+class CartConfig:
+    accel_blend_hz: float = num(5.0, 0.1, 100.0, doc="measured correction of the commanded cart acceleration")
+
+
+@dataclass(frozen=True)
+class WinchConfig:
+    hall_noise_m: float = num(0.003, 1e-5, 1.0)
+    encoder_noise_m: float = num(2e-5, 1e-7, 1e-2)
+    length_accel_noise_mps2: float = num(2.0, 1e-3, 1e3)
+    disagreement_limit_m: float = num(0.05, 0.001, 1.0)
+    disagreement_time_s: float = num(0.5, 0.0, 10.0)
+    accel_blend_hz: float = num(5.0, 0.1, 100.0)
+
+
+@dataclass(frozen=True)
+class VerticalConfig:
+    method: str = choice("fusion", ("fusion", "individual", "accelerometer"),
+                         doc="payload axial acceleration estimate (paper section V-A)")
+    sigma_e1_mps2: float = num(0.3, 1e-4, 100.0, lo_open=True, doc="confidence in cable-length acceleration")
+    sigma_e2_mps2: float = num(0.05, 1e-4, 100.0, lo_open=True, doc="confidence in the centripetal term")
+    sigma_e3_mps2: float = num(0.02, 1e-4, 100.0, lo_open=True, doc="confidence in the gravity term")
+    sigma_e4_mps2: float = num(0.3, 1e-4, 100.0, lo_open=True, doc="confidence in the cart acceleration term")
+    sigma_e5_mps2: float = num(0.15, 1e-4, 100.0, lo_open=True, doc="confidence in the accelerometer")
+
+
+@dataclass(frozen=True)
+class MassConfig:
+    forgetting_factor: float = num(0.998, 0.9, 1.0, doc="RLS lambda (1: no forgetting)")
+    initial_variance_kg2: float = num(1e4, 1e-3, 1e8)
+    unloaded_kg: float = num(2.0, 0.0, 50.0, doc="below: nothing on the hook")
+    rating_kg: float = num(45.0, 1.0, 1000.0, doc="payload rating")
+    overload_margin: float = num(0.1, 0.0, 1.0, doc="overload above rating x (1 + margin)")
+    settle_time_s: float = num(0.5, 0.0, 10.0, doc="estimate must run this long before float is allowed")
+
+
+@dataclass(frozen=True)
+class FloatConfig:
+    virtual_mass_kg: float = num(15.0, 0.1, 1000.0, doc="M_v of the admittance")
+    virtual_damping_Nspm: float = num(70.0, 1.0, 1e4, doc="B_v of the admittance")
+    force_deadband_N: float = num(3.0, 0.0, 100.0)
+    min_length_m: float = num(0.75, 0.1, 10.0, doc="top of the vertical range (shortest cable)")
+    max_length_m: float = num(1.75, 0.2, 20.0, doc="bottom of the vertical range (longest cable)")
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    sensor_timeout_cycles: int = num(5, 1, 1000, doc="SYNC periods without a good frame from a 500 Hz source")
+    pendant_timeout_cycles: int = num(75, 1, 10000, doc="three pendant periods at 20 Hz")
+    e2e_error_limit: int = num(5, 1, 1000, doc="leaky bucket of counter/CRC errors: fault when it reaches this")
+    e2e_leak_cycles: int = num(100, 1, 100000, doc="good cycles that drain one error")
+    slack_tension_N: float = num(20.0, 0.0, 500.0, doc="tension below this with a load on the hook is a slack cable")
+    overrun_limit: int = num(3, 1, 1000, doc="loop overruns in a row that make a fault")
+    wall_breach_m: float = num(0.02, 0.0, 1.0, doc="beyond the workspace by more than this is a fault")
+    stop_deceleration_mps2: float = num(1.5, 0.05, 20.0, doc="controlled stop ramp (within the acceleration limits)")
+    standstill_mps: float = num(0.005, 0.0, 0.1, doc="below this every axis counts as stopped")
+    stop_timeout_s: float = num(3.0, 0.1, 60.0, doc="a controlled stop that takes longer disables the drives anyway")
+
+
+@dataclass(frozen=True)
+class Config:
+    cycle: CycleConfig = field(default_factory=CycleConfig)
+    geometry: GeometryConfig = field(default_factory=GeometryConfig)
+    angle_sensor: AngleSensorConfig = field(default_factory=AngleSensorConfig)
+    kalman: KalmanConfig = field(default_factory=KalmanConfig)
+    angle_processing: AngleProcessingConfig = field(default_factory=AngleProcessingConfig)
+    horizontal: HorizontalConfig = field(default_factory=HorizontalConfig)
+    limits: LimitsConfig = field(default_factory=LimitsConfig)
+    cart: CartConfig = field(default_factory=CartConfig)
+    winch: WinchConfig = field(default_factory=WinchConfig)
+    vertical: VerticalConfig = field(default_factory=VerticalConfig)
+    mass: MassConfig = field(default_factory=MassConfig)
+    float: FloatConfig = field(default_factory=FloatConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+
+    def with_(self, **sections: dict[str, Any]) -> "Config":
+        """A copy with some fields changed, validated: ``with_(horizontal={"zeta": 0.5})``."""
+        merged = {name: {f.name: getattr(getattr(self, name), f.name) for f in fields(getattr(self, name))}
+                  for name in (f.name for f in fields(self))}
+        for section, values in sections.items():
+            if section not in merged:
+                raise ConfigError([f"unknown section [{section}]"])
+            merged[section].update(values)
+        return from_dict(merged)
+
+
+def _check_value(section: str, f, value: Any) -> tuple[Any, str | None]:
+    name = f"{section}.{f.name}"
+    meta = f.metadata
+    if "options" in meta:
+        if not isinstance(value, str) or value not in meta["options"]:
+            return None, f"{name} = {value!r}: must be one of {', '.join(meta['options'])}"
+        return value, None
+    if f.type in ("bool", bool):
+        if not isinstance(value, bool):
+            return None, f"{name} = {value!r}: must be true or false"
+        return value, None
+    is_int = f.type in ("int", int)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or (is_int and not isinstance(value, int)):
+        return None, f"{name} = {value!r}: must be {'an integer' if is_int else 'a number'}"
+    lo, hi = meta["lo"], meta["hi"]
+    if not math.isfinite(value) or value < lo or value > hi or (meta["lo_open"] and value == lo) \
+            or (meta["hi_open"] and value == hi):
+        left = "(" if meta["lo_open"] else "["
+        right = ")" if meta["hi_open"] else "]"
+        return None, f"{name} = {value!r}: must be in {left}{lo:g}, {hi:g}{right}"
+    return (int(value) if is_int else float(value)), None
+
+
+def _cross_checks(cfg: Config) -> list[str]:
+    problems = []
+    g, fl = cfg.geometry, cfg.float
+    if g.cable_length_min_m >= g.cable_length_max_m:
+        problems.append(f"geometry.cable_length_min_m = {g.cable_length_min_m}: must be below "
+                        f"geometry.cable_length_max_m = {g.cable_length_max_m}")
+    if not g.cable_length_min_m <= fl.min_length_m < fl.max_length_m <= g.cable_length_max_m:
+        problems.append(f"float.min_length_m = {fl.min_length_m}, float.max_length_m = {fl.max_length_m}: "
+                        f"must satisfy {g.cable_length_min_m} <= min < max <= {g.cable_length_max_m}")
+    if cfg.safety.stop_deceleration_mps2 > cfg.limits.acceleration_max_mps2:
+        problems.append(f"safety.stop_deceleration_mps2 = {cfg.safety.stop_deceleration_mps2}: must not "
+                        f"exceed limits.acceleration_max_mps2 = {cfg.limits.acceleration_max_mps2}")
+    if 2 * cfg.limits.wall_margin_m >= min(g.workspace_x_m, g.workspace_y_m):
+        problems.append(f"limits.wall_margin_m = {cfg.limits.wall_margin_m}: leaves no workspace")
+    return problems
+
+
+def from_dict(data: dict[str, Any], source: str = "configuration") -> Config:
+    """Build and validate a Config from a mapping of sections; raises ConfigError."""
+    problems: list[str] = []
+    sections = {f.name: f for f in fields(Config)}
+    built: dict[str, Any] = {}
+    for key, value in data.items():
+        if key not in sections:
+            problems.append(f"[{key}]: unknown section (known: {', '.join(sections)})")
+        elif not isinstance(value, dict):
+            problems.append(f"{key} = {value!r}: must be a table [{key}]")
+    for name, sf in sections.items():
+        cls = sf.default_factory
+        given = data.get(name, {})
+        if not isinstance(given, dict):
+            continue
+        known = {f.name: f for f in fields(cls)}
+        kwargs = {}
+        for key, value in given.items():
+            if key not in known:
+                problems.append(f"{name}.{key}: unknown key (known: {', '.join(known)})")
+                continue
+            checked, problem = _check_value(name, known[key], value)
+            if problem:
+                problems.append(problem)
+            else:
+                kwargs[key] = checked
+        built[name] = cls(**kwargs)
+    if problems:
+        raise ConfigError(problems, source)
+    cfg = Config(**built)
+    problems = _cross_checks(cfg)
+    if problems:
+        raise ConfigError(problems, source)
+    return cfg
+
+
+def load(path: str | Path | None = None) -> Config:
+    """Load and validate a TOML configuration (the shipped default when no path)."""
+    path = Path(path) if path else DEFAULT_PATH
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except OSError as exc:
+        raise ConfigError([f"cannot read: {exc.strerror}"], str(path)) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError([f"not valid TOML: {exc}"], str(path)) from None
+    return from_dict(data, str(path))
+
+
+def defaults_as_toml() -> str:
+    """The defaults as a commented TOML file (how default.toml was written)."""
+    lines = ["# Crane assist firmware configuration. Every key is optional: its default is shown.",
+             "# Units are in the names (_m, _s, _deg, _hz, _N, _kg ...). Unknown keys are errors.", ""]
+    cfg = Config()
+    for sf in fields(Config):
+        section = getattr(cfg, sf.name)
+        lines.append(f"[{sf.name}]")
+        for f in fields(section):
+            value = getattr(section, f.name)
+            meta = f.metadata
+            if "options" in meta:
+                allowed = "one of " + ", ".join(meta["options"])
+                text = f'"{value}"'
+            elif isinstance(value, bool):
+                allowed, text = "true or false", "true" if value else "false"
+            else:
+                left = "(" if meta["lo_open"] else "["
+                right = ")" if meta["hi_open"] else "]"
+                allowed = f"{left}{meta['lo']:g}, {meta['hi']:g}{right}"
+                text = f"{value}" if isinstance(value, int) else f"{value!r}"
+            doc = meta.get("doc", "")
+            lines.append(f"# {doc + '; ' if doc else ''}allowed {allowed}")
+            lines.append(f"{f.name} = {text}")
+        lines.append("")
+    return "\n".join(lines)

@@ -1,0 +1,1 @@
+"""Controllers: horizontal (main + cart controller), limits, float mode."""

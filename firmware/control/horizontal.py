@@ -1,0 +1,98 @@
+"""Horizontal control of one axis: main controller, cart controller, limits.
+
+Backstepping in two layers (paper section IV): the main controller turns the
+state [x, x_dot, theta, theta_dot] into a demanded cart acceleration; the cart
+controller integrates it by zero-order hold into a desired velocity and
+position (eq. 15-16) and commands v = v_d + k_p (x_d - x). Switching between
+cooperation and autonomous blends the two laws' accelerations over a short
+time, so neither the commanded velocity nor the acceleration jumps.
+"""
+from __future__ import annotations
+
+import math
+
+from .gains import Gains
+from .limits import AxisLimits, limit_velocity
+
+COOPERATION = "cooperation"
+AUTONOMOUS = "autonomous"
+BLEND_TIME_S = 0.3
+
+
+class AxisController:
+    def __init__(self, limits: AxisLimits, dt_s: float, position_gain_per_s: float,
+                 reference_tau_s: float):
+        self.limits = limits
+        self.dt_s = dt_s
+        self.k_p = position_gain_per_s
+        self.ref_alpha = 1.0 if reference_tau_s <= 0 else 1.0 - math.exp(-dt_s / reference_tau_s)
+        self.law: str | None = None
+        self._law_from: str | None = None
+        self._blend = 1.0
+        self.reference_m = 0.0
+        self.reset(0.0, 0.0)
+
+    def reset(self, position_m: float, velocity_mps: float) -> None:
+        """Take over from the current state (entering an active mode, after a stop)."""
+        self.x_d = position_m
+        self.v_d = velocity_mps
+        self.a_d = 0.0
+        self.v_cmd = velocity_mps
+        self.reference_m = position_m
+        self.law = None
+        self._blend = 1.0
+
+    def hold(self, position_m: float, v_cmd_mps: float) -> None:
+        """Follow a command made elsewhere (stop ramp): integrators track it."""
+        self.x_d = position_m
+        self.v_d = v_cmd_mps
+        self.v_cmd = v_cmd_mps
+        self.a_d = 0.0
+        self.reference_m = position_m
+        self.law = None
+
+    def _law_accel(self, law: str, coop: Gains, auto: Gains, theta: float, theta_dot: float,
+                   x: float, v: float) -> float:
+        if law == AUTONOMOUS:
+            return auto.acceleration(self.reference_m - x, v, theta, theta_dot)
+        return coop.acceleration(0.0, v, theta, theta_dot)
+
+    def step(self, law: str, coop: Gains, auto: Gains, theta_rad: float, theta_dot_radps: float,
+             position_m: float, velocity_mps: float, target_m: float) -> float:
+        """One cycle of the adaptive controller; returns the limited velocity command."""
+        if self.law is None:
+            self.law, self._blend = law, 1.0
+        elif law != self.law:
+            self._law_from, self.law, self._blend = self.law, law, 0.0
+        if law == AUTONOMOUS:
+            self.reference_m += self.ref_alpha * (target_m - self.reference_m)
+        else:
+            self.reference_m = position_m  # ready for a bumpless start of autonomous
+        u = self._law_accel(self.law, coop, auto, theta_rad, theta_dot_radps, position_m, velocity_mps)
+        if self._blend < 1.0:
+            self._blend = min(1.0, self._blend + self.dt_s / BLEND_TIME_S)
+            u_from = self._law_accel(self._law_from, coop, auto, theta_rad, theta_dot_radps,
+                                     position_m, velocity_mps)
+            u = (1.0 - self._blend) * u_from + self._blend * u
+        a_max = self.limits.a_max_mps2
+        a_d = min(max(u, -a_max), a_max) if math.isfinite(u) else 0.0
+        dt = self.dt_s
+        self.x_d += self.v_d * dt + 0.5 * a_d * dt * dt  # eq. 16
+        self.v_d += a_d * dt                              # eq. 15
+        self.a_d = a_d
+        return self._command(self.v_d + self.k_p * (self.x_d - position_m), position_m)
+
+    def step_fixed_gain(self, gain_mps_per_rad: float, theta_rad: float, position_m: float) -> float:
+        """The literature's baseline: velocity proportional to the cable angle."""
+        v = self._command(gain_mps_per_rad * theta_rad, position_m)
+        self.x_d, self.v_d = position_m, v
+        return v
+
+    def _command(self, v_request: float, position_m: float) -> float:
+        v = limit_velocity(v_request, self.v_cmd, position_m, self.limits, self.dt_s)
+        if abs(v - v_request) > 1e-9:
+            # limited: keep the integrators from winding up against the limit
+            self.v_d = v
+            self.x_d = position_m
+        self.v_cmd = v
+        return v

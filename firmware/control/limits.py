@@ -1,0 +1,46 @@
+"""Limits and saturation of one axis (paper Fig. 5): speed, acceleration and
+virtual walls that lower the allowed speed near a wall so the axis can always
+stop before it: |v| <= sqrt(2 a_max d)."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True, slots=True)
+class AxisLimits:
+    v_max_mps: float
+    a_max_mps2: float
+    lower_m: float  # virtual wall
+    upper_m: float  # virtual wall
+
+    def wall_speed(self, position_m: float) -> tuple[float, float]:
+        """(most negative, most positive) speed that can still stop before the walls."""
+        to_upper = max(0.0, self.upper_m - position_m)
+        to_lower = max(0.0, position_m - self.lower_m)
+        return (-min(self.v_max_mps, math.sqrt(2 * self.a_max_mps2 * to_lower)),
+                min(self.v_max_mps, math.sqrt(2 * self.a_max_mps2 * to_upper)))
+
+
+def limit_velocity(v_request_mps: float, v_previous_mps: float, position_m: float,
+                   limits: AxisLimits, dt_s: float) -> float:
+    """The commanded velocity after acceleration, speed and wall limits.
+
+    The acceleration limit comes first so the command is smooth; the speed and
+    wall limits come last, so safety wins when they disagree. A non-finite
+    request gives zero.
+    """
+    if not math.isfinite(v_request_mps):
+        v_request_mps = 0.0
+    dv = limits.a_max_mps2 * dt_s
+    v = min(max(v_request_mps, v_previous_mps - dv), v_previous_mps + dv)
+    lo, hi = limits.wall_speed(position_m)
+    return min(max(v, lo), hi)
+
+
+def ramp_to_zero(v_previous_mps: float, deceleration_mps2: float, dt_s: float) -> float:
+    """One step of a controlled stop."""
+    dv = deceleration_mps2 * dt_s
+    if abs(v_previous_mps) <= dv:
+        return 0.0
+    return v_previous_mps - math.copysign(dv, v_previous_mps)

@@ -1,0 +1,1 @@
+"""Estimators: cable angle, cable length, cart motion, payload acceleration and mass."""

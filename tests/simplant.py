@@ -1,0 +1,80 @@
+"""A small plant for closed-loop tests of the cycle: the simplified model.
+
+Per horizontal axis the linearised pendulum theta_dd = -(g theta + x_dd) / L
+(paper eq. 8) on a cart whose drive follows its velocity command with a
+first-order lag; a fixed cable length; sensors quantised and noisy like the
+real ones (4000-count encoders with an arbitrary zero, noisy Hall sensors).
+It makes the frames the drivers would deliver, so the cycle is exercised
+exactly as on the bus. The full 3-D simulator is hil_sim's job.
+"""
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass, field
+
+from drivers.frames import (Accelerometer, CableAngle, DriveStatus, LoadCell, ModeRequest,
+                            Pendant, StatusWord, WinchSensor)
+from firmware.cycle import SOURCES, CycleInputs
+
+G = 9.81
+COUNT = 2 * math.pi / 4000
+ENABLED = int(StatusWord.READY_TO_SWITCH_ON | StatusWord.SWITCHED_ON | StatusWord.OPERATION_ENABLED
+              | StatusWord.VOLTAGE_ENABLED | StatusWord.QUICK_STOP_N)
+
+
+@dataclass
+class SimplePlant:
+    length_m: float = 1.25
+    mass_kg: float = 45.0
+    theta: list = field(default_factory=lambda: [0.0, 0.0])
+    theta_dot: list = field(default_factory=lambda: [0.0, 0.0])
+    x: list = field(default_factory=lambda: [1.65, 1.075])
+    v: list = field(default_factory=lambda: [0.0, 0.0])
+    drive_tau_s: float = 0.02
+    hall_noise_rad: float = 0.3 * math.pi / 180
+    seed: int = 1
+    enc_zero_counts: tuple = (137, -52)
+    deadman: bool = True
+    mode_request: int = ModeRequest.NONE
+    float_request: bool = False
+    fault_reset: bool = False
+    stop_request: bool = False
+    target: tuple = (1.65, 1.075)
+    cycle: int = 0
+
+    def __post_init__(self):
+        self.rng = random.Random(self.seed)
+        self._enc0 = [self.theta[i] for i in range(2)]
+
+    def step(self, v_cmd: tuple[float, float, float], dt: float = 0.002, substeps: int = 4) -> None:
+        h = dt / substeps
+        for _ in range(substeps):
+            for i in range(2):
+                acc = (v_cmd[i] - self.v[i]) / self.drive_tau_s
+                self.v[i] += acc * h
+                self.x[i] += self.v[i] * h
+                th_dd = -(G * self.theta[i] + acc) / self.length_m
+                self.theta_dot[i] += th_dd * h
+                self.theta[i] += self.theta_dot[i] * h
+        self.cycle += 1
+
+    def inputs(self) -> CycleInputs:
+        rng = self.rng
+        enc = [round((self.theta[i] - self._enc0[i]) / COUNT) + self.enc_zero_counts[i] for i in range(2)]
+        # the encoder starts counting at power-up: its zero is wherever the cable was
+        ca = CableAngle(enc[0] * COUNT, enc[1] * COUNT,
+                        self.theta[0] + rng.gauss(0, self.hall_noise_rad),
+                        self.theta[1] + rng.gauss(0, self.hall_noise_rad))
+        winch = WinchSensor(0.0, round(self.length_m - 0.1, 3))
+        tension = self.mass_kg * G
+        return CycleInputs(
+            cycle=self.cycle, cable_angle=ca, winch=winch,
+            load_cell=LoadCell(tension + rng.gauss(0, 0.3), 0),
+            accelerometer=Accelerometer(0.0, 0.0, -G + rng.gauss(0, 0.05)),
+            drive_x=DriveStatus(ENABLED, self.x[0], self.v[0]),
+            drive_y=DriveStatus(ENABLED, self.x[1], self.v[1]),
+            drive_z=DriveStatus(ENABLED, self.length_m - 0.1, 0.0),
+            pendant=Pendant(int(self.deadman), int(self.mode_request), int(self.float_request),
+                            int(self.fault_reset), int(self.stop_request), *self.target),
+            fresh=frozenset(SOURCES))
