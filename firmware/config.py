@@ -78,13 +78,13 @@ class KalmanConfig:
     encoder_noise_deg: float = num(0.026, 1e-4, 5.0, lo_open=True, doc="0.09 deg quantisation / sqrt(12)")
     hall_noise_deg: float = num(0.3, 1e-3, 10.0, doc="Hall noise, 1 sigma")
     pendulum_accel_noise_radps2: float = num(1.0, 1e-4, 1e3, doc="unmodelled angular acceleration (operator, coupling)")
-    kinematic_jerk_noise_radps3: float = num(20.0, 1e-3, 1e5, doc="white jerk of the kinematic model")
+    kinematic_jerk_noise_radps3: float = num(0.5, 1e-3, 1e5, doc="white jerk of the kinematic model")
 
 
 @dataclass(frozen=True)
 class AngleProcessingConfig:
     deadband_deg: float = num(1.0, 0.0, 10.0, doc="theta_db1 of eq. 1 (paper: 1 deg)")
-    rate_rise_degps: float = num(15.0, 0.1, 1e4, doc="rising limit of |theta_p1|")
+    rate_rise_degps: float = num(8.0, 0.1, 1e4, doc="rising limit of |theta_p1|: faster than the swing, slower than cable vibration")
     rate_fall_degps: float = num(300.0, 0.1, 1e5, doc="falling limit of |theta_p1|")
     sway_path: bool = flag(True, doc="damp sway smaller than the deadband through a high-passed angle")
     sway_highpass_hz: float = num(0.05, 0.001, 2.0, doc="corner of the sway path's high-pass; an offset decays through it")

@@ -27,8 +27,10 @@ from .estimation.cable_angle import (DEG, AngleKalman, DisagreementMonitor, Enco
 from .estimation.motion import AccelerationFusion, CableLength
 from .estimation.vertical import (MassEstimator, axial_terms, operator_force,
                                   payload_acceleration)
-from .safety import (ACTIVE_MODES, INHIBIT_LIFT, NO_FAULT, STOPPING, TIMEOUT_FAULTS, Fault,
+from .safety import (ACTIVE_MODES, INHIBIT_LIFT, NO_FAULT, STOPPING, TIMEOUT_FAULTS, F,
                      LeakyBucket, latch)
+
+_DRIVE_FAULT_BIT = int(StatusWord.FAULT)
 
 SOURCES = ("CABLE_ANGLE", "WINCH_SENSOR", "LOAD_CELL", "ACCELEROMETER",
            "DRIVE_X_STATUS", "DRIVE_Y_STATUS", "DRIVE_Z_STATUS", "PENDANT")
@@ -90,7 +92,7 @@ class FirmwareState:
     config: Config
     mode: FirmwareMode = FirmwareMode.STARTUP
     stop_target: FirmwareMode = FirmwareMode.IDLE
-    faults: Fault = NO_FAULT
+    faults: int = NO_FAULT  # latched, bits of safety.Fault
     cycles_in_mode: int = 0
     float_active: bool = False
     previous_reset: bool = False
@@ -151,25 +153,27 @@ def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
-def _processed_angle(s: FirmwareState, axis: int, theta: float, dt: float) -> tuple[float, float]:
-    """(angle the controller sees, its operator-intent part).
+def _processed_angle(s: FirmwareState, axis: int, theta: float, dt: float) -> float:
+    """The angle the horizontal controller sees.
 
-    Intent path: deadband and magnitude rate limiter (eq. 1, Fig. 3), robust to
-    an angle offset and to small fast cable vibration. Sway path: what the
-    deadband hides, high-passed so a constant offset decays instead of making
-    the cart creep, so that sway smaller than the deadband is still damped.
+    eq. 1 and Fig. 3: deadband, then the magnitude rate limiter, robust to an
+    angle offset and to small fast cable vibration. A plain deadband leaves
+    sway smaller than itself undamped (the pendulum has almost no damping of
+    its own), so what the deadband hides is added back high-passed: the sway
+    is damped, while a constant offset decays through the high-pass instead of
+    making the cart creep. The sum goes through the rate limiter, which passes
+    the pendulum's slow swing and stops the fast vibration.
     """
     p = s.config.angle_processing
     theta_p = deadband(theta, p.deadband_deg * DEG)
-    intent = s.rate_limiter[axis].step(theta_p, dt)
-    if not p.sway_path:
-        return intent, intent
-    rest = theta - theta_p
-    tau = 1.0 / (2 * math.pi * p.sway_highpass_hz)
-    a = tau / (tau + dt)
-    s.sway_hp[axis] = a * (s.sway_hp[axis] + rest - s.sway_prev[axis])
-    s.sway_prev[axis] = rest
-    return intent + s.sway_hp[axis], intent
+    if p.sway_path:
+        rest = theta - theta_p
+        tau = 1.0 / (2 * math.pi * p.sway_highpass_hz)
+        a = tau / (tau + dt)
+        s.sway_hp[axis] = a * (s.sway_hp[axis] + rest - s.sway_prev[axis])
+        s.sway_prev[axis] = rest
+        theta_p += s.sway_hp[axis]
+    return s.rate_limiter[axis].step(theta_p, dt)
 
 
 def _pendant_request(s: FirmwareState, pendant: Pendant | None) -> tuple[bool, int, bool, bool, bool]:
@@ -196,12 +200,12 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config | None = None) -> tu
     if winch is not None and "WINCH_SENSOR" in inp.fresh:
         s.length.step(winch.cable_enc_m, winch.cable_hall_m, dz.velocity_mps if dz else None)
         if s.length.homed and s.length_monitor.step(s.length.length_m, winch.cable_hall_m):
-            active |= Fault.WINCH_DISAGREEMENT
+            active |= F.WINCH_DISAGREEMENT
     length_ok = s.length.homed and _finite(s.length.length_m)
     L_c = s.length.length_m if length_ok else 1.25
     L_p = L_c + g.payload_cm_offset_m
     if length_ok and not g.cable_length_min_m <= L_c <= g.cable_length_max_m:
-        active |= Fault.IMPLAUSIBLE_VALUE
+        active |= F.IMPLAUSIBLE_VALUE
     L_ctl = min(max(L_p, g.cable_length_min_m), g.cable_length_max_m)
     drives = (inp.drive_x, inp.drive_y)
     cart_acc = [s.cart_accel[i].step(d.velocity_mps if d else None, s.commanded_accel[i])
@@ -228,13 +232,13 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config | None = None) -> tu
             if homing.done:
                 enc = raw_enc + homing.zero_rad
                 if s.angle_monitor[i].step(enc, hall):
-                    active |= Fault.ENCODER_HALL_DISAGREEMENT
+                    active |= F.ENCODER_HALL_DISAGREEMENT
         if s.homing[i].done:
             kf = s.angle_kf[i]
             kf.step(enc, hall, cart_acc[i], L_ctl)
             thetas[i], rates[i] = kf.angle_rad, kf.rate_radps
     if angle_ready and max(abs(thetas[0]), abs(thetas[1])) > a_cfg.angle_limit_deg * DEG:
-        active |= Fault.CABLE_ANGLE_LIMIT
+        active |= F.CABLE_ANGLE_LIMIT
     beta = beta1(thetas[0], thetas[1])
     beta_dot = beta1_rate(thetas[0], thetas[1], rates[0], rates[1])
 
@@ -261,11 +265,11 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config | None = None) -> tu
     f_h = operator_force(tension, mass, a_p) if lc is not None else 0.0
     loaded = mass_valid and mass > m_cfg.unloaded_kg
     if loaded and lc is not None and tension < saf.slack_tension_N:
-        active |= Fault.SLACK_CABLE
+        active |= F.SLACK_CABLE
     if mass_valid and mass > m_cfg.rating_kg * (1 + m_cfg.overload_margin):
-        active |= Fault.OVERLOAD
+        active |= F.OVERLOAD
     if not _finite(*thetas, *rates, a_p, *cart_acc, winch_acc) or (lc is not None and not _finite(f_h)):
-        active |= Fault.IMPLAUSIBLE_VALUE
+        active |= F.IMPLAUSIBLE_VALUE
 
     # --- supervision ----------------------------------------------------------------------
     frames = {"CABLE_ANGLE": ca, "WINCH_SENSOR": winch, "LOAD_CELL": lc, "ACCELEROMETER": acc,
@@ -278,20 +282,20 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config | None = None) -> tu
         elif name in s.was_valid or not startup_grace:
             active |= TIMEOUT_FAULTS[name]
     if s.e2e_bucket.step(inp.e2e_errors):
-        active |= Fault.E2E_ERRORS
+        active |= F.E2E_ERRORS
     for d in (inp.drive_x, inp.drive_y, dz):
-        if d is not None and d.status_word & StatusWord.FAULT:
-            active |= Fault.DRIVE_FAULT
+        if d is not None and d.status_word & _DRIVE_FAULT_BIT:
+            active |= F.DRIVE_FAULT
     if inp.overruns_in_row >= saf.overrun_limit:
-        active |= Fault.LOOP_OVERRUNS
+        active |= F.LOOP_OVERRUNS
     for d, span in ((inp.drive_x, g.workspace_x_m), (inp.drive_y, g.workspace_y_m)):
         if d is not None and not -saf.wall_breach_m <= d.position_m <= span + saf.wall_breach_m:
-            active |= Fault.WALL_BREACH
+            active |= F.WALL_BREACH
     if s.mode == FirmwareMode.STARTUP and s.cycles_in_mode > round((a_cfg.homing_time_s * 4 + 2.0) / dt) \
             and not (angle_ready and s.length.homed):
-        active |= Fault.HOMING_FAILED
-    if s.faults & Fault.HOMING_FAILED and not (angle_ready and s.length.homed):
-        active |= Fault.HOMING_FAILED  # its cause lasts until homing succeeds
+        active |= F.HOMING_FAILED
+    if s.faults & F.HOMING_FAILED and not (angle_ready and s.length.homed):
+        active |= F.HOMING_FAILED  # its cause lasts until homing succeeds
 
     deadman, request, float_req, reset, stop_req = _pendant_request(s, inp.pendant)
     s.faults = latch(s.faults, active, reset)
@@ -350,7 +354,7 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config | None = None) -> tu
     gains_a = autonomous_gains(L_ctl, h.zeta, h.autonomous_omega_ratio)
     theta_ctl = [0.0, 0.0]
     for i in range(2):
-        theta_ctl[i], _ = _processed_angle(s, i, thetas[i], dt) if angle_ready else (0.0, 0.0)
+        theta_ctl[i] = _processed_angle(s, i, thetas[i], dt) if angle_ready else 0.0
     targets = ((inp.pendant.target_x_m, inp.pendant.target_y_m) if inp.pendant else positions)
     cmd = [0.0, 0.0, 0.0]
     for i, ax in enumerate(s.axes):
@@ -390,7 +394,7 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config | None = None) -> tu
     for i in range(3):
         if not math.isfinite(cmd[i]):
             cmd[i] = 0.0
-            s.faults |= Fault.IMPLAUSIBLE_VALUE
+            s.faults |= F.IMPLAUSIBLE_VALUE
         cmd[i] = min(max(cmd[i], -v_caps[i]), v_caps[i])
     for i in range(3):
         s.commanded_accel[i] = (cmd[i] - s.commanded[i]) / dt

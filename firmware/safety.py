@@ -35,21 +35,30 @@ class Fault(IntFlag):
     CONFIGURATION = 1 << 19
 
 
-NO_FAULT = Fault(0)
+class _Bits:
+    """The fault bits as plain ints: IntFlag arithmetic costs microseconds the cycle has not."""
+
+    def __init__(self):
+        for f in Fault:
+            setattr(self, f.name, int(f))
+
+
+F = _Bits()
+NO_FAULT = 0
 #: Faults that only inhibit lifting; all others stop the crane.
-INHIBIT_LIFT = Fault.OVERLOAD
-STOPPING = Fault((1 << 20) - 1) & ~INHIBIT_LIFT
+INHIBIT_LIFT = F.OVERLOAD
+STOPPING = ((1 << 20) - 1) & ~INHIBIT_LIFT
 
 #: Which source's silence raises which fault.
 TIMEOUT_FAULTS = {
-    "CABLE_ANGLE": Fault.ANGLE_SENSOR_TIMEOUT,
-    "WINCH_SENSOR": Fault.WINCH_SENSOR_TIMEOUT,
-    "LOAD_CELL": Fault.LOAD_CELL_TIMEOUT,
-    "ACCELEROMETER": Fault.ACCELEROMETER_TIMEOUT,
-    "DRIVE_X_STATUS": Fault.DRIVE_X_TIMEOUT,
-    "DRIVE_Y_STATUS": Fault.DRIVE_Y_TIMEOUT,
-    "DRIVE_Z_STATUS": Fault.DRIVE_Z_TIMEOUT,
-    "PENDANT": Fault.PENDANT_TIMEOUT,
+    "CABLE_ANGLE": F.ANGLE_SENSOR_TIMEOUT,
+    "WINCH_SENSOR": F.WINCH_SENSOR_TIMEOUT,
+    "LOAD_CELL": F.LOAD_CELL_TIMEOUT,
+    "ACCELEROMETER": F.ACCELEROMETER_TIMEOUT,
+    "DRIVE_X_STATUS": F.DRIVE_X_TIMEOUT,
+    "DRIVE_Y_STATUS": F.DRIVE_Y_TIMEOUT,
+    "DRIVE_Z_STATUS": F.DRIVE_Z_TIMEOUT,
+    "PENDANT": F.PENDANT_TIMEOUT,
 }
 
 ACTIVE_MODES = (FirmwareMode.COOPERATION, FirmwareMode.AUTONOMOUS, FirmwareMode.FLOAT_ONLY)
@@ -76,7 +85,7 @@ class LeakyBucket:
         return self.level >= self.limit
 
 
-def latch(latched: Fault, active: Fault, reset: bool) -> Fault:
+def latch(latched: int, active: int, reset: bool) -> int:
     """Latched faults after this cycle; a reset keeps only those still active."""
     return active if reset else latched | active
 

@@ -78,3 +78,46 @@ class SimplePlant:
             pendant=Pendant(int(self.deadman), int(self.mode_request), int(self.float_request),
                             int(self.fault_reset), int(self.stop_request), *self.target),
             fresh=frozenset(SOURCES))
+
+
+class Harness:
+    """The cycle closed around a SimplePlant, with hooks to tamper with the inputs."""
+
+    def __init__(self, config=None, **plant):
+        from firmware import config as cfgmod
+        from firmware.cycle import initial_state
+
+        self.config = config or cfgmod.load()
+        self.state = initial_state(self.config)
+        self.plant = SimplePlant(**plant)
+        self.tamper = None  # callable(CycleInputs) -> CycleInputs
+        self.history: list = []
+        self.outputs = None
+
+    def run(self, cycles: int, until=None):
+        from firmware.cycle import step
+
+        for _ in range(cycles):
+            inputs = self.plant.inputs()
+            if self.tamper is not None:
+                inputs = self.tamper(inputs)
+            self.state, self.outputs = step(self.state, inputs, self.config)
+            cmd = tuple(c.target_velocity_mps for c in self.outputs.commands)
+            self.history.append((self.state.mode, self.state.faults, cmd, self.outputs.signals))
+            self.plant.step(cmd, self.config.cycle.period_s)
+            if until is not None and until(self):
+                return True
+        return until is None
+
+    @property
+    def mode(self):
+        return self.state.mode
+
+    def start(self, mode_request=ModeRequest.COOPERATION, max_cycles=2000):
+        """Through start-up to the requested mode."""
+        from drivers.frames import FirmwareMode
+
+        self.plant.mode_request = mode_request
+        want = {ModeRequest.COOPERATION: FirmwareMode.COOPERATION,
+                ModeRequest.AUTONOMOUS: FirmwareMode.AUTONOMOUS}[mode_request]
+        assert self.run(max_cycles, until=lambda h: h.mode == want), (self.mode, self.state.faults)
