@@ -10,6 +10,7 @@ state, the inputs and the configuration.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -96,6 +97,7 @@ class FirmwareState:
     cycles_in_mode: int = 0
     float_active: bool = False
     previous_reset: bool = False
+    previous_request: int = 0
     was_valid: set[str] = field(default_factory=set)
     # estimators and controllers, built by initial_state
     homing: list = field(default_factory=list)
@@ -153,6 +155,36 @@ def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
+_FIELDS: dict[type, tuple[str, ...]] = {}
+
+
+def _sane(frame) -> bool:
+    """Every number of a frame is finite (one sum: finite unless something is not)."""
+    names = _FIELDS.get(type(frame))
+    if names is None:
+        names = _FIELDS[type(frame)] = tuple(f.name for f in dataclasses.fields(frame))
+    return math.isfinite(sum(getattr(frame, n) for n in names))
+
+
+_INPUT_FIELDS = (("cable_angle", "CABLE_ANGLE"), ("winch", "WINCH_SENSOR"), ("load_cell", "LOAD_CELL"),
+                 ("accelerometer", "ACCELEROMETER"), ("drive_x", "DRIVE_X_STATUS"),
+                 ("drive_y", "DRIVE_Y_STATUS"), ("drive_z", "DRIVE_Z_STATUS"), ("pendant", "PENDANT"))
+
+
+def _sanitise(inp: CycleInputs) -> tuple[CycleInputs, bool]:
+    """Drop any frame carrying a non-finite number; True if one was dropped.
+
+    The drivers never deliver one (their ranges are finite), but the cycle does
+    not rely on its callers for that: a NaN must never reach a filter or a command.
+    """
+    bad = [(attr, name) for attr, name in _INPUT_FIELDS
+           if (frame := getattr(inp, attr)) is not None and not _sane(frame)]
+    if not bad:
+        return inp, False
+    return dataclasses.replace(inp, **{attr: None for attr, _ in bad},
+                               fresh=inp.fresh - {name for _, name in bad}), True
+
+
 def _processed_angle(s: FirmwareState, axis: int, theta: float, dt: float) -> float:
     """The angle the horizontal controller sees.
 
@@ -177,13 +209,18 @@ def _processed_angle(s: FirmwareState, axis: int, theta: float, dt: float) -> fl
 
 
 def _pendant_request(s: FirmwareState, pendant: Pendant | None) -> tuple[bool, int, bool, bool, bool]:
-    """(dead-man, mode request, float request, reset edge, stop) from the pendant frame only."""
+    """(dead-man, mode request edge, float request, reset edge, stop) from the pendant frame only."""
     if pendant is None:
+        s.previous_request = ModeRequest.NONE
         return False, ModeRequest.NONE, False, False, False
     reset = bool(pendant.fault_reset) and not s.previous_reset
     s.previous_reset = bool(pendant.fault_reset)
     deadman = bool(pendant.deadman)
-    return (deadman, pendant.mode_request if deadman else ModeRequest.NONE,
+    # a mode request acts on its press, not while held: after a stop or a reset the
+    # crane never resumes by itself
+    request = pendant.mode_request if pendant.mode_request != s.previous_request else ModeRequest.NONE
+    s.previous_request = pendant.mode_request
+    return (deadman, request if deadman else ModeRequest.NONE,
             bool(pendant.float_request) and deadman, reset, bool(pendant.stop_request))
 
 
@@ -192,7 +229,8 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config | None = None) -> tu
     cfg = config or s.config
     dt = cfg.cycle.period_s
     g, a_cfg, saf = cfg.geometry, cfg.angle_sensor, cfg.safety
-    active = NO_FAULT
+    inp, insane = _sanitise(inp)
+    active = F.IMPLAUSIBLE_VALUE if insane else NO_FAULT
     sig: dict[str, float] = {}
 
     # --- cable length and cart motion --------------------------------------------------

@@ -117,7 +117,10 @@ class Harness:
         """Through start-up to the requested mode."""
         from drivers.frames import FirmwareMode
 
-        self.plant.mode_request = mode_request
+        if self.mode != FirmwareMode.IDLE:
+            assert self.run(max_cycles, until=lambda h: h.mode == FirmwareMode.IDLE), \
+                (self.mode, self.state.faults)
+        self.plant.mode_request = mode_request  # pressed now that the crane is ready
         want = {ModeRequest.COOPERATION: FirmwareMode.COOPERATION,
                 ModeRequest.AUTONOMOUS: FirmwareMode.AUTONOMOUS}[mode_request]
         assert self.run(max_cycles, until=lambda h: h.mode == want), (self.mode, self.state.faults)

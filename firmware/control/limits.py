@@ -14,12 +14,16 @@ class AxisLimits:
     lower_m: float  # virtual wall
     upper_m: float  # virtual wall
 
-    def wall_speed(self, position_m: float) -> tuple[float, float]:
-        """(most negative, most positive) speed that can still stop before the walls."""
+    def wall_speed(self, position_m: float, dt_s: float) -> tuple[float, float]:
+        """(most negative, most positive) speed that can still stop before the walls.
+
+        Besides the braking curve, one period at that speed must not cross the
+        wall (the curve alone would let it, by microns, in the last steps).
+        """
         to_upper = max(0.0, self.upper_m - position_m)
         to_lower = max(0.0, position_m - self.lower_m)
-        return (-min(self.v_max_mps, math.sqrt(2 * self.a_max_mps2 * to_lower)),
-                min(self.v_max_mps, math.sqrt(2 * self.a_max_mps2 * to_upper)))
+        return (-min(self.v_max_mps, math.sqrt(2 * self.a_max_mps2 * to_lower), to_lower / dt_s),
+                min(self.v_max_mps, math.sqrt(2 * self.a_max_mps2 * to_upper), to_upper / dt_s))
 
 
 def limit_velocity(v_request_mps: float, v_previous_mps: float, position_m: float,
@@ -34,7 +38,7 @@ def limit_velocity(v_request_mps: float, v_previous_mps: float, position_m: floa
         v_request_mps = 0.0
     dv = limits.a_max_mps2 * dt_s
     v = min(max(v_request_mps, v_previous_mps - dv), v_previous_mps + dv)
-    lo, hi = limits.wall_speed(position_m)
+    lo, hi = limits.wall_speed(position_m, dt_s)
     return min(max(v, lo), hi)
 
 

@@ -1,0 +1,180 @@
+"""Every fault triggers its reaction; a reset works only once the cause is gone;
+nothing moves without the dead-man; nothing non-finite reaches a command."""
+import dataclasses
+import math
+
+import pytest
+
+from drivers.frames import CW_ENABLE_OPERATION, CW_SHUTDOWN, FirmwareMode, ModeRequest, StatusWord
+from firmware.safety import Fault
+from simplant import Harness
+
+DEG = math.pi / 180
+DT = 0.002
+
+
+def drop(name, field):
+    def tamper(inp):
+        return dataclasses.replace(inp, **{field: None}, fresh=inp.fresh - {name})
+    return tamper
+
+
+def change(field, **values):
+    def tamper(inp):
+        return dataclasses.replace(inp, **{field: dataclasses.replace(getattr(inp, field), **values)})
+    return tamper
+
+
+def shift(field, **offsets):
+    def tamper(inp):
+        frame = getattr(inp, field)
+        return dataclasses.replace(inp, **{field: dataclasses.replace(
+            frame, **{k: getattr(frame, k) + v for k, v in offsets.items()})})
+    return tamper
+
+
+STOP_CASES = {
+    "ANGLE_SENSOR_TIMEOUT": drop("CABLE_ANGLE", "cable_angle"),
+    "WINCH_SENSOR_TIMEOUT": drop("WINCH_SENSOR", "winch"),
+    "LOAD_CELL_TIMEOUT": drop("LOAD_CELL", "load_cell"),
+    "ACCELEROMETER_TIMEOUT": drop("ACCELEROMETER", "accelerometer"),
+    "DRIVE_X_TIMEOUT": drop("DRIVE_X_STATUS", "drive_x"),
+    "DRIVE_Y_TIMEOUT": drop("DRIVE_Y_STATUS", "drive_y"),
+    "DRIVE_Z_TIMEOUT": drop("DRIVE_Z_STATUS", "drive_z"),
+    "E2E_ERRORS": lambda inp: dataclasses.replace(inp, e2e_errors=1),
+    "ENCODER_HALL_DISAGREEMENT": shift("cable_angle", theta1_hall_rad=5 * DEG),
+    "CABLE_ANGLE_LIMIT": shift("cable_angle", theta2_enc_rad=35 * DEG, theta2_hall_rad=35 * DEG),
+    "SLACK_CABLE": change("load_cell", tension_N=5.0),
+    "DRIVE_FAULT": change("drive_y", status_word=int(StatusWord.FAULT)),
+    "LOOP_OVERRUNS": lambda inp: dataclasses.replace(inp, overruns_in_row=3),
+    "WALL_BREACH": change("drive_x", position_m=3.4),
+    "IMPLAUSIBLE_VALUE": shift("winch", cable_enc_m=2.65, cable_hall_m=2.65),
+    "WINCH_DISAGREEMENT": shift("winch", cable_hall_m=0.2),
+}
+
+
+def moving_harness():
+    h = Harness(length_m=1.25)
+    h.start(ModeRequest.COOPERATION)
+    h.plant.theta[0], h.plant.theta[1] = 4 * DEG, -3 * DEG  # the operator pushes
+    h.run(250)
+    cmd = h.history[-1][2]
+    assert abs(cmd[0]) > 0.02 and abs(cmd[1]) > 0.02, cmd  # really moving
+    return h
+
+
+def pulse_reset(h):
+    h.plant.fault_reset = True
+    h.run(30)
+    h.plant.fault_reset = False
+    h.run(30)
+
+
+def _check_controlled_stop(h, start, limit):
+    cmds = [c for _, _, c, _ in h.history[start:]]
+    for prev, cur in zip(cmds, cmds[1:]):
+        for axis in range(3):
+            assert abs(cur[axis] - prev[axis]) <= limit * DT + 1e-9
+    assert cmds[-1] == (0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("fault", STOP_CASES)
+def test_stop_fault_gives_controlled_stop_then_drives_disabled(fault):
+    h = moving_harness()
+    bit = int(Fault[fault])
+    start = len(h.history) - 1
+    h.tamper = STOP_CASES[fault]
+    h.run(2000)
+    modes = [m for m, _, _, _ in h.history[start:]]
+    assert h.state.faults & bit, f"{fault} not latched: {Fault(h.state.faults)!r}"
+    assert FirmwareMode.CONTROLLED_STOP in modes
+    assert h.mode == FirmwareMode.FAULT
+    assert h.outputs.commands[0].control_word == int(CW_SHUTDOWN)
+    _check_controlled_stop(h, start, h.config.safety.stop_deceleration_mps2)
+    # reset while the cause is still there: nothing clears
+    pulse_reset(h)
+    assert h.mode == FirmwareMode.FAULT and h.state.faults & bit
+    # cause gone: the reset clears it and the crane is ready again
+    h.tamper = None
+    h.plant.mode_request = ModeRequest.NONE
+    h.run(1500)  # let leaky counters drain and sources come back
+    pulse_reset(h)
+    assert not h.state.faults & bit, Fault(h.state.faults)
+    assert h.mode == FirmwareMode.IDLE
+
+
+def test_pendant_timeout_stops_and_latches():
+    h = moving_harness()
+    h.tamper = drop("PENDANT", "pendant")
+    h.run(600)
+    assert h.state.faults & Fault.PENDANT_TIMEOUT and h.mode == FirmwareMode.FAULT
+    h.tamper = None
+    pulse_reset(h)
+    # the mode button is still held: the crane does not resume by itself
+    assert h.mode == FirmwareMode.IDLE and h.state.faults == 0
+    h.run(200)
+    assert h.mode == FirmwareMode.IDLE
+
+
+def test_faults_latch_after_their_cause_goes():
+    h = moving_harness()
+    h.tamper = STOP_CASES["WALL_BREACH"]
+    h.run(5)
+    h.tamper = None
+    h.run(1500)
+    assert h.state.faults & Fault.WALL_BREACH and h.mode == FirmwareMode.FAULT
+
+
+def test_overload_inhibits_lifting_only():
+    h = Harness(length_m=1.25, mass_kg=60.0)
+    h.start(ModeRequest.COOPERATION)
+    h.run(500)
+    assert h.state.faults & Fault.OVERLOAD
+    assert h.mode == FirmwareMode.COOPERATION
+    assert h.outputs.status.lift_inhibited == 1
+    # the operator asks to float and pulls up: the winch never shortens the cable
+    h.plant.float_request = True
+    h.tamper = shift("load_cell", tension_N=-100.0)
+    h.run(500)
+    assert all(c[2] >= 0.0 for _, _, c, _ in h.history[-500:])
+
+
+def test_homing_fails_when_the_cable_never_keeps_still():
+    h = Harness()
+    h.tamper = lambda inp: dataclasses.replace(inp, cable_angle=dataclasses.replace(
+        inp.cable_angle, theta1_enc_rad=(3 * DEG if (inp.cycle // 20) % 2 else -3 * DEG)))
+    h.run(2500)
+    assert h.state.faults & Fault.HOMING_FAILED and h.mode == FirmwareMode.FAULT
+    pulse_reset(h)
+    assert h.mode == FirmwareMode.FAULT
+
+
+def test_nothing_moves_without_the_deadman():
+    h = Harness()
+    h.plant.deadman = False
+    h.plant.mode_request = ModeRequest.COOPERATION
+    h.plant.theta[0] = 5 * DEG
+    h.run(1500)
+    assert h.mode == FirmwareMode.IDLE
+    assert all(c == (0.0, 0.0, 0.0) for _, _, c, _ in h.history)
+    assert h.outputs.commands[0].control_word != int(CW_ENABLE_OPERATION)
+
+
+def test_releasing_the_deadman_stops_without_a_fault():
+    h = moving_harness()
+    start = len(h.history) - 1
+    h.plant.deadman = False
+    h.run(1000)
+    assert h.mode == FirmwareMode.IDLE and h.state.faults == 0
+    _check_controlled_stop(h, start, h.config.safety.stop_deceleration_mps2)
+
+
+@pytest.mark.parametrize("field,value", [("theta1_enc_rad", math.nan), ("theta2_hall_rad", math.inf)])
+def test_non_finite_input_never_reaches_a_command(field, value):
+    h = moving_harness()
+    h.tamper = change("cable_angle", **{field: value})
+    h.run(400)
+    for _, _, cmd, _ in h.history:
+        assert all(math.isfinite(c) for c in cmd)
+    assert h.state.faults & Fault.IMPLAUSIBLE_VALUE
+    assert h.mode in (FirmwareMode.CONTROLLED_STOP, FirmwareMode.FAULT)
