@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 NETNS  ?= crane-bench
 
-.PHONY: setup sysdeps run test busload bench-codec vcan netns-up netns-down uml-run clean
+.PHONY: setup sysdeps run test busload bench-codec bench-cycle vcan netns-up netns-down uml-run clean
 
 setup: $(STAMP)
 
@@ -41,6 +41,9 @@ busload: setup
 
 bench-codec: setup
 	$(BIN)/python tests/bench/bench_codec.py --out build/bench/codec.json
+
+bench-cycle: setup
+	$(BIN)/python tests/bench/bench_cycle.py --out build/bench/cycle.json
 
 # A real vcan0 (needs root and a kernel with vcan; not these CI machines).
 vcan:

@@ -25,6 +25,7 @@ import ctypes
 import os
 import shlex
 import shutil
+import signal
 import struct
 import subprocess
 import sys
@@ -123,12 +124,23 @@ def run(argv: list[str], timeout_s: float = 600, mem: str = "1G",
         script.chmod(0o755)
         boot = ["linux", f"mem={mem}", "rootfstype=hostfs", "rw", f"init={script}",
                 "con=null", "con0=fd:0,fd:1"]
+        # its own session, so that on a time-out the whole guest (UML runs as
+        # several host processes) can be killed, not just the first of them
+        proc = subprocess.Popen(boot, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, preexec_fn=_deny_xstate_regset,
+                                start_new_session=True)
         try:
-            proc = subprocess.run(boot, stdin=subprocess.DEVNULL, capture_output=True,
-                                  timeout=timeout_s, preexec_fn=_deny_xstate_regset)
-            console = proc.stdout.decode(errors="replace") + proc.stderr.decode(errors="replace")
-        except subprocess.TimeoutExpired as exc:
-            console = (exc.stdout or b"").decode(errors="replace") + "\n[uml: timed out]"
+            out, _ = proc.communicate(timeout=timeout_s)
+            console = out.decode(errors="replace")
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            out, _ = proc.communicate()
+            console = out.decode(errors="replace") + "\n[uml: timed out]"
+        finally:
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)  # anything the guest left behind
+            except ProcessLookupError:
+                pass
         rc_file = workdir / "rc"
         read = lambda n: (workdir / n).read_text(errors="replace") if (workdir / n).exists() else ""  # noqa: E731
         rc = int(rc_file.read_text().strip() or 125) if rc_file.exists() else 125

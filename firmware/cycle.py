@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import operator
 from dataclasses import dataclass, field
 
 from drivers.frames import (CW_ENABLE_OPERATION, CW_FAULT_RESET, CW_SHUTDOWN, CW_SWITCH_ON,
@@ -29,7 +30,7 @@ from .estimation.motion import AccelerationFusion, CableLength
 from .estimation.vertical import (MassEstimator, axial_terms, operator_force,
                                   payload_acceleration)
 from .safety import (ACTIVE_MODES, INHIBIT_LIFT, NO_FAULT, STOPPING, TIMEOUT_FAULTS, F,
-                     LeakyBucket, latch)
+                     LeakyBucket, describe, latch)
 
 _DRIVE_FAULT_BIT = int(StatusWord.FAULT)
 
@@ -84,6 +85,8 @@ class CycleOutputs:
     commands: tuple[DriveCommand, DriveCommand, DriveCommand]  # X, Y, Z
     status: FirmwareStatus
     signals: dict[str, float]
+    #: what happened this cycle, for the log: mode transitions, faults raised or reset
+    events: tuple[str, ...] = ()
 
 
 @dataclass
@@ -155,15 +158,17 @@ def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
-_FIELDS: dict[type, tuple[str, ...]] = {}
+_GETTERS: dict[type, operator.attrgetter] = {}
 
 
 def _sane(frame) -> bool:
     """Every number of a frame is finite (one sum: finite unless something is not)."""
-    names = _FIELDS.get(type(frame))
-    if names is None:
-        names = _FIELDS[type(frame)] = tuple(f.name for f in dataclasses.fields(frame))
-    return math.isfinite(sum(getattr(frame, n) for n in names))
+    getter = _GETTERS.get(type(frame))
+    if getter is None:
+        names = [f.name for f in dataclasses.fields(frame)]
+        assert len(names) >= 2  # attrgetter returns a tuple only for several names
+        getter = _GETTERS[type(frame)] = operator.attrgetter(*names)
+    return math.isfinite(sum(getter(frame)))
 
 
 _INPUT_FIELDS = (("cable_angle", "CABLE_ANGLE"), ("winch", "WINCH_SENSOR"), ("load_cell", "LOAD_CELL"),
@@ -252,7 +257,7 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config | None = None) -> tu
 
     # --- cable angle -------------------------------------------------------------------
     ca = inp.cable_angle
-    thetas, rates = [0.0, 0.0], [0.0, 0.0]
+    thetas, rates, disagree = [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]
     angle_ready = all(h.done for h in s.homing)
     fresh_angle = ca is not None and "CABLE_ANGLE" in inp.fresh
     for i in range(2):
@@ -269,6 +274,7 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config | None = None) -> tu
                     s.angle_kf[i].initialise(raw_enc + homing.zero_rad)
             if homing.done:
                 enc = raw_enc + homing.zero_rad
+                disagree[i] = enc - hall
                 if s.angle_monitor[i].step(enc, hall):
                     active |= F.ENCODER_HALL_DISAGREEMENT
         if s.homing[i].done:
@@ -336,7 +342,13 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config | None = None) -> tu
         active |= F.HOMING_FAILED  # its cause lasts until homing succeeds
 
     deadman, request, float_req, reset, stop_req = _pendant_request(s, inp.pendant)
+    before = s.faults
     s.faults = latch(s.faults, active, reset)
+    events = []
+    if s.faults & ~before:
+        events.append(f"fault: {describe(s.faults & ~before)}")
+    if before & ~s.faults:
+        events.append(f"reset: {describe(before & ~s.faults)}")
     stopping = bool(s.faults & STOPPING)
     lift_inhibited = bool(s.faults & INHIBIT_LIFT) or not mass_valid
 
@@ -378,6 +390,7 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config | None = None) -> tu
         if at_rest or s.cycles_in_mode > round(saf.stop_timeout_s / dt):
             new = s.stop_target
     if new != mode:
+        events.append(f"mode: {mode.name} -> {new.name}")
         if new in ACTIVE_MODES and mode not in ACTIVE_MODES:
             for i, ax in enumerate(s.axes):
                 ax.reset(positions[i], speeds[i])
@@ -454,7 +467,8 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config | None = None) -> tu
     sig.update(
         theta1_rad=thetas[0], theta2_rad=thetas[1], theta1_dot_radps=rates[0], theta2_dot_radps=rates[1],
         theta1_ctl_rad=theta_ctl[0], theta2_ctl_rad=theta_ctl[1], beta1_rad=beta,
-        nis1=s.angle_kf[0].nis, nis2=s.angle_kf[1].nis, cable_length_m=L_c, payload_length_m=L_p,
+        nis1=s.angle_kf[0].nis, nis2=s.angle_kf[1].nis, enc_hall1_rad=disagree[0],
+        enc_hall2_rad=disagree[1], cable_length_m=L_c, payload_length_m=L_p,
         k_v=gains_c.k_v, k_theta=gains_c.k_theta, k_x_auto=gains_a.k_x, k_theta_p_auto=gains_a.k_theta_p,
         cart_ax_mps2=cart_acc[0], cart_ay_mps2=cart_acc[1], winch_acc_mps2=winch_acc,
         a_accelerometer_mps2=a_est["accelerometer"], a_individual_mps2=a_est["individual"],
@@ -462,4 +476,4 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config | None = None) -> tu
         operator_force_N=f_h, mass_kg=mass, mode=float(int(mode)), faults=float(int(s.faults)),
         ref_x_m=s.axes[0].reference_m, ref_y_m=s.axes[1].reference_m,
         v_cmd_x_mps=cmd[0], v_cmd_y_mps=cmd[1], v_cmd_z_mps=cmd[2])
-    return s, CycleOutputs(commands, status, sig)
+    return s, CycleOutputs(commands, status, sig, tuple(events))

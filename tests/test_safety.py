@@ -178,3 +178,17 @@ def test_non_finite_input_never_reaches_a_command(field, value):
         assert all(math.isfinite(c) for c in cmd)
     assert h.state.faults & Fault.IMPLAUSIBLE_VALUE
     assert h.mode in (FirmwareMode.CONTROLLED_STOP, FirmwareMode.FAULT)
+
+
+def test_transitions_and_faults_are_reported_as_events():
+    h = Harness()
+    events = []
+    for _ in range(400):
+        h.run(1)
+        events += h.outputs.events
+    assert "mode: STARTUP -> IDLE" in events
+    h.tamper = STOP_CASES["WALL_BREACH"]
+    for _ in range(1000):
+        h.run(1)
+        events += h.outputs.events
+    assert "fault: wall_breach" in events and "mode: IDLE -> FAULT" in events

@@ -64,7 +64,8 @@ class AxisController:
             self.law, self._blend = law, 1.0
         elif law != self.law:
             self._law_from, self.law, self._blend = self.law, law, 0.0
-        if law == AUTONOMOUS:
+        if law == AUTONOMOUS or (self._blend < 1.0 and self._law_from == AUTONOMOUS):
+            # (the autonomous law is still blended out on its own reference)
             self.reference_m += self.ref_alpha * (target_m - self.reference_m)
         else:
             self.reference_m = position_m  # ready for a bumpless start of autonomous

@@ -109,6 +109,14 @@ class DisagreementMonitor:
         return self.count >= self.cycles
 
 
+def _inverse_2x2(s: np.ndarray) -> np.ndarray:
+    """Closed-form inverse of the 2x2 innovation covariance (numpy's general inverse
+    costs more than the rest of the update)."""
+    a, b, c, d = s[0, 0], s[0, 1], s[1, 0], s[1, 1]
+    det = a * d - b * c
+    return np.array([[d / det, -b / det], [-c / det, a / det]])
+
+
 class AngleKalman:
     """Encoder + Hall fusion for one axis (filterpy), with either process model.
 
@@ -134,6 +142,7 @@ class AngleKalman:
         else:
             kf.F = np.array([[1.0, dt_s, 0.5 * dt_s ** 2], [0.0, 1.0, dt_s], [0.0, 0.0, 1.0]])
             kf.Q = Q_discrete_white_noise(dim=3, dt=dt_s, var=jerk_noise ** 2)
+        kf.inv = _inverse_2x2
         self.kf = kf
         self._length_m = -1.0
         self._z = np.zeros((2, 1))
