@@ -7,17 +7,18 @@ checks (length, CRC, counter, ranges) into dataclasses. Writes p50/p99 in us.
 """
 import argparse
 import gc
-import json
 import math
-import statistics
 import sys
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from drivers.codec import Codec, Packer
 from drivers.frames import (CW_ENABLE_OPERATION, Accelerometer, CableAngle, DriveCommand,
                             DriveStatus, Sync, WinchSensor, LoadCell)
 from drivers.receiver import Receiver
+from benchlib import summary_us, write_result  # noqa: E402
 
 
 def cycle_frames(k: int):
@@ -35,11 +36,6 @@ def cycle_frames(k: int):
         ("DRIVE_Y_CMD", DriveCommand(int(CW_ENABLE_OPERATION), -0.3 * s)),
         ("DRIVE_Z_CMD", DriveCommand(int(CW_ENABLE_OPERATION), 0.05 * s)),
     ]
-
-
-def pct(values, q):
-    values = sorted(values)
-    return values[min(len(values) - 1, int(q * len(values)))]
 
 
 def main(argv=None) -> int:
@@ -73,19 +69,8 @@ def main(argv=None) -> int:
         print(f"bench-codec: {errors} receive errors: the benchmark's frames are wrong", file=sys.stderr)
         return 1
     total = [a + b for a, b in zip(enc_us, dec_us)]
-    result = {
-        "cycles": args.cycles, "frames_per_cycle": len(inputs[0]),
-        "p50_us": round(pct(total, 0.50), 1), "p99_us": round(pct(total, 0.99), 1),
-        "max_us": round(max(total), 1),
-        "encode_p50_us": round(pct(enc_us, 0.50), 1), "encode_p99_us": round(pct(enc_us, 0.99), 1),
-        "decode_p50_us": round(pct(dec_us, 0.50), 1), "decode_p99_us": round(pct(dec_us, 0.99), 1),
-        "mean_us": round(statistics.fmean(total), 1),
-        "python": sys.version.split()[0],
-    }
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
-    print(json.dumps(result))
+    write_result({"cycles": args.cycles, "frames_per_cycle": len(inputs[0]), **summary_us(total),
+                  **summary_us(enc_us, "encode_"), **summary_us(dec_us, "decode_")}, args.out)
     return 0
 
 

@@ -10,23 +10,20 @@ the cycle; a collection runs between cycles every 1000.
 import argparse
 import dataclasses
 import gc
-import json
 import math
 import sys
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from drivers.frames import FirmwareMode, ModeRequest  # noqa: E402
 from firmware.cycle import step  # noqa: E402
 from simplant import Harness  # noqa: E402
+from benchlib import summary_us, write_result  # noqa: E402
 
 DEG = math.pi / 180
-
-
-def pct(values, q):
-    return values[min(len(values) - 1, int(q * len(values)))]
 
 
 def main(argv=None) -> int:
@@ -68,15 +65,8 @@ def main(argv=None) -> int:
         print(f"bench-cycle: the scenario left its path (mode {state.mode!r}, faults {state.faults})",
               file=sys.stderr)
         return 1
-    times_us.sort()
-    result = {"cycles": args.cycles, "p50_us": round(pct(times_us, 0.5), 1),
-              "p99_us": round(pct(times_us, 0.99), 1), "max_us": round(times_us[-1], 1),
-              "mean_us": round(sum(times_us) / len(times_us), 1),
-              "kalman_model": cfg.kalman.model, "float_active": True, "python": sys.version.split()[0]}
-    out_path = Path(args.out)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    out_path.write_text(json.dumps(result, indent=2) + "\n")
-    print(json.dumps(result))
+    write_result({"cycles": args.cycles, **summary_us(times_us), "kalman_model": cfg.kalman.model,
+                  "float_active": True}, args.out)
     return 0
 
 
