@@ -39,6 +39,10 @@ def flag(default: bool, doc: str = ""):
     return field(default=default, metadata={"doc": doc})
 
 
+def text(default: str, doc: str = ""):
+    return field(default=default, metadata={"text": True, "doc": doc})
+
+
 @dataclass(frozen=True)
 class CycleConfig:
     rate_hz: float = num(500.0, 50.0, 2000.0, doc="cycle rate; the paper runs at 500 Hz")
@@ -202,6 +206,10 @@ class Config:
 def _check_value(section: str, f, value: Any) -> tuple[Any, str | None]:
     name = f"{section}.{f.name}"
     meta = f.metadata
+    if meta.get("text"):
+        if not isinstance(value, str):
+            return None, f"{name} = {value!r}: must be a string"
+        return value, None
     if "options" in meta:
         if not isinstance(value, str) or value not in meta["options"]:
             return None, f"{name} = {value!r}: must be one of {', '.join(meta['options'])}"
@@ -239,10 +247,36 @@ def _cross_checks(cfg: Config) -> list[str]:
     return problems
 
 
-def from_dict(data: dict[str, Any], source: str = "configuration") -> Config:
-    """Build and validate a Config from a mapping of sections; raises ConfigError."""
-    problems: list[str] = []
-    sections = {f.name: f for f in fields(Config)}
+def build(cls, given: dict[str, Any], prefix: str, problems: list[str]):
+    """An instance of the dataclass ``cls`` from ``given``, every field checked.
+
+    Problems (unknown keys, wrong types, values out of range) are appended to
+    ``problems``, one line each; the result is None when there was any.
+    """
+    known = {f.name: f for f in fields(cls)}
+    kwargs = {}
+    bad = False
+    for key, value in given.items():
+        if key not in known:
+            problems.append(f"{prefix}.{key}: unknown key (known: {', '.join(known)})")
+            bad = True
+            continue
+        checked, problem = _check_value(prefix, known[key], value)
+        if problem:
+            problems.append(problem)
+            bad = True
+        else:
+            kwargs[key] = checked
+    missing = [n for n, f in known.items() if n not in kwargs and f.default is MISSING
+               and f.default_factory is MISSING]
+    for name in missing:
+        problems.append(f"{prefix}.{name}: missing (no default)")
+    return None if bad or missing else cls(**kwargs)
+
+
+def build_sections(root, data: dict[str, Any], problems: list[str]) -> dict[str, Any]:
+    """Each ``[section]`` of ``data`` built into the dataclass of ``root``'s field of that name."""
+    sections = {f.name: f for f in fields(root)}
     built: dict[str, Any] = {}
     for key, value in data.items():
         if key not in sections:
@@ -250,22 +284,16 @@ def from_dict(data: dict[str, Any], source: str = "configuration") -> Config:
         elif not isinstance(value, dict):
             problems.append(f"{key} = {value!r}: must be a table [{key}]")
     for name, sf in sections.items():
-        cls = sf.default_factory
         given = data.get(name, {})
-        if not isinstance(given, dict):
-            continue
-        known = {f.name: f for f in fields(cls)}
-        kwargs = {}
-        for key, value in given.items():
-            if key not in known:
-                problems.append(f"{name}.{key}: unknown key (known: {', '.join(known)})")
-                continue
-            checked, problem = _check_value(name, known[key], value)
-            if problem:
-                problems.append(problem)
-            else:
-                kwargs[key] = checked
-        built[name] = cls(**kwargs)
+        if isinstance(given, dict):
+            built[name] = build(sf.default_factory, given, name, problems)
+    return built
+
+
+def from_dict(data: dict[str, Any], source: str = "configuration") -> Config:
+    """Build and validate a Config from a mapping of sections; raises ConfigError."""
+    problems: list[str] = []
+    built = build_sections(Config, data, problems)
     if problems:
         raise ConfigError(problems, source)
     cfg = Config(**built)

@@ -1,0 +1,66 @@
+"""Firmware and simulator in lockstep in one process, frames through the codec.
+
+Exactly what crosses the bus crosses here: the firmware's SYNC and commands
+are packed and go through the simulator's receive checks; the simulator's
+frames are packed and go through the firmware's receiver. Only the transport
+is missing, so runs are fast and bit-for-bit repeatable. Used by the tests and
+the experiments; the two-process bench puts the same exchange on a real bus.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from drivers.codec import Codec, Packer
+from drivers.frames import DRIVE_COMMANDS, FirmwareStatus
+from drivers.receiver import Receiver
+from firmware.config import Config
+from firmware.cycle import CycleOutputs, initial_state, inputs_from_receiver, source_timeouts, step
+
+from .scenario import Scenario
+from .sim import Simulator
+
+
+@dataclass
+class Run:
+    truth: list[dict] = field(default_factory=list)
+    signals: list[dict] = field(default_factory=list)
+    status: list[FirmwareStatus] = field(default_factory=list)
+    events: list[tuple[int, str]] = field(default_factory=list)
+    commands: list[tuple[float, float, float]] = field(default_factory=list)
+
+
+class Lockstep:
+    def __init__(self, scenario: Scenario, config: Config | None = None, codec: Codec | None = None):
+        self.codec = codec or Codec()
+        self.sim = Simulator(scenario, self.codec)
+        self.config = config or Config()
+        self.state = initial_state(self.config)
+        self.receiver = Receiver(self.codec, source_timeouts(self.config))
+        self.packer = Packer(self.codec)
+        self.cycle = 0
+        self.outputs: CycleOutputs | None = None
+
+    def step(self) -> CycleOutputs:
+        for msg in self.sim.period():            # the nodes answer the SYNC
+            self.receiver.feed(msg)
+        inputs = inputs_from_receiver(self.receiver, self.cycle)
+        self.receiver.tick()
+        self.state, out = step(self.state, inputs, self.config)
+        for name, cmd in zip(DRIVE_COMMANDS, out.commands):
+            self.sim.on_frame(self.packer.pack(name, cmd))
+        self.cycle += 1
+        self.outputs = out
+        return out
+
+    def run(self, seconds: float, record: Run | None = None, every: int = 1) -> Run:
+        record = record if record is not None else Run()
+        for k in range(round(seconds / 0.002)):
+            out = self.step()
+            for e in out.events:
+                record.events.append((self.cycle, e))
+            if k % every == 0:
+                record.truth.append(self.sim.truth())
+                record.signals.append(out.signals)
+                record.status.append(out.status)
+                record.commands.append(tuple(c.target_velocity_mps for c in out.commands))
+        return record

@@ -1,0 +1,222 @@
+"""Scenarios are data: a TOML file says the payload, the gantry, the sensors,
+the pendant, the operator's script and the faults to inject.
+
+Validated like the firmware configuration: every bad field is named with its
+value and what is allowed, unknown keys are errors. Sensor noise, offsets and
+drifts come from the parts' datasheets and are fixed here, never tuned to make
+an experiment come out.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from firmware.config import ConfigError, build, build_sections, choice, flag, num, text
+
+SCENARIO_DIR = Path(__file__).parent / "scenarios"
+INF = math.inf
+
+
+@dataclass(frozen=True)
+class RunSection:
+    name: str = text("unnamed")
+    duration_s: float = num(10.0, 0.0, 1e6, lo_open=True)
+    seed: int = num(1, 0, 2 ** 31)
+
+
+@dataclass(frozen=True)
+class PayloadSection:
+    mass_kg: float = num(45.0, 0.1, 500.0)
+    cable_length_m: float = num(1.25, 0.3, 5.0, doc="L_c at the start: pivot to attachment")
+    cm_offset_m: float = num(0.1, 0.0, 2.0, doc="delta_cm: attachment to centre of mass")
+
+
+@dataclass(frozen=True)
+class GantrySection:
+    x_m: float = num(1.65, 0.0, 50.0)
+    y_m: float = num(1.075, 0.0, 50.0)
+    mass_x_kg: float = num(350.0, 1.0, 1e5, doc="bridge moving mass (paper: about 350 kg)")
+    mass_y_kg: float = num(170.0, 1.0, 1e5, doc="trolley moving mass (paper: about 170 kg)")
+    friction_x_Nspm: float = num(30.0, 0.0, 1e5)
+    friction_y_Nspm: float = num(20.0, 0.0, 1e5)
+    hold_carts: bool = flag(False, doc="carts clamped (physics tests)")
+
+
+@dataclass(frozen=True)
+class DrivesSection:
+    bandwidth_hz: float = num(15.0, 0.1, 200.0, doc="cart velocity loop")
+    force_max_N: float = num(2500.0, 1.0, 1e6)
+    accel_max_mps2: float = num(3.0, 0.01, 100.0)
+    quick_stop_mps2: float = num(2.5, 0.01, 100.0)
+    watchdog_s: float = num(0.05, 0.004, 10.0, doc="no valid command this long: quick stop")
+    winch_bandwidth_hz: float = num(20.0, 0.1, 200.0)
+    winch_accel_max_mps2: float = num(3.0, 0.01, 100.0)
+
+
+@dataclass(frozen=True)
+class AngleSensorSection:
+    encoder_zero1_counts: int = num(137, -1000, 1000, doc="count at power-up (arbitrary zero)")
+    encoder_zero2_counts: int = num(-52, -1000, 1000)
+    hall_offset1_rad: float = num(0.004, -0.2, 0.2)
+    hall_offset2_rad: float = num(-0.003, -0.2, 0.2)
+    hall_gain1: float = num(1.02, 0.5, 1.5)
+    hall_gain2: float = num(0.985, 0.5, 1.5)
+    hall_cubic_per_rad2: float = num(0.05, -5.0, 5.0, doc="nonlinearity: h = g theta (1 + k theta^2)")
+    hall_noise_deg: float = num(0.3, 0.0, 10.0)
+    vibration_deg: float = num(0.05, 0.0, 5.0, doc="small fast cable vibration on the angle")
+    vibration_hz: float = num(9.0, 0.1, 200.0)
+
+
+@dataclass(frozen=True)
+class WinchSensorSection:
+    hall_noise_m: float = num(0.003, 0.0, 1.0)
+    hall_offset_m: float = num(0.002, -0.5, 0.5)
+
+
+@dataclass(frozen=True)
+class LoadCellSection:
+    noise_N: float = num(0.5, 0.0, 100.0)
+
+
+@dataclass(frozen=True)
+class AccelerometerSection:
+    distance_m: float = num(0.9, 0.05, 5.0, doc="L_a")
+    noise_xy_ug_per_rthz: float = num(280.0, 0.0, 1e5, doc="ADXL330 datasheet")
+    noise_z_ug_per_rthz: float = num(350.0, 0.0, 1e5, doc="ADXL330 datasheet")
+    bandwidth_hz: float = num(250.0, 1.0, 5000.0)
+    bias_mps2: float = num(0.03, -5.0, 5.0, doc="axial bias at power-up")
+    bias_walk_mps2_per_rts: float = num(0.002, 0.0, 1.0, doc="bias random walk (drift)")
+
+
+@dataclass(frozen=True)
+class PendantSection:
+    deadman: bool = flag(True)
+    mode: str = choice("none", ("none", "idle", "cooperation", "autonomous"))
+    float_on: bool = flag(False)
+
+
+@dataclass(frozen=True)
+class Sections:
+    run: RunSection = field(default_factory=RunSection)
+    payload: PayloadSection = field(default_factory=PayloadSection)
+    gantry: GantrySection = field(default_factory=GantrySection)
+    drives: DrivesSection = field(default_factory=DrivesSection)
+    angle_sensor: AngleSensorSection = field(default_factory=AngleSensorSection)
+    winch_sensor: WinchSensorSection = field(default_factory=WinchSensorSection)
+    load_cell: LoadCellSection = field(default_factory=LoadCellSection)
+    accelerometer: AccelerometerSection = field(default_factory=AccelerometerSection)
+    pendant: PendantSection = field(default_factory=PendantSection)
+
+
+MODES = ("none", "idle", "cooperation", "autonomous")
+
+
+@dataclass(frozen=True)
+class PendantEvent:
+    at_s: float = num(0.0, 0.0, 1e6)
+    deadman: str = choice("keep", ("keep", "on", "off"))
+    mode: str = choice("keep", ("keep", *MODES))
+    float_on: str = choice("keep", ("keep", "on", "off"))
+    fault_reset: str = choice("keep", ("keep", "on", "off"))
+    stop: str = choice("keep", ("keep", "on", "off"))
+    target_x_m: float = num(math.nan, 0.0, 6.5)
+    target_y_m: float = num(math.nan, 0.0, 6.5)
+
+
+@dataclass(frozen=True)
+class OperatorAction:
+    kind: str = choice("steady", ("impulse", "steady", "hold_speed"))
+    start_s: float = num(0.0, 0.0, 1e6)
+    duration_s: float = num(0.1, 0.0, 1e6)
+    force_x_N: float = num(0.0, -2000.0, 2000.0)
+    force_y_N: float = num(0.0, -2000.0, 2000.0)
+    force_z_N: float = num(0.0, -2000.0, 2000.0)
+    speed_x_mps: float = num(0.0, -2.0, 2.0)
+    speed_y_mps: float = num(0.0, -2.0, 2.0)
+    speed_z_mps: float = num(0.0, -2.0, 2.0, doc="payload up positive")
+    gain_Nspm: float = num(150.0, 0.0, 1e5, doc="human model: force per speed error")
+    max_force_N: float = num(80.0, 0.0, 2000.0)
+    delay_s: float = num(0.15, 0.0, 2.0, doc="human reaction delay")
+
+
+FRAME_SOURCES = ("CABLE_ANGLE", "WINCH_SENSOR", "LOAD_CELL", "ACCELEROMETER", "DRIVE_X_STATUS",
+                 "DRIVE_Y_STATUS", "DRIVE_Z_STATUS", "PENDANT")
+
+
+@dataclass(frozen=True)
+class FaultAction:
+    kind: str = choice("drop", ("drop", "delay", "repeat", "corrupt", "stuck", "drift",
+                                "drive_fault", "overload", "slack"))
+    start_s: float = num(0.0, 0.0, 1e6)
+    duration_s: float = num(INF, 0.0, INF)
+    source: str = choice("CABLE_ANGLE", (*FRAME_SOURCES, "X", "Y", "Z"))
+    delay_cycles: int = num(5, 1, 10000)
+    drift_per_s: float = num(0.01, -1e3, 1e3, doc="rad/s, m/s, N/s or m/s^2/s by source")
+    extra_mass_kg: float = num(20.0, 0.0, 1000.0)
+    extra_force_N: float = num(30.0, 0.0, 5000.0, doc="slack: lift this much beyond the weight")
+
+    def active(self, t: float) -> bool:
+        return self.start_s <= t < self.start_s + self.duration_s
+
+
+@dataclass(frozen=True)
+class Scenario:
+    sections: Sections
+    pendant_events: tuple[PendantEvent, ...]
+    operator: tuple[OperatorAction, ...]
+    faults: tuple[FaultAction, ...]
+    source: str = "scenario"
+
+    def __getattr__(self, name: str):
+        return getattr(self.sections, name)
+
+
+_LISTS = {"pendant_events": PendantEvent, "operator": OperatorAction, "faults": FaultAction}
+
+
+def from_dict(data: dict[str, Any], source: str = "scenario") -> Scenario:
+    problems: list[str] = []
+    data = dict(data)
+    lists = {}
+    for key, cls in _LISTS.items():
+        entries = data.pop(key, [])
+        if not isinstance(entries, list):
+            problems.append(f"{key}: must be an array of tables [[{key}]]")
+            entries = []
+        lists[key] = tuple(build(cls, e, f"{key}[{i}]", problems) if isinstance(e, dict) else
+                           problems.append(f"{key}[{i}]: must be a table") for i, e in enumerate(entries))
+    built = build_sections(Sections, data, problems)
+    faults = lists["faults"]
+    for i, f in enumerate(faults):
+        if f is None:
+            continue
+        frame_kinds = ("drop", "delay", "repeat", "corrupt", "stuck", "drift")
+        if f.kind in frame_kinds and f.source not in FRAME_SOURCES:
+            problems.append(f"faults[{i}].source = {f.source!r}: a {f.kind} fault needs a frame source")
+        if f.kind == "drive_fault" and f.source not in ("X", "Y", "Z"):
+            problems.append(f"faults[{i}].source = {f.source!r}: a drive_fault needs X, Y or Z")
+    if problems:
+        raise ConfigError(problems, source)
+    return Scenario(Sections(**built), lists["pendant_events"], lists["operator"], faults, source)
+
+
+def load(path: str | Path) -> Scenario:
+    """A scenario by path, or by name from the shipped ones (``push_release``)."""
+    p = Path(path)
+    if not p.exists() and (SCENARIO_DIR / f"{path}.toml").exists():
+        p = SCENARIO_DIR / f"{path}.toml"
+    try:
+        with open(p, "rb") as fh:
+            data = tomllib.load(fh)
+    except OSError as exc:
+        raise ConfigError([f"cannot read: {exc.strerror}"], str(p)) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError([f"not valid TOML: {exc}"], str(p)) from None
+    return from_dict(data, str(p))
+
+
+def shipped() -> list[Path]:
+    return sorted(SCENARIO_DIR.glob("*.toml"))

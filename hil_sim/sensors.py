@@ -1,0 +1,111 @@
+"""The sensor nodes: what each would put on the bus given the true state.
+
+Quantisation happens where the hardware does it: the encoders count whole
+counts here; ADC codes come from the DBC's scaling when the frame is packed.
+"""
+from __future__ import annotations
+
+import math
+import random
+
+from drivers.frames import Accelerometer, CableAngle, DriveStatus, LoadCell, WinchSensor
+
+from .plant import G, Plant
+from .scenario import Scenario
+
+COUNT_RAD = 2 * math.pi / 4000     # cable angle encoders, 4000 counts/rev
+WINCH_COUNT_M = 0.2 / 4000         # drum encoder: 0.2 m circumference, 4000 counts/rev
+HALL_RANGE_RAD = 0.8
+LOAD_CELL_RATING_N = 889.6         # 200 lbf
+UG = 9.81e-6
+
+
+def _clamp(v: float, lo: float, hi: float) -> float:
+    return min(max(v, lo), hi)
+
+
+class Sensors:
+    def __init__(self, scenario: Scenario, plant: Plant, dt_s: float, rng: random.Random):
+        self.sc = scenario
+        self.plant = plant
+        self.dt_s = dt_s
+        self.rng = rng
+        a = scenario.accelerometer
+        self.bias = a.bias_mps2
+        self.bias_step = a.bias_walk_mps2_per_rts * math.sqrt(dt_s)
+        self.sigma_xy = a.noise_xy_ug_per_rthz * UG * math.sqrt(a.bandwidth_hz)
+        self.sigma_z = a.noise_z_ug_per_rthz * UG * math.sqrt(a.bandwidth_hz)
+        th1, th2 = plant.angles()
+        self._enc0 = (th1, th2)
+        self._winch0 = plant.s.length_m
+        self.vibration_rad = 0.0
+
+    # -- one frame per node ----------------------------------------------------------------
+    def cable_angle(self, t_s: float, hall_drift_rad: float = 0.0) -> CableAngle:
+        s = self.sc.angle_sensor
+        rng = self.rng
+        th1, th2 = self.plant.angles()
+        vib = s.vibration_deg * math.pi / 180 * math.sin(2 * math.pi * s.vibration_hz * t_s)
+        self.vibration_rad = vib
+        th1 += vib
+        th2 += 0.7 * vib
+        enc1 = round((th1 - self._enc0[0]) / COUNT_RAD) + s.encoder_zero1_counts
+        enc2 = round((th2 - self._enc0[1]) / COUNT_RAD) + s.encoder_zero2_counts
+        noise = s.hall_noise_deg * math.pi / 180
+        k = s.hall_cubic_per_rad2
+        hall1 = s.hall_offset1_rad + s.hall_gain1 * th1 * (1 + k * th1 * th1) + rng.gauss(0, noise)
+        hall2 = s.hall_offset2_rad + s.hall_gain2 * th2 * (1 + k * th2 * th2) + rng.gauss(0, noise)
+        lim = HALL_RANGE_RAD - 1e-6
+        return CableAngle(_clamp(enc1, -2000, 2000) * COUNT_RAD, _clamp(enc2, -2000, 2000) * COUNT_RAD,
+                          _clamp(hall1 + hall_drift_rad, -HALL_RANGE_RAD, lim), _clamp(hall2, -HALL_RANGE_RAD, lim))
+
+    def winch(self, hall_drift_m: float = 0.0) -> WinchSensor:
+        s = self.sc.winch_sensor
+        cable = self.plant.s.length_m - self.sc.payload.cm_offset_m  # L_c, pivot to attachment
+        enc = round((self.plant.s.length_m - self._winch0) / WINCH_COUNT_M) * WINCH_COUNT_M
+        hall = cable + s.hall_offset_m + self.rng.gauss(0, s.hall_noise_m) + hall_drift_m
+        return WinchSensor(_clamp(enc, -10.0, 10.0), _clamp(hall, 0.0, 4.095))
+
+    def load_cell(self, drift_N: float = 0.0) -> LoadCell:
+        t = self.plant.acc.tension_N + self.rng.gauss(0, self.sc.load_cell.noise_N) + drift_N
+        return LoadCell(_clamp(t, -100.0, 980.0), int(t > LOAD_CELL_RATING_N))
+
+    def accelerometer(self, drift_mps2: float = 0.0) -> Accelerometer:
+        """Specific force at L_a along the cable, in the sensor's frame (z along e)."""
+        p, acc = self.plant, self.plant.acc
+        s = p.s
+        la = self.sc.accelerometer.distance_m
+        ex, ey, ez = p.unit_vector()
+        l = s.length_m
+        # e_dot and e_dd from r = l e: r_dot = l_dot e + l e_dot, r_dd = l_dd e + 2 l_dot e_dot + l e_dd
+        wx, wy, wz = s.vpx - s.vcx, s.vpy - s.vcy, s.vpz
+        edx, edy, edz = ((wx - s.length_rate_mps * ex) / l, (wy - s.length_rate_mps * ey) / l,
+                         (wz - s.length_rate_mps * ez) / l)
+        rddx, rddy, rddz = acc.apx - acc.acx, acc.apy - acc.acy, acc.apz
+        ldd = p.length_accel
+        eddx = (rddx - ldd * ex - 2 * s.length_rate_mps * edx) / l
+        eddy = (rddy - ldd * ey - 2 * s.length_rate_mps * edy) / l
+        eddz = (rddz - ldd * ez - 2 * s.length_rate_mps * edz) / l
+        # the sensor point q = c + (la / l) (p - c) moves with the cable
+        qx = acc.acx + la * eddx
+        qy = acc.acy + la * eddy
+        qz = la * eddz
+        fx, fy, fz = qx, qy, qz + G  # specific force = acceleration - gravity
+        axial = fx * ex + fy * ey + fz * ez
+        # transverse axes: x in the cable's XZ plane, y completing the frame
+        ux, uz = -ez, ex
+        n = math.hypot(ux, uz) or 1.0
+        ux, uz = ux / n, uz / n
+        tx = fx * ux + fz * uz
+        vx, vy, vz = ey * uz, ez * ux - ex * uz, -ey * ux  # e x u
+        ty = fx * vx + fy * vy + fz * vz
+        self.bias += self.rng.gauss(0, self.bias_step)
+        rng = self.rng
+        lim = 32.76
+        return Accelerometer(_clamp(tx + rng.gauss(0, self.sigma_xy), -lim, lim),
+                             _clamp(ty + rng.gauss(0, self.sigma_xy), -lim, lim),
+                             _clamp(axial + self.bias + drift_mps2 + rng.gauss(0, self.sigma_z), -lim, lim))
+
+
+def drive_status(status_word: int, position_m: float, velocity_mps: float) -> DriveStatus:
+    return DriveStatus(status_word, _clamp(position_m, -5.24288, 5.24287), _clamp(velocity_mps, -3.2768, 3.2767))

@@ -1,0 +1,219 @@
+"""The simulator core: one 2 ms period at a time, no I/O.
+
+``on_frame`` takes what arrives from the firmware (drive commands, through
+the receive checks); ``period`` advances the physics by one period and returns
+the frames every node answers the SYNC with, after the fault injectors. The
+process in ``__main__`` puts this on a bus, in lockstep or in real time.
+"""
+from __future__ import annotations
+
+import math
+import random
+from collections import deque
+from dataclasses import dataclass
+
+import can
+
+from drivers.codec import Codec, Packer
+from drivers.frames import DRIVE_COMMANDS, ModeRequest, Pendant
+from drivers.receiver import Receiver
+
+from .drives import Drive, DriveState, VelocityLoop, WinchLoop
+from .operator_model import Operator
+from .plant import G, Plant
+from .scenario import Scenario
+from .sensors import Sensors, drive_status
+
+PERIOD_S = 0.002
+SUBSTEPS = 4
+_MODES = {"none": ModeRequest.NONE, "idle": ModeRequest.IDLE,
+          "cooperation": ModeRequest.COOPERATION, "autonomous": ModeRequest.AUTONOMOUS}
+
+
+@dataclass
+class PendantState:
+    deadman: bool
+    mode: int
+    float_on: bool
+    fault_reset: bool = False
+    stop: bool = False
+    target_x_m: float = 1.65
+    target_y_m: float = 1.075
+
+
+class Simulator:
+    def __init__(self, scenario: Scenario, codec: Codec | None = None):
+        self.sc = scenario
+        self.codec = codec or Codec()
+        self.packer = Packer(self.codec)
+        self.rng = random.Random(scenario.run.seed)
+        p, g, d = scenario.payload, scenario.gantry, scenario.drives
+        self.base_mass = p.mass_kg
+        self.plant = Plant.hanging(p.mass_kg, p.cable_length_m + p.cm_offset_m, g.x_m, g.y_m,
+                                   cart_mass_x_kg=g.mass_x_kg, cart_mass_y_kg=g.mass_y_kg,
+                                   friction_x_Nspm=g.friction_x_Nspm, friction_y_Nspm=g.friction_y_Nspm,
+                                   hold_carts=g.hold_carts)
+        self.sensors = Sensors(scenario, self.plant, PERIOD_S, self.rng)
+        wd = max(1, round(d.watchdog_s / PERIOD_S))
+        self.drives = {a: Drive(a, d.winch_accel_max_mps2 if a == "Z" else d.accel_max_mps2,
+                                d.quick_stop_mps2, wd) for a in "XYZ"}
+        self.loops = {"X": VelocityLoop(g.mass_x_kg + p.mass_kg, d.bandwidth_hz, d.force_max_N),
+                      "Y": VelocityLoop(g.mass_y_kg + p.mass_kg, d.bandwidth_hz, d.force_max_N)}
+        self.winch_loop = WinchLoop(d.winch_bandwidth_hz, d.winch_accel_max_mps2)
+        self.operator = Operator(scenario.operator, PERIOD_S)
+        self.receiver = Receiver(self.codec, {n: 1_000_000 for n in DRIVE_COMMANDS})
+        pd = scenario.pendant
+        self.pendant = PendantState(pd.deadman, _MODES[pd.mode], pd.float_on,
+                                    target_x_m=g.x_m, target_y_m=g.y_m)
+        self._events = sorted(scenario.pendant_events, key=lambda e: e.at_s)
+        self._next_event = 0
+        self.cycle = 0
+        self.t_s = 0.0
+        self.operator_force = (0.0, 0.0, 0.0)
+        self._last_sent: dict[str, can.Message] = {}
+        self._delayed: deque = deque()
+        self._stuck: dict[str, object] = {}
+        self.frames_sent = 0
+        self.frames_dropped = 0
+
+    # -- input ------------------------------------------------------------------------------
+    def on_frame(self, msg: can.Message) -> None:
+        name = self.receiver.feed(msg)
+        if name is not None:
+            cmd = self.receiver[name].latest
+            self.drives[name[6]].command(cmd.control_word, cmd.target_velocity_mps)
+
+    # -- one period ----------------------------------------------------------------------
+    def _apply_pendant_events(self) -> None:
+        on = {"on": True, "off": False}
+        while self._next_event < len(self._events) and self._events[self._next_event].at_s <= self.t_s + 1e-9:
+            e = self._events[self._next_event]
+            p = self.pendant
+            if e.deadman != "keep":
+                p.deadman = on[e.deadman]
+            if e.mode != "keep":
+                p.mode = _MODES[e.mode]
+            if e.float_on != "keep":
+                p.float_on = on[e.float_on]
+            if e.fault_reset != "keep":
+                p.fault_reset = on[e.fault_reset]
+            if e.stop != "keep":
+                p.stop = on[e.stop]
+            if not math.isnan(e.target_x_m):
+                p.target_x_m = e.target_x_m
+            if not math.isnan(e.target_y_m):
+                p.target_y_m = e.target_y_m
+            self._next_event += 1
+
+    def _active(self, kind: str):
+        return [f for f in self.sc.faults if f.kind == kind and f.active(self.t_s)]
+
+    def advance(self) -> None:
+        """Physics and drives over one period."""
+        plant, s = self.plant, self.plant.s
+        overload = sum(f.extra_mass_kg for f in self._active("overload"))
+        plant.m = self.base_mass + overload
+        for f in self.sc.faults:
+            if f.kind == "drive_fault":
+                self.drives[f.source].injected_fault = f.active(self.t_s)
+        velocities = {"X": s.vcx, "Y": s.vcy, "Z": s.length_rate_mps}
+        for axis, drive in self.drives.items():
+            drive.period(PERIOD_S, velocities[axis])
+        fop = self.operator.force(self.t_s, (s.vpx, s.vpy, s.vpz))
+        slack = self._active("slack")
+        if slack:
+            fop = (fop[0], fop[1], fop[2] + plant.m * G + slack[0].extra_force_N)
+        self.operator_force = fop
+        h = PERIOD_S / SUBSTEPS
+        for _ in range(SUBSTEPS):
+            fx = self.loops["X"].force(self.drives["X"].velocity_reference, s.vcx, h)
+            fy = self.loops["Y"].force(self.drives["Y"].velocity_reference, s.vcy, h)
+            ldd = self.winch_loop.accel(self.drives["Z"].velocity_reference, s.length_rate_mps)
+            plant.step(h, fx, fy, ldd, fop)
+        self.cycle += 1
+        self.t_s = self.cycle * PERIOD_S
+
+    def _frame_contents(self) -> dict[str, object]:
+        """Every node's frame contents for this SYNC, after the sensor faults."""
+        s, sen = self.plant.s, self.sensors
+        drift = {f.source: f.drift_per_s * (self.t_s - f.start_s) for f in self._active("drift")}
+        frames = {
+            "CABLE_ANGLE": sen.cable_angle(self.t_s, drift.get("CABLE_ANGLE", 0.0)),
+            "WINCH_SENSOR": sen.winch(drift.get("WINCH_SENSOR", 0.0)),
+            "LOAD_CELL": sen.load_cell(drift.get("LOAD_CELL", 0.0)),
+            "ACCELEROMETER": sen.accelerometer(drift.get("ACCELEROMETER", 0.0)),
+            "DRIVE_X_STATUS": drive_status(self.drives["X"].status_word, s.cx, s.vcx),
+            "DRIVE_Y_STATUS": drive_status(self.drives["Y"].status_word, s.cy, s.vcy),
+            "DRIVE_Z_STATUS": drive_status(self.drives["Z"].status_word,
+                                           s.length_m - self.sc.payload.cm_offset_m, s.length_rate_mps),
+        }
+        spec = self.codec.specs["PENDANT"]
+        if spec.schedule.due(self.cycle):
+            p = self.pendant
+            frames["PENDANT"] = Pendant(int(p.deadman), int(p.mode), int(p.float_on), int(p.fault_reset),
+                                        int(p.stop), min(max(p.target_x_m, 0.0), 6.5535),
+                                        min(max(p.target_y_m, 0.0), 6.5535))
+        stuck_now = {f.source for f in self._active("stuck")}
+        for name in list(self._stuck):
+            if name not in stuck_now:
+                del self._stuck[name]
+        for name in stuck_now:
+            if name in frames:
+                frames[name] = self._stuck.setdefault(name, frames[name])
+        return frames
+
+    def period(self) -> list[can.Message]:
+        """On a SYNC: advance one period, then every node's frames (after frame faults)."""
+        self.advance()
+        self._apply_pendant_events()
+        out = []
+        for name, frame in self._frame_contents().items():
+            msg = self.packer.pack(name, frame)
+            msg = self._frame_faults(name, msg)
+            if msg is not None:
+                out.append(msg)
+        while self._delayed and self._delayed[0][0] <= self.cycle:
+            out.append(self._delayed.popleft()[1])
+        self.frames_sent += len(out)
+        return out
+
+    def _frame_faults(self, name: str, msg: can.Message) -> can.Message | None:
+        for f in self.sc.faults:
+            if f.source != name or not f.active(self.t_s):
+                continue
+            if f.kind == "drop":
+                self.frames_dropped += 1
+                return None
+            if f.kind == "delay":
+                self._delayed.append((self.cycle + f.delay_cycles, msg))
+                return None
+            if f.kind == "repeat" and name in self._last_sent:
+                return self._last_sent[name]  # the same bytes again: same counter
+            if f.kind == "corrupt":
+                data = bytearray(msg.data)
+                data[-1] ^= 0x01  # one bit flipped in the payload, CRC left as it was
+                msg = can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False)
+        self._last_sent[name] = msg
+        return msg
+
+    # -- the truth -------------------------------------------------------------------------
+    def truth(self) -> dict[str, float]:
+        p, s, acc = self.plant, self.plant.s, self.plant.acc
+        th1, th2 = p.angles()
+        ex, ey, ez = p.unit_vector()
+        fx, fy, fz = self.operator_force
+        return {
+            "t_s": self.t_s, "cycle": self.cycle, "x_m": s.cx, "y_m": s.cy, "vx_mps": s.vcx,
+            "vy_mps": s.vcy, "ax_mps2": acc.acx, "ay_mps2": acc.acy, "px_m": s.px, "py_m": s.py,
+            "pz_m": s.pz, "vpx_mps": s.vpx, "vpy_mps": s.vpy, "vpz_mps": s.vpz,
+            "length_m": s.length_m, "length_rate_mps": s.length_rate_mps,
+            "theta1_rad": th1, "theta2_rad": th2, "tension_N": acc.tension_N, "taut": int(s.taut),
+            "mass_kg": p.m, "force_x_N": fx, "force_y_N": fy, "force_z_N": fz,
+            # operator force along the cable, positive lifting (SPEC f_H)
+            "f_h_N": -(ex * fx + ey * fy + ez * fz),
+            "accel_bias_mps2": self.sensors.bias,
+            "cmd_x_mps": self.drives["X"].target_mps, "cmd_y_mps": self.drives["Y"].target_mps,
+            "cmd_z_mps": self.drives["Z"].target_mps,
+            "drive_x": self.drives["X"].state.value, "drive_y": self.drives["Y"].state.value,
+            "drive_z": self.drives["Z"].state.value,
+        }
