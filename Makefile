@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 NETNS  ?= crane-bench
 
-.PHONY: setup sysdeps run test busload bench-codec bench-cycle vcan netns-up netns-down uml-run clean
+.PHONY: setup sysdeps run test busload bench-codec bench-cycle bench-sim vcan netns-up netns-down uml-run clean
 
 setup: $(STAMP)
 
@@ -44,6 +44,9 @@ bench-codec: setup
 
 bench-cycle: setup
 	$(BIN)/python tests/bench/bench_cycle.py --out build/bench/cycle.json
+
+bench-sim: setup
+	$(BIN)/python tests/bench/bench_sim.py --out build/bench/sim.json
 
 # A real vcan0 (needs root and a kernel with vcan; not these CI machines).
 vcan:

@@ -159,7 +159,8 @@ class FaultAction:
     extra_force_N: float = num(30.0, 0.0, 5000.0, doc="slack: lift this much beyond the weight")
 
     def active(self, t: float) -> bool:
-        return self.start_s <= t < self.start_s + self.duration_s
+        eps = 1e-9  # times are whole periods: do not let rounding move a window's edge
+        return self.start_s - eps <= t < self.start_s + self.duration_s - eps
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from .scenario import Scenario
 from .sensors import Sensors, drive_status
 
 PERIOD_S = 0.002
-SUBSTEPS = 4
+SUBSTEPS = 2  # RK4 at 1 ms: (omega h)^4 is tiny for the pendulum and the 15 Hz drive loops
 _MODES = {"none": ModeRequest.NONE, "idle": ModeRequest.IDLE,
           "cooperation": ModeRequest.COOPERATION, "autonomous": ModeRequest.AUTONOMOUS}
 
@@ -67,7 +67,8 @@ class Simulator:
                                     target_x_m=g.x_m, target_y_m=g.y_m)
         self._events = sorted(scenario.pendant_events, key=lambda e: e.at_s)
         self._next_event = 0
-        self.cycle = 0
+        self.cycle = 0  # physics periods
+        self.syncs = 0  # SYNCs answered (the slow frames are scheduled on these)
         self.t_s = 0.0
         self.operator_force = (0.0, 0.0, 0.0)
         self._last_sent: dict[str, can.Message] = {}
@@ -148,7 +149,7 @@ class Simulator:
                                            s.length_m - self.sc.payload.cm_offset_m, s.length_rate_mps),
         }
         spec = self.codec.specs["PENDANT"]
-        if spec.schedule.due(self.cycle):
+        if spec.schedule.due(self.syncs - 1):
             p = self.pendant
             frames["PENDANT"] = Pendant(int(p.deadman), int(p.mode), int(p.float_on), int(p.fault_reset),
                                         int(p.stop), min(max(p.target_x_m, 0.0), 6.5535),
@@ -163,8 +164,13 @@ class Simulator:
         return frames
 
     def period(self) -> list[can.Message]:
-        """On a SYNC: advance one period, then every node's frames (after frame faults)."""
+        """Lockstep: on a SYNC, advance one period, then every node's answer."""
         self.advance()
+        return self.answer_sync()
+
+    def answer_sync(self) -> list[can.Message]:
+        """Every node's frames for the current state (after the frame faults)."""
+        self.syncs += 1
         self._apply_pendant_events()
         out = []
         for name, frame in self._frame_contents().items():

@@ -1,0 +1,156 @@
+"""python -m hil_sim --scenario FILE [bus arguments]: the simulator process.
+
+Emulates the drives, the gantry, cable and payload, the sensors and the
+operator on the bus. With --clock lockstep it advances one 2 ms period per
+SYNC received (deterministic, as fast as the bus allows); with --clock
+realtime it advances on its own 500 Hz clock and answers every SYNC with the
+state of the moment. The truth (every state, the operator's force, the mass)
+goes to --truth as CSV, never onto the bus; --frames logs every frame sent.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import signal
+import sys
+import time
+
+from drivers.bus import UDP_MULTICAST_GROUP, BusConfig, BusUnavailable, open_bus
+from drivers.tracelog import TraceWriter
+from firmware.config import ConfigError
+
+from . import scenario as scenario_mod
+from .sim import PERIOD_S, Simulator
+
+SYNC_ID = 0x080
+
+
+def bus_arguments(parser: argparse.ArgumentParser) -> None:
+    """The bus arguments every program of the product shares."""
+    parser.add_argument("--interface", default="socketcan",
+                        help="python-can interface: socketcan, udp_multicast, virtual (default socketcan)")
+    parser.add_argument("--channel", default=None,
+                        help=f"channel (default can0; {UDP_MULTICAST_GROUP} for udp_multicast)")
+    parser.add_argument("--bitrate", type=int, default=1_000_000, help="bit/s (default 1000000)")
+
+
+def bus_config(args) -> BusConfig:
+    channel = args.channel or (UDP_MULTICAST_GROUP if args.interface == "udp_multicast" else
+                               "crane" if args.interface == "virtual" else "can0")
+    return BusConfig(args.interface, channel, args.bitrate)
+
+
+class TruthWriter:
+    def __init__(self, path: str | None):
+        self._fh = open(path, "w", newline="") if path else None
+        self._writer = None
+
+    def write(self, row: dict) -> None:
+        if self._fh is None:
+            return
+        if self._writer is None:
+            self._writer = csv.DictWriter(self._fh, fieldnames=list(row))
+            self._writer.writeheader()
+        self._writer.writerow(row)
+
+    def close(self) -> None:
+        if self._fh:
+            self._fh.close()
+
+
+def run(sim: Simulator, port, clock: str, duration_s: float, truth: TruthWriter,
+        frames: TraceWriter | None, idle_timeout_s: float, stop) -> str:
+    """The bus loop; returns why it ended."""
+    def send(msgs):
+        for msg in msgs:
+            port.send(msg)
+            if frames is not None:
+                frames.write(msg, time.time())
+
+    if clock == "lockstep":
+        last = time.monotonic()
+        while not stop():
+            msg = port.recv(0.2)
+            if msg is None:
+                if time.monotonic() - last > idle_timeout_s:
+                    return f"no SYNC for {idle_timeout_s:g} s"
+                continue
+            last = time.monotonic()
+            if msg.arbitration_id == SYNC_ID and not msg.is_extended_id:
+                send(sim.period())
+                truth.write(sim.truth())
+                if sim.t_s >= duration_s:
+                    return "duration reached"
+            else:
+                sim.on_frame(msg)
+        return "stopped"
+    start = time.monotonic()
+    deadline = start + PERIOD_S
+    while not stop():
+        now = time.monotonic()
+        if now >= deadline:
+            sim.advance()
+            truth.write(sim.truth())
+            deadline += PERIOD_S
+            if now - deadline > 0.1:  # far behind (suspended): do not try to catch up
+                deadline = now + PERIOD_S
+            if sim.t_s >= duration_s:
+                return "duration reached"
+            continue
+        msg = port.recv(deadline - now)
+        if msg is None:
+            continue
+        if msg.arbitration_id == SYNC_ID and not msg.is_extended_id:
+            send(sim.answer_sync())
+        else:
+            sim.on_frame(msg)
+    return "stopped"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m hil_sim", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--scenario", required=True,
+                        help="scenario TOML file, or the name of a shipped one: "
+                             + ", ".join(p.stem for p in scenario_mod.shipped()))
+    bus_arguments(parser)
+    parser.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    parser.add_argument("--duration", type=float, help="seconds (default: the scenario's)")
+    parser.add_argument("--truth", help="write the true state of every period to this CSV")
+    parser.add_argument("--frames", help="log every frame sent (suffix picks the format)")
+    parser.add_argument("--idle-timeout", type=float, default=10.0,
+                        help="lockstep: give up after this long without a SYNC (default 10 s)")
+    args = parser.parse_args(argv)
+    try:
+        sc = scenario_mod.load(args.scenario)
+    except ConfigError as exc:
+        print(f"hil_sim: {exc}", file=sys.stderr)
+        return 2
+    try:
+        port = open_bus(bus_config(args))
+    except BusUnavailable as exc:
+        print(f"hil_sim: {exc}", file=sys.stderr)
+        return 2
+    stopping = []
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stopping.append(True))
+    sim = Simulator(sc)
+    truth = TruthWriter(args.truth)
+    frames = TraceWriter(args.frames) if args.frames else None
+    print(f"hil_sim: {sc.run.name} on {port.config.describe()}, {args.clock}", flush=True)
+    try:
+        why = run(sim, port, args.clock, args.duration or sc.run.duration_s, truth, frames,
+                  args.idle_timeout, lambda: bool(stopping))
+    finally:
+        truth.close()
+        if frames is not None:
+            frames.close()
+        port.close()
+    print(f"hil_sim: {why} after {sim.t_s:.3f} s, {sim.frames_sent} frames sent, "
+          f"{sum(m.health.errors() for m in sim.receiver.monitors.values())} bad commands rejected",
+          flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

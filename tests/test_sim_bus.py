@@ -1,0 +1,245 @@
+"""The simulator's drives and fault injectors, checked on a bus (python-can's
+virtual bus: what the firmware would receive), and lockstep repeatability."""
+import hashlib
+import math
+
+import can
+import numpy as np
+import pytest
+
+from drivers.bus import BusConfig, open_bus
+from drivers.codec import Codec, Packer
+from drivers.frames import CW_ENABLE_OPERATION, CW_SHUTDOWN, CW_SWITCH_ON, DriveCommand, StatusWord
+from drivers.receiver import Receiver
+from hil_sim import scenario
+from hil_sim.drives import DriveState
+from hil_sim.lockstep import Lockstep
+from hil_sim.sim import Simulator
+
+SENSORS = ("CABLE_ANGLE", "WINCH_SENSOR", "LOAD_CELL", "ACCELEROMETER", "DRIVE_X_STATUS",
+           "DRIVE_Y_STATUS", "DRIVE_Z_STATUS", "PENDANT")
+
+
+class Bench:
+    """The simulator on one end of a virtual bus, a firmware-side receiver on the other."""
+
+    def __init__(self, faults=(), **sections):
+        self.codec = Codec()
+        self.sim = Simulator(scenario.from_dict({**sections, "faults": list(faults)}), self.codec)
+        name = f"simbus-{id(self)}"
+        self.sim_port = open_bus(BusConfig("virtual", name))
+        self.fw_port = open_bus(BusConfig("virtual", name))
+        self.rx = Receiver(self.codec, {n: 3 for n in SENSORS[:-1]} | {"PENDANT": 75})
+        self.packer = Packer(self.codec)
+        self.log = []  # (cycle, name or None, msg)
+
+    def cycle(self, commands=None):
+        """One SYNC: the sim answers on the bus; the firmware side receives and checks."""
+        for msg in self.sim.period():
+            self.sim_port.send(msg)
+        while (msg := self.fw_port.recv(0.0)) is not None:
+            self.log.append((self.sim.cycle, self.rx.feed(msg), msg))
+        self.rx.tick()
+        for axis, cmd in (commands or {}).items():
+            self.sim_port.bus  # noqa: B018  (commands travel firmware -> sim)
+            self.fw_port.send(self.packer.pack(f"DRIVE_{axis}_CMD", cmd))
+        while (msg := self.sim_port.recv(0.0)) is not None:
+            self.sim.on_frame(msg)
+
+    def run(self, seconds, commands=None):
+        for _ in range(round(seconds / 0.002)):
+            self.cycle(commands)
+
+    def close(self):
+        self.sim_port.close()
+        self.fw_port.close()
+
+
+@pytest.fixture
+def bench_factory():
+    made = []
+
+    def make(*a, **kw):
+        b = Bench(*a, **kw)
+        made.append(b)
+        return b
+    yield make
+    for b in made:
+        b.close()
+
+
+ENABLE = {a: DriveCommand(int(CW_ENABLE_OPERATION), 0.0) for a in "XYZ"}
+
+
+def enable(b):
+    for word in (CW_SHUTDOWN, CW_SWITCH_ON, CW_ENABLE_OPERATION):
+        b.run(0.01, {a: DriveCommand(int(word), 0.0) for a in "XYZ"})
+    assert all(d.state == DriveState.OPERATION_ENABLED for d in b.sim.drives.values())
+
+
+def test_every_node_answers_every_sync(bench_factory):
+    b = bench_factory()
+    b.run(0.2)
+    names = [n for _, n, _ in b.log]
+    for name in SENSORS[:-1]:
+        assert names.count(name) == 100
+    assert names.count("PENDANT") == 4  # every 25th SYNC
+    assert all(m.health.errors() == 0 for m in b.rx.monitors.values())
+
+
+def test_drive_follows_its_command_through_the_state_machine(bench_factory):
+    b = bench_factory()
+    enable(b)
+    b.run(2.0, {"X": DriveCommand(int(CW_ENABLE_OPERATION), 0.3), "Y": ENABLE["Y"], "Z": ENABLE["Z"]})
+    st = b.rx.latest("DRIVE_X_STATUS")
+    assert st.status_word & StatusWord.OPERATION_ENABLED
+    assert st.velocity_mps == pytest.approx(0.3, abs=0.01)
+
+
+def test_watchdog_stops_an_axis_that_stops_receiving_commands(bench_factory):
+    b = bench_factory()
+    enable(b)
+    b.run(1.0, {"X": DriveCommand(int(CW_ENABLE_OPERATION), 0.3), "Y": ENABLE["Y"], "Z": ENABLE["Z"]})
+    assert b.sim.plant.s.vcx == pytest.approx(0.3, abs=0.01)
+    b.run(1.0, {"Y": ENABLE["Y"], "Z": ENABLE["Z"]})  # X's commands stop (firmware gone)
+    assert b.sim.drives["X"].watchdog_trips == 1
+    assert abs(b.sim.plant.s.vcx) < 0.005
+    assert b.sim.drives["Y"].watchdog_trips == 0
+    assert not b.rx.latest("DRIVE_X_STATUS").status_word & StatusWord.OPERATION_ENABLED
+
+
+def test_drive_rejects_a_corrupted_command(bench_factory):
+    b = bench_factory()
+    enable(b)
+    msg = b.packer.pack("DRIVE_X_CMD", DriveCommand(int(CW_ENABLE_OPERATION), 0.5))
+    data = bytearray(msg.data)
+    data[2] ^= 0x40
+    b.fw_port.send(can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False))
+    b.cycle()
+    assert b.sim.receiver["DRIVE_X_CMD"].health.crc_errors == 1
+    assert b.sim.drives["X"].target_mps == 0.0
+    # and a repeated one (same counter) is rejected too
+    good = b.packer.pack("DRIVE_X_CMD", DriveCommand(int(CW_ENABLE_OPERATION), 0.1))
+    b.fw_port.send(good)
+    b.fw_port.send(good)
+    b.cycle()
+    assert b.sim.receiver["DRIVE_X_CMD"].health.repeats == 1
+
+
+def _window(b, start_s, end_s):
+    return [(c, n, m) for c, n, m in b.log if round(start_s / 0.002) <= c < round(end_s / 0.002)]
+
+
+def test_drop(bench_factory):
+    b = bench_factory([{"kind": "drop", "source": "LOAD_CELL", "start_s": 0.1, "duration_s": 0.1}])
+    b.run(0.4)
+    ids = [m.arbitration_id for _, _, m in _window(b, 0.1, 0.2)]
+    assert 0x182 not in ids and 0x180 in ids
+    assert b.rx["LOAD_CELL"].health.timeouts == 1
+    assert b.rx["LOAD_CELL"].valid  # back after the window
+
+
+def test_delay(bench_factory):
+    b = bench_factory([{"kind": "delay", "source": "CABLE_ANGLE", "start_s": 0.1, "duration_s": 0.1,
+                        "delay_cycles": 10}])
+    b.run(0.4)
+    angle = [c for c, _, m in b.log if m.arbitration_id == 0x180]
+    per_cycle = [angle.count(k) for k in range(200)]
+    assert per_cycle[40:50] == [1] * 10
+    assert per_cycle[50:60] == [0] * 10   # held back for 10 cycles
+    assert per_cycle[60:100] == [1] * 40  # then each arrives 10 cycles late
+    assert per_cycle[100:110] == [2] * 10  # after the window: the last late ones and the new ones
+    assert len(angle) == 200
+
+
+def test_repeat(bench_factory):
+    b = bench_factory([{"kind": "repeat", "source": "ACCELEROMETER", "start_s": 0.1, "duration_s": 0.05}])
+    b.run(0.3)
+    assert b.rx["ACCELEROMETER"].health.repeats == 25
+    assert b.rx["ACCELEROMETER"].health.counter_jumps == 1  # the node's counter went on meanwhile
+
+
+def test_corrupt(bench_factory):
+    b = bench_factory([{"kind": "corrupt", "source": "WINCH_SENSOR", "start_s": 0.1, "duration_s": 0.05}])
+    b.run(0.3)
+    assert b.rx["WINCH_SENSOR"].health.crc_errors == 25
+
+
+def test_stuck(bench_factory):
+    b = bench_factory([{"kind": "stuck", "source": "LOAD_CELL", "start_s": 0.1, "duration_s": 0.2}])
+    b.run(0.4)
+    vals = {round(b.codec.decode(b.codec.specs["LOAD_CELL"], m.data)[0].tension_N, 3)
+            for c, n, m in _window(b, 0.12, 0.3) if n == "LOAD_CELL"}
+    after = {round(b.codec.decode(b.codec.specs["LOAD_CELL"], m.data)[0].tension_N, 3)
+             for c, n, m in _window(b, 0.32, 0.4) if n == "LOAD_CELL"}
+    assert len(vals) == 1 and len(after) > 5  # frozen, then noisy again
+    assert b.rx["LOAD_CELL"].health.errors() == 0  # fresh counters: only the value is stuck
+
+
+def test_drift(bench_factory):
+    b = bench_factory([{"kind": "drift", "source": "CABLE_ANGLE", "start_s": 0.5, "drift_per_s": 0.02}])
+    b.run(2.5)
+    hall = [(c, b.codec.decode(b.codec.specs["CABLE_ANGLE"], m.data)[0].theta1_hall_rad)
+            for c, n, m in b.log if n == "CABLE_ANGLE"]
+    early = np.mean([h for c, h in hall if c < 250])
+    late = np.mean([h for c, h in hall if c > 1150])
+    assert late - early == pytest.approx(0.02 * 2.0, abs=0.004)
+
+
+def test_drive_fault(bench_factory):
+    b = bench_factory([{"kind": "drive_fault", "source": "Y", "start_s": 0.2, "duration_s": 0.2}])
+    enable(b)
+    b.run(0.3, ENABLE)
+    assert b.rx.latest("DRIVE_Y_STATUS").status_word & StatusWord.FAULT
+    assert not b.rx.latest("DRIVE_X_STATUS").status_word & StatusWord.FAULT
+    reset = {a: DriveCommand(0x10, 0.0) for a in "XYZ"}
+    b.run(0.02, reset)  # a reset while the fault is there does nothing
+    assert b.rx.latest("DRIVE_Y_STATUS").status_word & StatusWord.FAULT
+    b.run(0.1, {a: DriveCommand(int(CW_SHUTDOWN), 0.0) for a in "XYZ"})
+    b.run(0.02, reset)  # the fault is gone: the next reset clears it
+    assert not b.rx.latest("DRIVE_Y_STATUS").status_word & StatusWord.FAULT
+
+
+def test_overload(bench_factory):
+    b = bench_factory([{"kind": "overload", "start_s": 0.2, "extra_mass_kg": 20.0}])
+    b.run(1.0)
+    t = b.rx.latest("LOAD_CELL").tension_N
+    assert t == pytest.approx(65.0 * 9.81, abs=3.0)
+
+
+def test_slack(bench_factory):
+    b = bench_factory([{"kind": "slack", "start_s": 0.2, "duration_s": 0.3}])
+    b.run(0.4)
+    assert abs(b.rx.latest("LOAD_CELL").tension_N) < 3.0
+
+
+def _digest(seed):
+    sc = scenario.load("push_release")
+    sc = scenario.from_dict({"run": {"seed": seed, "duration_s": 5.0},
+                             "payload": {"cable_length_m": 1.15},
+                             "pendant_events": [{"at_s": 0.8, "mode": "cooperation"}],
+                             "operator": [{"kind": "hold_speed", "start_s": 2.0, "duration_s": 1.5,
+                                           "speed_x_mps": 0.3}]})
+    ls = Lockstep(sc)
+    h = hashlib.sha256()
+    sim_period = ls.sim.period
+
+    def recording_period():
+        out = sim_period()
+        for m in out:
+            h.update(m.arbitration_id.to_bytes(2, "little") + bytes(m.data))
+        return out
+    ls.sim.period = recording_period
+    run = ls.run(5.0)
+    for t in run.truth[::50]:
+        h.update(repr(sorted(t.items())).encode())
+    return h.hexdigest(), run
+
+
+def test_lockstep_runs_are_bit_for_bit_repeatable():
+    a, run = _digest(1)
+    b, _ = _digest(1)
+    c, _ = _digest(2)
+    assert a == b
+    assert a != c  # the seed matters: the noise is really there
+    assert max(t["vx_mps"] for t in run.truth) > 0.1  # and something happened
