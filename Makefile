@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 NETNS  ?= crane-bench
 
-.PHONY: setup sysdeps run test busload bench-codec bench-cycle bench-sim vcan netns-up netns-down uml-run clean
+.PHONY: setup sysdeps run test busload bench-codec bench-cycle bench-sim bench-realtime install-service vcan netns-up netns-down uml-run clean
 
 setup: $(STAMP)
 
@@ -31,7 +31,7 @@ sysdeps:
 	fi
 
 run: setup sysdeps
-	$(BIN)/python -m drivers.selftest --auto
+	$(BIN)/python -m firmware.bench --scenario demo --out build/run
 
 test: setup sysdeps
 	$(BIN)/python -m pytest -q
@@ -47,6 +47,9 @@ bench-cycle: setup
 
 bench-sim: setup
 	$(BIN)/python tests/bench/bench_sim.py --out build/bench/sim.json
+
+bench-realtime: setup sysdeps
+	$(BIN)/python tests/bench/bench_realtime.py --out build/bench/realtime.json
 
 # A real vcan0 (needs root and a kernel with vcan; not these CI machines).
 vcan:
@@ -65,3 +68,17 @@ uml-run: setup sysdeps
 
 clean:
 	rm -rf build .pytest_cache
+
+# Deployment on a crane PC (root): the project in $(PREFIX) with its own venv, the
+# configuration in /etc/crane-assist, the systemd unit. can0 must be set up
+# (e.g. a systemd-networkd .network file with [CAN] BitRate=1000000).
+PREFIX ?= /opt/crane-assist
+install-service:
+	install -d $(PREFIX) /etc/crane-assist
+	cp -r dbc drivers firmware hil_sim pyproject.toml README.md $(PREFIX)/
+	$(PYTHON) -m venv $(PREFIX)/.venv
+	$(PREFIX)/.venv/bin/pip install --quiet --disable-pip-version-check $(PREFIX)
+	[ -f /etc/crane-assist/firmware.toml ] || install -m 0644 firmware/config/default.toml /etc/crane-assist/firmware.toml
+	install -m 0644 firmware/deploy/crane-firmware.service /etc/systemd/system/crane-firmware.service
+	systemd-analyze verify /etc/systemd/system/crane-firmware.service
+	if [ -d /run/systemd/system ]; then systemctl daemon-reload; echo "now: systemctl enable --now crane-firmware"; fi

@@ -16,7 +16,8 @@ then a kernel panic). A seccomp filter on the ``linux`` process makes its
 NT_X86_XSTATE register-set requests fail, so it falls back to the plain
 FXSAVE area; and since that area holds no AVX state, the guest's glibc is
 told not to use AVX (GLIBC_TUNABLES), or its string functions go wrong.
-Code run inside must not rely on AVX otherwise (numpy, for instance).
+numpy is told the same through NPY_DISABLE_CPU_FEATURES. Other code that
+dispatches to AVX by itself would need the same.
 """
 from __future__ import annotations
 
@@ -36,6 +37,9 @@ from pathlib import Path
 MODULES = ("net/can/can.ko", "net/can/can-raw.ko", "drivers/net/can/dev/can-dev.ko",
            "drivers/net/can/vcan.ko")
 MODULE_ROOT = Path("/usr/lib/uml/modules")
+#: numpy dispatches to AVX2/AVX-512 kernels by itself; in the guest their state is
+#: not preserved either (seen: log(2) raising divide-by-zero), so it is told not to
+NUMPY_DISABLED = "X86_V3 X86_V4 AVX512_ICL AVX512_SPR"
 GLIBC_TUNABLES = ("glibc.cpu.hwcaps=-AVX512F,-AVX512VL,-AVX512BW,-AVX512DQ,-AVX512CD,"
                   "-AVX2,-AVX,-FMA,-EVEX,-AVX_Fast_Unaligned_Load")
 
@@ -96,6 +100,7 @@ mount -t tmpfs tmpfs /run 2>/dev/null
 mount -t tmpfs tmpfs /dev/shm 2>/dev/null
 {exports}
 export GLIBC_TUNABLES={shlex.quote(GLIBC_TUNABLES)}
+export NPY_DISABLE_CPU_FEATURES={shlex.quote(NUMPY_DISABLED)}
 M="{MODULE_ROOT}/$(uname -r)"
 {loads}
 ip link add dev vcan0 type vcan || fail "ip link add vcan0"
@@ -116,7 +121,8 @@ def run(argv: list[str], timeout_s: float = 600, mem: str = "1G",
     if not ok:
         raise RuntimeError(why)
     cwd = cwd or os.getcwd()
-    env = {k: v for k, v in os.environ.items() if k not in ("GLIBC_TUNABLES", "PWD", "OLDPWD")}
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("GLIBC_TUNABLES", "NPY_DISABLE_CPU_FEATURES", "PWD", "OLDPWD")}
     with tempfile.TemporaryDirectory(prefix="uml-", dir="/tmp") as tmp:
         workdir = Path(tmp)
         script = workdir / "init.sh"

@@ -158,6 +158,7 @@ class FloatConfig:
     virtual_mass_kg: float = num(15.0, 0.1, 1000.0, doc="M_v of the admittance")
     virtual_damping_Nspm: float = num(70.0, 1.0, 1e4, doc="B_v of the admittance")
     force_deadband_N: float = num(3.0, 0.0, 100.0)
+    force_filter_hz: float = num(8.0, 0.5, 250.0, doc="low-pass on the operator-force estimate before the admittance")
     min_length_m: float = num(0.75, 0.1, 10.0, doc="top of the vertical range (shortest cable)")
     max_length_m: float = num(1.75, 0.2, 20.0, doc="bottom of the vertical range (longest cable)")
 
@@ -169,7 +170,7 @@ class SafetyConfig:
     e2e_error_limit: int = num(5, 1, 1000, doc="leaky bucket of counter/CRC errors: fault when it reaches this")
     e2e_leak_cycles: int = num(100, 1, 100000, doc="good cycles that drain one error")
     slack_tension_N: float = num(20.0, 0.0, 500.0, doc="tension below this with a load on the hook is a slack cable")
-    overrun_limit: int = num(3, 1, 1000, doc="loop overruns in a row that make a fault")
+    overrun_limit: int = num(5, 1, 1000, doc="loop overruns in a row (work past the next deadline) that make a fault")
     wall_breach_m: float = num(0.02, 0.0, 1.0, doc="beyond the workspace by more than this is a fault")
     stop_deceleration_mps2: float = num(1.5, 0.05, 20.0, doc="controlled stop ramp (within the acceleration limits)")
     standstill_mps: float = num(0.005, 0.0, 0.1, doc="below this every axis counts as stopped")
@@ -177,7 +178,28 @@ class SafetyConfig:
 
 
 @dataclass(frozen=True)
+class BusSection:
+    interface: str = text("socketcan", doc="python-can interface: socketcan on the crane PC")
+    channel: str = text("can0")
+    bitrate_bps: int = num(1_000_000, 10_000, 1_000_000, doc="for adapters that set it; SocketCAN takes it from ip link")
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    realtime_priority: int = num(0, 0, 99, doc="SCHED_FIFO priority of the loop; 0 leaves the normal scheduler")
+    cpu: int = num(-1, -1, 1023, doc="pin the loop to this CPU; -1 leaves it free")
+    lock_memory: bool = flag(False, doc="mlockall, so no page fault stalls a cycle")
+    spin_us: int = num(200, 0, 1000, doc="busy-wait this long before each deadline instead of sleeping (wake-up jitter)")
+    collect_timeout_us: int = num(1000, 100, 1900, doc="how long after SYNC to wait for the nodes' frames")
+    lockstep_timeout_s: float = num(0.25, 0.005, 10.0, doc="lockstep: longest wait for a period's frames")
+    stats_interval_s: float = num(0.0, 0.0, 3600.0, doc="print loop statistics this often; 0: on SIGUSR1 and at exit only")
+    watchdog_interval_s: float = num(0.5, 0.01, 60.0, doc="systemd watchdog keep-alive (when run under systemd)")
+
+
+@dataclass(frozen=True)
 class Config:
+    bus: BusSection = field(default_factory=BusSection)
+    service: ServiceConfig = field(default_factory=ServiceConfig)
     cycle: CycleConfig = field(default_factory=CycleConfig)
     geometry: GeometryConfig = field(default_factory=GeometryConfig)
     angle_sensor: AngleSensorConfig = field(default_factory=AngleSensorConfig)
@@ -332,6 +354,8 @@ def defaults_as_toml() -> str:
                 text = f'"{value}"'
             elif isinstance(value, bool):
                 allowed, text = "true or false", "true" if value else "false"
+            elif meta.get("text"):
+                allowed, text = "a string", f'"{value}"'
             else:
                 left = "(" if meta["lo_open"] else "["
                 right = ")" if meta["hi_open"] else "]"

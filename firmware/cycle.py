@@ -64,9 +64,12 @@ class CycleInputs:
     e2e_errors: int = 0
     #: consecutive loop overruns up to this cycle (from the scheduler)
     overruns_in_row: int = 0
+    #: the service is shutting down (SIGTERM): controlled stop, then drives disabled
+    shutdown: bool = False
 
 
-def inputs_from_receiver(receiver, cycle: int, overruns_in_row: int = 0) -> CycleInputs:
+def inputs_from_receiver(receiver, cycle: int, overruns_in_row: int = 0,
+                         shutdown: bool = False) -> CycleInputs:
     """Collect one period's inputs from a drivers.receiver.Receiver (no I/O)."""
     m = receiver.monitors
     get = lambda n: m[n].latest if m[n].valid else None  # noqa: E731
@@ -77,7 +80,7 @@ def inputs_from_receiver(receiver, cycle: int, overruns_in_row: int = 0) -> Cycl
         pendant=get("PENDANT"),
         fresh=frozenset(n for n in SOURCES if m[n].fresh),
         e2e_errors=sum(1 for n in SOURCES if m[n].error_this_cycle),
-        overruns_in_row=overruns_in_row)
+        overruns_in_row=overruns_in_row, shutdown=shutdown)
 
 
 @dataclass(slots=True)
@@ -148,7 +151,7 @@ def initial_state(config: Config) -> FirmwareState:
     f = config.float
     s.float_ctl = FloatAdmittance(f.virtual_mass_kg, f.virtual_damping_Nspm, f.force_deadband_N,
                                   AxisLimits(lim.winch_velocity_max_mps, lim.winch_acceleration_max_mps2,
-                                             f.min_length_m, f.max_length_m), dt)
+                                             f.min_length_m, f.max_length_m), dt, f.force_filter_hz)
     s.mass = MassEstimator(config.mass.forgetting_factor, config.mass.initial_variance_kg2)
     s.e2e_bucket = LeakyBucket(config.safety.e2e_error_limit, config.safety.e2e_leak_cycles)
     return s
@@ -342,6 +345,8 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config | None = None) -> tu
         active |= F.HOMING_FAILED  # its cause lasts until homing succeeds
 
     deadman, request, float_req, reset, stop_req = _pendant_request(s, inp.pendant)
+    if inp.shutdown:
+        request, float_req, stop_req = ModeRequest.NONE, False, True
     before = s.faults
     s.faults = latch(s.faults, active, reset)
     events = []
@@ -368,6 +373,8 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config | None = None) -> tu
     elif mode == FirmwareMode.IDLE:
         if stopping:
             new = FirmwareMode.FAULT
+        elif inp.shutdown:
+            pass
         elif request == ModeRequest.COOPERATION:
             new = FirmwareMode.COOPERATION
         elif request == ModeRequest.AUTONOMOUS:
@@ -453,7 +460,7 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config | None = None) -> tu
 
     if mode in ACTIVE_MODES or mode == FirmwareMode.CONTROLLED_STOP:
         word = CW_ENABLE_OPERATION
-    elif mode == FirmwareMode.IDLE:
+    elif mode == FirmwareMode.IDLE and not inp.shutdown:
         word = CW_SWITCH_ON
     else:
         word = CW_FAULT_RESET if reset else CW_SHUTDOWN

@@ -67,25 +67,43 @@ def run(sim: Simulator, port, clock: str, duration_s: float, truth: TruthWriter,
             if frames is not None:
                 frames.write(msg, time.time())
 
+    def received(msg):
+        sim.on_frame(msg)
+        if frames is not None:  # the firmware's commands and status, for the record
+            frames.write(msg, time.time())
+
     if clock == "lockstep":
         last = time.monotonic()
+        started = False  # the bus master may take a while to come up: wait longer for it
         while not stop():
             msg = port.recv(0.2)
             if msg is None:
-                if time.monotonic() - last > idle_timeout_s:
-                    return f"no SYNC for {idle_timeout_s:g} s"
+                if time.monotonic() - last > (idle_timeout_s if started else max(idle_timeout_s, 60.0)):
+                    return f"no SYNC for {idle_timeout_s:g} s" if started else "no bus master (no SYNC)"
                 continue
             last = time.monotonic()
+            started = True
             if msg.arbitration_id == SYNC_ID and not msg.is_extended_id:
                 send(sim.period())
                 truth.write(sim.truth())
                 if sim.t_s >= duration_s:
                     return "duration reached"
             else:
-                sim.on_frame(msg)
+                received(msg)
         return "stopped"
-    start = time.monotonic()
-    deadline = start + PERIOD_S
+    # real time: the clock starts with the bus master's first SYNC, so the scenario's
+    # timeline is the firmware's; every node samples on SYNC and answers at once
+    while not stop():
+        msg = port.recv(0.2)
+        if msg is None:
+            continue
+        if msg.arbitration_id == SYNC_ID and not msg.is_extended_id:
+            send(sim.answer_sync())
+            break
+        received(msg)
+    else:
+        return "stopped"
+    deadline = time.monotonic() + PERIOD_S
     while not stop():
         now = time.monotonic()
         if now >= deadline:
@@ -103,7 +121,7 @@ def run(sim: Simulator, port, clock: str, duration_s: float, truth: TruthWriter,
         if msg.arbitration_id == SYNC_ID and not msg.is_extended_id:
             send(sim.answer_sync())
         else:
-            sim.on_frame(msg)
+            received(msg)
     return "stopped"
 
 
@@ -117,7 +135,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
     parser.add_argument("--duration", type=float, help="seconds (default: the scenario's)")
     parser.add_argument("--truth", help="write the true state of every period to this CSV")
-    parser.add_argument("--frames", help="log every frame sent (suffix picks the format)")
+    parser.add_argument("--frames", help="log every frame sent and every one received but SYNC "
+                                         "(suffix picks the format)")
     parser.add_argument("--idle-timeout", type=float, default=10.0,
                         help="lockstep: give up after this long without a SYNC (default 10 s)")
     args = parser.parse_args(argv)

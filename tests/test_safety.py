@@ -46,7 +46,7 @@ STOP_CASES = {
     "CABLE_ANGLE_LIMIT": shift("cable_angle", theta2_enc_rad=35 * DEG, theta2_hall_rad=35 * DEG),
     "SLACK_CABLE": change("load_cell", tension_N=5.0),
     "DRIVE_FAULT": change("drive_y", status_word=int(StatusWord.FAULT)),
-    "LOOP_OVERRUNS": lambda inp: dataclasses.replace(inp, overruns_in_row=3),
+    "LOOP_OVERRUNS": lambda inp: dataclasses.replace(inp, overruns_in_row=5),
     "WALL_BREACH": change("drive_x", position_m=3.4),
     "IMPLAUSIBLE_VALUE": shift("winch", cable_enc_m=2.65, cable_hall_m=2.65),
     "WINCH_DISAGREEMENT": shift("winch", cable_hall_m=0.2),
@@ -192,3 +192,13 @@ def test_transitions_and_faults_are_reported_as_events():
         h.run(1)
         events += h.outputs.events
     assert "fault: wall_breach" in events and "mode: IDLE -> FAULT" in events
+
+
+def test_shutdown_stops_under_control_then_disables_the_drives():
+    h = moving_harness()
+    start = len(h.history) - 1
+    h.tamper = lambda inp: dataclasses.replace(inp, shutdown=True)
+    h.run(1000)
+    assert h.mode == FirmwareMode.IDLE and h.state.faults == 0
+    _check_controlled_stop(h, start, h.config.safety.stop_deceleration_mps2)
+    assert h.outputs.commands[0].control_word == int(CW_SHUTDOWN)

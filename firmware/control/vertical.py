@@ -1,6 +1,8 @@
 """Float mode: admittance M_v v_dot + B_v v = f_H (SPEC 6, paper Fig. 7-8)."""
 from __future__ import annotations
 
+import math
+
 from ..estimation.cable_angle import deadband
 from .limits import AxisLimits, limit_velocity
 
@@ -12,7 +14,7 @@ class FloatAdmittance:
     """
 
     def __init__(self, virtual_mass_kg: float, virtual_damping_Nspm: float, force_deadband_N: float,
-                 limits: AxisLimits, dt_s: float):
+                 limits: AxisLimits, dt_s: float, force_filter_hz: float = 8.0):
         self.mass = virtual_mass_kg
         self.damping = virtual_damping_Nspm
         self.force_deadband = force_deadband_N
@@ -20,13 +22,19 @@ class FloatAdmittance:
         self.dt_s = dt_s
         self.v_up = 0.0
         self.v_cmd = 0.0
+        # the force estimate carries the noise of every acceleration term: smooth it a
+        # little, well above what a person does with his arms
+        self.alpha = 1.0 - math.exp(-2 * math.pi * force_filter_hz * dt_s)
+        self.force = 0.0
 
     def reset(self, winch_velocity_mps: float = 0.0) -> None:
         self.v_up = -winch_velocity_mps
         self.v_cmd = winch_velocity_mps
+        self.force = 0.0
 
     def step(self, operator_force_N: float, cable_length_m: float) -> float:
-        f = deadband(operator_force_N, self.force_deadband)
+        self.force += self.alpha * (operator_force_N - self.force)
+        f = deadband(self.force, self.force_deadband)
         self.v_up += self.dt_s * (f - self.damping * self.v_up) / self.mass
         v = limit_velocity(-self.v_up, self.v_cmd, cable_length_m, self.limits, self.dt_s)
         self.v_up = -v  # anti-windup against the limits

@@ -1,0 +1,124 @@
+"""crane-firmware (python -m firmware): the firmware service.
+
+Opens the bus of the configuration (or of the bus arguments), runs the 500 Hz
+loop until SIGTERM or SIGINT, then stops the crane under control, disables
+the drives, sends a last status frame and prints the loop statistics.
+SIGUSR1 prints them at any time.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+from dataclasses import replace
+
+from drivers.bus import UDP_MULTICAST_GROUP, BusConfig, BusUnavailable, open_bus
+from drivers.frames import FirmwareMode
+
+from . import config as cfgmod
+from . import realtime
+from .safety import describe
+from .service import FirmwareLoop, LoopHooks
+
+
+def bus_arguments(parser: argparse.ArgumentParser) -> None:
+    """The bus arguments every program of the product shares."""
+    parser.add_argument("--interface", help="python-can interface (default: the configuration's)")
+    parser.add_argument("--channel", help="channel (default: the configuration's)")
+    parser.add_argument("--bitrate", type=int, help="bit/s (default: the configuration's)")
+
+
+def bus_from(args, bus: cfgmod.BusSection) -> BusConfig:
+    interface = args.interface or bus.interface
+    default_channel = UDP_MULTICAST_GROUP if interface == "udp_multicast" and not args.channel \
+        and bus.interface != "udp_multicast" else bus.channel
+    return BusConfig(interface, args.channel or default_channel, args.bitrate or bus.bitrate_bps)
+
+
+def _status_line(cycle, out) -> str:
+    s, sig = out.status, out.signals
+    return (f"\r t {cycle * 0.002:6.2f} s  {FirmwareMode(s.mode).name:<15} "
+            f"angle {sig['theta1_rad'] * 57.2958:+5.2f} {sig['theta2_rad'] * 57.2958:+5.2f} deg  "
+            f"v {out.commands[0].target_velocity_mps:+5.2f} {out.commands[1].target_velocity_mps:+5.2f} "
+            f"{out.commands[2].target_velocity_mps:+5.2f} m/s  mass {s.mass_est_kg:5.1f} kg  "
+            f"f_H {sig['operator_force_N']:+6.1f} N  faults {describe(s.fault_bits)[:30]:<30}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="crane-firmware", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--config", help=f"TOML configuration (default {cfgmod.DEFAULT_PATH})")
+    bus_arguments(parser)
+    parser.add_argument("--lockstep", action="store_true",
+                        help="no sleeping: next SYNC as soon as the commands are out (tests, benches)")
+    parser.add_argument("--duration", type=float, help="stop after this many seconds of cycles")
+    parser.add_argument("--status-line", action="store_true", help="a live one-line status on stderr")
+    parser.add_argument("--signals", help="write the internal signals (every 5th cycle) to this CSV")
+    parser.add_argument("--stats-json", help="write the loop statistics to this JSON file at exit")
+    parser.add_argument("--quiet", action="store_true", help="no event log on stdout")
+    args = parser.parse_args(argv)
+    try:
+        config = cfgmod.load(args.config)
+    except cfgmod.ConfigError as exc:
+        print(f"crane-firmware: {exc}", file=sys.stderr)
+        return 2
+    bus = bus_from(args, config.bus)
+    try:
+        port = open_bus(bus)
+    except BusUnavailable as exc:
+        print(f"crane-firmware: {exc}", file=sys.stderr)
+        return 2
+    svc = config.service
+    for problem in realtime.apply(svc.realtime_priority, svc.cpu, svc.lock_memory):
+        print(f"crane-firmware: {problem}", file=sys.stderr)
+
+    stopping: list[int] = []
+    loop_ref: list[FirmwareLoop] = []
+    signal.signal(signal.SIGTERM, lambda *_: stopping.append(1))
+    signal.signal(signal.SIGINT, lambda *_: stopping.append(1))
+    signal.signal(signal.SIGUSR1, lambda *_: print(f"crane-firmware: {loop_ref[0].stats.line()}",
+                                                   flush=True) if loop_ref else None)
+    signals_file = open(args.signals, "w") if args.signals else None
+    columns: list[str] = []
+
+    def on_cycle(cycle, out):
+        if signals_file is not None and cycle % 5 == 0:
+            if not columns:
+                columns.extend(["t_s", *out.signals])
+                signals_file.write(",".join(columns) + "\n")
+            signals_file.write(f"{cycle * 0.002:.3f}," + ",".join(f"{out.signals[c]:.6g}" for c in columns[1:]) + "\n")
+        if args.status_line and cycle % 50 == 0:
+            sys.stderr.write(_status_line(cycle, out))
+            sys.stderr.flush()
+        if svc.stats_interval_s and cycle and cycle % round(svc.stats_interval_s / 0.002) == 0:
+            print(f"crane-firmware: {loop.stats.line()}", flush=True)
+
+    def on_event(cycle, text):
+        if not args.quiet:
+            print(f"crane-firmware: t {cycle * 0.002:.3f} s: {text}", flush=True)
+
+    hooks = LoopHooks(on_cycle=on_cycle, on_event=on_event, should_stop=lambda: bool(stopping))
+    loop = FirmwareLoop(port, config, lockstep=args.lockstep, hooks=hooks)
+    loop_ref.append(loop)
+    print(f"crane-firmware: running on {bus.describe()}"
+          f"{' (lockstep)' if args.lockstep else ''}, {config.cycle.rate_hz:g} Hz", flush=True)
+    try:
+        result = loop.run(args.duration)
+    finally:
+        port.close()
+        if signals_file is not None:
+            signals_file.close()
+    if args.status_line:
+        sys.stderr.write("\n")
+    print(f"crane-firmware: {result.reason}; faults: {describe(result.final_faults)}", flush=True)
+    print(f"crane-firmware: {result.stats.line()}", flush=True)
+    if args.stats_json:
+        with open(args.stats_json, "w") as fh:
+            json.dump({**result.stats.summary(), "bus": bus.describe(), "reason": result.reason,
+                       "faults": result.final_faults}, fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,227 @@
+"""The HIL bench: firmware and simulator as two processes on one bus.
+
+    python -m firmware.bench [--scenario demo] [--out build/run] [--bus auto|vcan0|netns|virtual]
+
+What ``make run`` does: picks the best bus the machine has (vcan0 if present,
+else udp_multicast in a private loopback-only namespace when root, else
+python-can's virtual bus with both in one process on two threads, saying
+so), runs the scenario in real time with a live one-line status, ends with a
+summary and writes a PNG plot. The tests and benchmarks use ``run_pair``.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from drivers import netns
+from drivers.bus import UDP_MULTICAST_GROUP, BusConfig, network_interfaces
+
+PY = sys.executable
+
+
+@dataclass
+class PairResult:
+    bus: str
+    workdir: Path
+    firmware_rc: int | None
+    sim_rc: int | None
+    firmware_out: str
+    sim_out: str
+    stats: dict = field(default_factory=dict)
+
+    def truth(self) -> list[dict]:
+        with open(self.workdir / "truth.csv", newline="") as fh:
+            return [{k: _num(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+
+    def signals(self) -> list[dict]:
+        with open(self.workdir / "signals.csv", newline="") as fh:
+            return [{k: _num(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+
+
+def _num(v: str):
+    try:
+        return float(v)
+    except ValueError:
+        return v
+
+
+def best_bus() -> tuple[str, str]:
+    if "vcan0" in network_interfaces():
+        return "vcan0", "socketcan on vcan0"
+    ok, why = netns.available()
+    if ok:
+        return "netns", "no vcan0: udp_multicast in a private loopback-only network namespace"
+    return "virtual", (f"no vcan0, and {why}: python-can's virtual bus, firmware and simulator "
+                       "in ONE process on two threads (not a two-process bench)")
+
+
+def run_pair(scenario: str, workdir: Path, interface: str, channel: str, *, clock: str = "realtime",
+             duration_s: float | None = None, config: str | None = None, prefix: list[str] | None = None,
+             kill_firmware_after_s: float | None = None, kill_sim_after_s: float | None = None,
+             status_line: bool = False, extra_firmware_s: float = 1.0, after_kill_s: float = 3.0,
+             timeout_s: float = 600) -> PairResult:
+    """Simulator and firmware as two processes; ``prefix`` runs both inside a namespace."""
+    workdir.mkdir(parents=True, exist_ok=True)
+    prefix = prefix or []
+    bus = ["--interface", interface, "--channel", channel]
+    sim_cmd = prefix + [PY, "-m", "hil_sim", "--scenario", scenario, *bus, "--clock", clock,
+                        "--truth", str(workdir / "truth.csv"), "--frames", str(workdir / "frames.log"),
+                        "--idle-timeout", "2"]
+    if duration_s:
+        sim_cmd += ["--duration", str(duration_s)]
+    fw_cmd = prefix + [PY, "-m", "firmware", *bus, "--signals", str(workdir / "signals.csv"),
+                       "--stats-json", str(workdir / "stats.json")]
+    if kill_sim_after_s is None:
+        # the firmware ends (with its controlled stop) just before the simulator does,
+        # so the end of a run is not a pile of sensor timeouts
+        from hil_sim import scenario as scmod
+        sim_duration = duration_s or scmod.load(scenario).run.duration_s
+        fw_cmd += ["--duration", f"{max(0.1, sim_duration - 0.3):.3f}"]
+    if clock == "lockstep":
+        fw_cmd.append("--lockstep")
+    if config:
+        fw_cmd += ["--config", config]
+    if status_line:
+        fw_cmd.append("--status-line")
+    sim_out = open(workdir / "sim.out", "w")
+    fw_out = open(workdir / "firmware.out", "w")
+    sim = subprocess.Popen(sim_cmd, stdout=sim_out, stderr=subprocess.STDOUT)
+    time.sleep(0.5)  # let the simulator open its bus before the first SYNC
+    fw = subprocess.Popen(fw_cmd, stdout=fw_out, stderr=None if status_line else subprocess.STDOUT)
+    start = time.monotonic()
+    try:
+        while True:
+            elapsed = time.monotonic() - start
+            if kill_firmware_after_s is not None and elapsed > kill_firmware_after_s and fw.poll() is None:
+                fw.kill()  # SIGKILL: no controlled stop, the drives' watchdogs must act
+            if kill_sim_after_s is not None and elapsed > kill_sim_after_s and sim.poll() is None:
+                sim.kill()
+            if sim.poll() is not None and (kill_sim_after_s is None or elapsed > kill_sim_after_s + after_kill_s):
+                break
+            if elapsed > timeout_s:
+                break
+            time.sleep(0.05)
+        if fw.poll() is None:
+            time.sleep(extra_firmware_s if kill_sim_after_s is None else 0.0)
+            fw.send_signal(signal.SIGTERM)
+            try:
+                fw.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                fw.kill()
+    finally:
+        for p in (sim, fw):
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+        sim_out.close()
+        fw_out.close()
+    stats_path = workdir / "stats.json"
+    return PairResult(f"{interface}:{channel}", workdir, fw.returncode, sim.returncode,
+                      (workdir / "firmware.out").read_text(), (workdir / "sim.out").read_text(),
+                      json.loads(stats_path.read_text()) if stats_path.exists() else {})
+
+
+def run_threads_virtual(scenario_name: str, workdir: Path, status_line: bool) -> PairResult:
+    """No kernel bus and no root: both programs in this process, two threads."""
+    from drivers.bus import open_bus
+    from drivers.tracelog import TraceWriter
+    from hil_sim import scenario as scmod
+    from hil_sim.__main__ import TruthWriter
+    from hil_sim.__main__ import run as sim_run
+    from hil_sim.sim import Simulator
+
+    from . import config as cfgmod
+    from .__main__ import _status_line
+    from .service import FirmwareLoop, LoopHooks
+
+    workdir.mkdir(parents=True, exist_ok=True)
+    cfg_bus = BusConfig("virtual", "crane-bench")
+    sc = scmod.load(scenario_name)
+    sim = Simulator(sc)
+    sim_port, fw_port = open_bus(cfg_bus), open_bus(cfg_bus)
+    truth = TruthWriter(str(workdir / "truth.csv"))
+    frames = TraceWriter(workdir / "frames.log")
+    done = []
+    t = threading.Thread(target=lambda: done.append(sim_run(sim, sim_port, "realtime", sc.run.duration_s,
+                                                            truth, frames, 10.0, lambda: False)))
+    t.start()
+    sig_file = open(workdir / "signals.csv", "w")
+    cols: list[str] = []
+
+    def on_cycle(cycle, out):
+        if cycle % 5 == 0:
+            if not cols:
+                cols.extend(["t_s", *out.signals])
+                sig_file.write(",".join(cols) + "\n")
+            sig_file.write(f"{cycle * 0.002:.3f}," + ",".join(f"{out.signals[c]:.6g}" for c in cols[1:]) + "\n")
+        if status_line and cycle % 50 == 0:
+            sys.stderr.write(_status_line(cycle, out))
+
+    loop = FirmwareLoop(fw_port, cfgmod.load(), hooks=LoopHooks(on_cycle=on_cycle, should_stop=lambda: bool(done)))
+    result = loop.run()
+    t.join()
+    for x in (truth, frames, sim_port, fw_port, sig_file):
+        x.close()
+    return PairResult("virtual:crane-bench (one process)", workdir, 0, 0, "", done[0] if done else "",
+                      result.stats.summary())
+
+
+def summarise(result: PairResult) -> list[str]:
+    truth = result.truth()
+    deg = 57.29578
+    lines = [f"bus: {result.bus}"]
+    if truth:
+        lines.append(f"simulated {truth[-1]['t_s']:.1f} s: max cable angle "
+                     f"{max(abs(r['theta1_rad']) for r in truth) * deg:.2f} deg, max bridge speed "
+                     f"{max(abs(r['vx_mps']) for r in truth):.2f} m/s, payload lifted "
+                     f"{max(r['pz_m'] for r in truth) - truth[0]['pz_m']:.3f} m, final angle "
+                     f"{abs(truth[-1]['theta1_rad']) * deg:.3f} deg")
+    s = result.stats
+    if s:
+        lines.append(f"loop: {s.get('cycles')} cycles, {s.get('missed_cycles')} missed, "
+                     f"jitter p99 {s.get('jitter_p99_us')} us, latency p99 {s.get('latency_p99_us')} us")
+    for line in result.firmware_out.splitlines():
+        if "fault" in line or "mode:" in line:
+            lines.append(line)
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m firmware.bench", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--scenario", default="demo")
+    parser.add_argument("--out", default="build/run")
+    parser.add_argument("--bus", choices=("auto", "vcan0", "netns", "virtual"), default="auto")
+    args = parser.parse_args(argv)
+    how, why = best_bus() if args.bus == "auto" else (args.bus, args.bus)
+    print(f"bench: {why}", flush=True)
+    out = Path(args.out)
+    if how == "virtual":
+        result = run_threads_virtual(args.scenario, out, status_line=True)
+    elif how == "vcan0":
+        result = run_pair(args.scenario, out, "socketcan", "vcan0", status_line=True)
+    else:
+        with netns.namespace("crane-run") as ns:
+            result = run_pair(args.scenario, out, "udp_multicast", UDP_MULTICAST_GROUP,
+                              prefix=netns.exec_argv(ns, []), status_line=True)
+    sys.stderr.write("\n")
+    for line in summarise(result):
+        print(line)
+    from .plot import plot_run
+    png = out / f"{args.scenario}.png"
+    plot_run(out / "truth.csv", out / "signals.csv", png, f"{args.scenario} over {result.bus}")
+    print(f"plot: {png}")
+    return 0 if result.firmware_rc in (0, None) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

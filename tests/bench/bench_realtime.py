@@ -1,0 +1,48 @@
+"""Benchmark: firmware and simulator in real time at 500 Hz for 60 s, two processes
+on the best bus of the machine (make bench-realtime)."""
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from benchlib import write_result  # noqa: E402
+from drivers import netns  # noqa: E402
+from drivers.bus import UDP_MULTICAST_GROUP  # noqa: E402
+from firmware.bench import best_bus, run_pair  # noqa: E402
+
+SCENARIO = Path(__file__).resolve().parent.parent / "data" / "scenarios" / "bench_realtime.toml"
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--out", default="build/bench/realtime.json")
+    parser.add_argument("--work", default="build/bench/realtime-run")
+    args = parser.parse_args(argv)
+    how, why = best_bus()
+    print(f"bench-realtime: {why}", flush=True)
+    work = Path(args.work)
+    if how == "vcan0":
+        r = run_pair(str(SCENARIO), work, "socketcan", "vcan0")
+    elif how == "netns":
+        with netns.namespace("crane-rt") as ns:
+            r = run_pair(str(SCENARIO), work, "udp_multicast", UDP_MULTICAST_GROUP, prefix=netns.exec_argv(ns, []))
+    else:
+        print("bench-realtime: needs two processes on a bus (vcan0, or root for a namespace)", file=sys.stderr)
+        return 2
+    s = r.stats
+    if not s:
+        print(f"bench-realtime: the firmware left no statistics:\n{r.firmware_out[-2000:]}", file=sys.stderr)
+        return 1
+    write_result({"bus": r.bus, "seconds": round(s["cycles"] * 0.002, 1), "cycles": s["cycles"],
+                  "missed_cycles": s["missed_cycles"], "overruns": s["overruns"],
+                  "jitter_p50_us": s["jitter_p50_us"], "jitter_p99_us": s["jitter_p99_us"],
+                  "jitter_max_us": s["jitter_max_us"], "latency_p50_us": s["latency_p50_us"],
+                  "latency_p99_us": s["latency_p99_us"], "latency_max_us": s["latency_max_us"],
+                  "compute_p50_us": s["compute_p50_us"], "compute_p99_us": s["compute_p99_us"],
+                  "firmware_faults": s["faults"]}, args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,58 @@
+"""Run HIL cases (simulator and firmware as two processes on one bus) one after
+the other and leave their records in a folder; test_hil.py runs this inside a
+network namespace (real time, udp_multicast) and inside user-mode Linux
+(lockstep, socketcan on vcan0), then checks the records."""
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from firmware.bench import run_pair  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+SCENARIOS = HERE / "data" / "scenarios"
+CONFIG = HERE / "data" / "hil_firmware.toml"
+
+#: case -> (scenario, options of run_pair)
+CASES = {
+    "coop": ("hil_coop", {}),
+    "float": ("hil_float", {}),
+    "kill_firmware": ("hil_coop", {"kill_firmware_after_s": 2.4}),
+    "silent": ("hil_silent", {}),
+    "crc": ("hil_crc", {}),
+    "disagree": ("hil_disagree", {}),
+    "overload": ("hil_overload", {}),
+    "slack": ("hil_slack", {}),
+    "kill_sim": ("hil_coop", {"kill_sim_after_s": 2.4}),
+}
+
+
+def main() -> int:
+    p = argparse.ArgumentParser()
+    p.add_argument("--interface", required=True)
+    p.add_argument("--channel", required=True)
+    p.add_argument("--clock", choices=("lockstep", "realtime"), required=True)
+    p.add_argument("--out", required=True)
+    p.add_argument("--cases", default=",".join(CASES))
+    args = p.parse_args()
+    out = Path(args.out)
+    summary = {}
+    for case in args.cases.split(","):
+        scenario, options = CASES[case]
+        if "kill_sim_after_s" in options and args.clock == "lockstep":
+            options = {**options, "after_kill_s": 8.0}
+        t0 = time.monotonic()
+        r = run_pair(str(SCENARIOS / f"{scenario}.toml"), out / case, args.interface, args.channel,
+                     clock=args.clock, config=str(CONFIG), **options)
+        summary[case] = {"firmware_rc": r.firmware_rc, "sim_rc": r.sim_rc, "bus": r.bus,
+                         "wall_s": round(time.monotonic() - t0, 1), "clock": args.clock}
+        print(f"{case}: {summary[case]}", flush=True)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

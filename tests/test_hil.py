@@ -1,0 +1,202 @@
+"""HIL: firmware and simulator as two processes over a real bus.
+
+In real time over udp_multicast in a loopback-only namespace (every case), and
+in lockstep over SocketCAN on a real vcan0 inside user-mode Linux (the cases
+that mean something in lockstep: killing the firmware stops the lockstep
+simulator's clock with it, so its watchdog case is real time only). On CI both
+must really run.
+"""
+import csv
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from conftest import must_run_on_ci
+from drivers import netns, uml
+from drivers.bus import UDP_MULTICAST_GROUP
+from drivers.codec import Codec
+from drivers.tracelog import read_trace
+from firmware.config import load as load_config
+
+HERE = Path(__file__).resolve().parent
+BATCH = HERE / "hil_batch.py"
+CONFIG = load_config(HERE / "data" / "hil_firmware.toml")
+DEG = math.pi / 180
+REALTIME_CASES = ["coop", "float", "kill_firmware", "silent", "crc", "disagree", "overload", "slack",
+                  "kill_sim"]
+LOCKSTEP_CASES = ["coop", "float", "silent", "crc", "kill_sim"]
+
+
+@pytest.fixture(scope="module")
+def realtime_runs(tmp_path_factory):
+    ok, why = netns.available()
+    must_run_on_ci(ok, why)
+    out = tmp_path_factory.mktemp("hil-realtime")
+    with netns.namespace("crane-hil") as ns:
+        proc = subprocess.run(netns.exec_argv(ns, [sys.executable, str(BATCH), "--interface", "udp_multicast",
+                                                   "--channel", UDP_MULTICAST_GROUP, "--clock", "realtime",
+                                                   "--out", str(out), "--cases", ",".join(REALTIME_CASES)]),
+                              capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return out
+
+
+@pytest.fixture(scope="module")
+def lockstep_runs(tmp_path_factory):
+    ok, why = uml.available()
+    must_run_on_ci(ok, why)
+    out = tmp_path_factory.mktemp("hil-lockstep")
+    result = uml.run([sys.executable, str(BATCH), "--interface", "socketcan", "--channel", "vcan0",
+                      "--clock", "lockstep", "--out", str(out), "--cases", ",".join(LOCKSTEP_CASES)],
+                     timeout_s=900)
+    assert result.returncode == 0, result.stdout + result.stderr + result.console[-2000:]
+    return out
+
+
+class Record:
+    def __init__(self, folder: Path):
+        self.folder = folder
+        with open(folder / "truth.csv", newline="") as fh:
+            self.truth = [{k: (float(v) if k[:5] != "drive" else v) for k, v in r.items()}
+                          for r in csv.DictReader(fh)]
+        self.firmware_out = (folder / "firmware.out").read_text()
+        with open(folder / "signals.csv", newline="") as fh:
+            self.signals = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+        self.summary = json.loads((folder.parent / "summary.json").read_text())[folder.name]
+        codec = Codec()
+        self.commands = {a: [] for a in "XYZ"}
+        self.status = []
+        for msg in read_trace(folder / "frames.log"):
+            spec = codec.by_id.get(msg.arbitration_id)
+            if spec is None:
+                continue
+            if spec.name.endswith("_CMD"):
+                self.commands[spec.name[6]].append((msg.timestamp, codec.decode(spec, msg.data)[0]))
+            elif spec.name == "FW_STATUS":
+                self.status.append((msg.timestamp, codec.decode(spec, msg.data)[0]))
+
+    def events(self):
+        return [l for l in self.firmware_out.splitlines() if "fault:" in l or "mode:" in l]
+
+    def column(self, name, t0=0.0, t1=1e9):
+        return [r[name] for r in self.truth if t0 <= r["t_s"] < t1]
+
+
+def _commands_within_limits(rec: Record):
+    lim = CONFIG.limits
+    caps = {"X": (lim.velocity_max_mps, lim.acceleration_max_mps2),
+            "Y": (lim.velocity_max_mps, lim.acceleration_max_mps2),
+            "Z": (lim.winch_velocity_max_mps, lim.winch_acceleration_max_mps2)}
+    for axis, cmds in rec.commands.items():
+        v_max, a_max = caps[axis]
+        assert cmds, f"no {axis} commands recorded"
+        for _, c in cmds:
+            assert abs(c.target_velocity_mps) <= v_max + 1e-4
+        for (_, a), (_, b) in zip(cmds, cmds[1:]):
+            # one command per 2 ms cycle; 1e-4 is the wire's resolution
+            assert abs(b.target_velocity_mps - a.target_velocity_mps) <= a_max * 0.002 + 2e-4, axis
+
+
+def _stopped_under_control(rec: Record, fault: str):
+    ev = rec.events()
+    assert any(f"fault: " in e and fault in e for e in ev), ev
+    i = next(k for k, e in enumerate(ev) if fault in e)
+    assert any("-> CONTROLLED_STOP" in e for e in ev[i:i + 3]), ev
+    assert any("CONTROLLED_STOP -> FAULT" in e for e in ev[i:]), ev
+    for axis in "XYZ":
+        assert rec.commands[axis][-1][1].target_velocity_mps == 0.0
+    assert abs(rec.truth[-1]["vx_mps"]) < 0.01 and abs(rec.truth[-1]["vy_mps"]) < 0.01
+
+
+def check_coop(rec: Record):
+    th = [abs(v) for v in rec.column("theta1_rad")]
+    t = rec.column("t_s")
+    release = 2.2  # the operator lets go (scenario hil_coop)
+    assert max(rec.column("vx_mps")) > 0.15  # the crane followed the push
+    above = [tt for tt, a in zip(t, th) if a > 0.25 * DEG]
+    settle = above[-1] - release
+    # E1 at 1.2 m: 1.59 s in the paper; two-sided, an instant settle would be suspicious
+    assert 0.3 < settle <= 1.59, settle
+    assert "faults: none" in rec.firmware_out
+
+
+def check_float(rec: Record):
+    pz = rec.column("pz_m")
+    t = rec.column("t_s")
+    z0 = pz[0]
+    top = max(p for tt, p in zip(t, pz) if tt < 3.3)
+    end = pz[-1]
+    assert top - z0 > 0.1  # followed the lift (0.2 m/s for 1.4 s, less what the person lags)
+    assert top - end > 0.1  # and the lowering
+    assert "faults: none" in rec.firmware_out
+    assert any(s.float_active for _, s in rec.status)
+
+
+def check_kill_firmware(rec: Record):
+    assert rec.summary["firmware_rc"] == -9
+    t = rec.column("t_s")
+    v = [max(abs(r["vx_mps"]), abs(r["vy_mps"]), abs(r["length_rate_mps"])) for r in rec.truth]
+    moving = [tt for tt, vv in zip(t, v) if vv > 0.05]
+    assert moving, "the crane was not moving when the firmware was killed"
+    # the drives' watchdogs (50 ms) then their quick stops bring every axis to rest
+    assert max(v[-200:]) < 0.002
+    assert rec.truth[-1]["drive_x"] != "operation_enabled"
+    assert rec.truth[-1]["drive_y"] != "operation_enabled"
+
+
+def check_silent(rec):
+    _stopped_under_control(rec, "angle_sensor_timeout")
+
+
+def check_crc(rec):
+    _stopped_under_control(rec, "e2e_errors")
+
+
+def check_disagree(rec):
+    _stopped_under_control(rec, "encoder_hall_disagreement")
+
+
+def check_slack(rec):
+    _stopped_under_control(rec, "slack_cable")
+
+
+def check_overload(rec: Record):
+    """Overload inhibits lifting (SPEC 6): it latches, and the winch never lifts."""
+    assert any("fault: overload" in e for e in rec.events())
+    pz = rec.column("pz_m")
+    assert max(pz) - pz[0] < 0.005  # the operator pulls up in float: nothing lifts
+    assert all(c.target_velocity_mps >= 0.0 for _, c in rec.commands["Z"])
+    assert rec.status[-1][1].lift_inhibited == 1
+
+
+def check_kill_sim(rec: Record):
+    assert rec.summary["sim_rc"] == -9
+    assert rec.summary["firmware_rc"] == 0  # it kept running until told to stop
+    ev = rec.events()
+    assert any("angle_sensor_timeout" in e for e in ev)
+    # the simulator's record ends with it: what the firmware commanded after, from its signals
+    tail = rec.signals[-50:]
+    assert len(rec.signals) * 5 * 0.002 > 4.0  # it went on cycling well after the death
+    assert all(r[f"v_cmd_{a}_mps"] == 0.0 for r in tail for a in "xyz")
+
+
+CHECKS = {name[6:]: fn for name, fn in globals().items() if name.startswith("check_")}
+
+
+@pytest.mark.parametrize("case", REALTIME_CASES)
+def test_realtime_over_udp_multicast(realtime_runs, case):
+    rec = Record(realtime_runs / case)
+    CHECKS[case](rec)
+    _commands_within_limits(rec)
+
+
+@pytest.mark.parametrize("case", LOCKSTEP_CASES)
+def test_lockstep_over_socketcan_in_uml(lockstep_runs, case):
+    rec = Record(lockstep_runs / case)
+    assert rec.summary["bus"] == "socketcan:vcan0" and rec.summary["clock"] == "lockstep"
+    CHECKS[case](rec)
+    _commands_within_limits(rec)
