@@ -67,6 +67,7 @@ def best_bus() -> tuple[str, str]:
 def run_pair(scenario: str, workdir: Path, interface: str, channel: str, *, clock: str = "realtime",
              duration_s: float | None = None, config: str | None = None, prefix: list[str] | None = None,
              kill_firmware_after_s: float | None = None, kill_sim_after_s: float | None = None,
+             sim_dies: bool = False,
              status_line: bool = False, extra_firmware_s: float = 1.0, after_kill_s: float = 3.0,
              timeout_s: float = 600) -> PairResult:
     """Simulator and firmware as two processes; ``prefix`` runs both inside a namespace."""
@@ -80,7 +81,7 @@ def run_pair(scenario: str, workdir: Path, interface: str, channel: str, *, cloc
         sim_cmd += ["--duration", str(duration_s)]
     fw_cmd = prefix + [PY, "-m", "firmware", *bus, "--signals", str(workdir / "signals.csv"),
                        "--stats-json", str(workdir / "stats.json")]
-    if kill_sim_after_s is None:
+    if kill_sim_after_s is None and not sim_dies:
         # the firmware ends (with its controlled stop) just before the simulator does,
         # so the end of a run is not a pile of sensor timeouts
         from hil_sim import scenario as scmod
@@ -97,21 +98,37 @@ def run_pair(scenario: str, workdir: Path, interface: str, channel: str, *, cloc
     sim = subprocess.Popen(sim_cmd, stdout=sim_out, stderr=subprocess.STDOUT)
     time.sleep(0.5)  # let the simulator open its bus before the first SYNC
     fw = subprocess.Popen(fw_cmd, stdout=fw_out, stderr=None if status_line else subprocess.STDOUT)
-    start = time.monotonic()
+    # kill times count from the firmware's first cycle (its start-up may take seconds
+    # where system calls are slow, as under user-mode Linux)
+    start = None
+    died_at = None
+    launched = time.monotonic()
     try:
         while True:
+            if start is None:
+                if "running on" in (workdir / "firmware.out").read_text() or time.monotonic() - launched > 60:
+                    start = time.monotonic()
+                else:
+                    time.sleep(0.02)
+                    continue
             elapsed = time.monotonic() - start
             if kill_firmware_after_s is not None and elapsed > kill_firmware_after_s and fw.poll() is None:
                 fw.kill()  # SIGKILL: no controlled stop, the drives' watchdogs must act
             if kill_sim_after_s is not None and elapsed > kill_sim_after_s and sim.poll() is None:
                 sim.kill()
-            if sim.poll() is not None and (kill_sim_after_s is None or elapsed > kill_sim_after_s + after_kill_s):
-                break
+            if sim.poll() is not None:
+                if sim_dies and died_at is None:
+                    died_at = elapsed
+                if kill_sim_after_s is not None or sim_dies:
+                    if elapsed > (died_at if sim_dies else kill_sim_after_s) + after_kill_s:
+                        break
+                else:
+                    break
             if elapsed > timeout_s:
                 break
             time.sleep(0.05)
         if fw.poll() is None:
-            time.sleep(extra_firmware_s if kill_sim_after_s is None else 0.0)
+            time.sleep(extra_firmware_s if kill_sim_after_s is None and not sim_dies else 0.0)
             fw.send_signal(signal.SIGTERM)
             try:
                 fw.wait(timeout=15)

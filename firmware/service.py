@@ -60,6 +60,7 @@ class FirmwareLoop:
         self.stats = LoopStatistics()
         self.hooks = hooks or LoopHooks()
         self.period_s = config.cycle.period_s
+        self._ids = {n: self.codec.specs[n].frame_id for n in SENSOR_FRAMES}
         self._status_spec = self.codec.specs["FW_STATUS"]
         self._stats_spec = self.codec.specs["FW_LOOP_STATS"]
         self._sync = self.packer.pack("SYNC", Sync())
@@ -71,8 +72,14 @@ class FirmwareLoop:
             self.hooks.recorder(msg, True)
 
     def _collect(self, t_sync: float) -> None:
-        """The frames of this period: until every node answered, or the window closes."""
-        waiting = set(SENSOR_FRAMES)
+        """The frames of this period: until every node answered, or the window closes.
+
+        A node has answered when any frame of it came, good or bad; one whose source
+        is already invalid is not waited for (in lockstep that would cost the whole
+        timeout every period, for nothing).
+        """
+        monitors = self.receiver.monitors
+        waiting = {self._ids[n] for n in SENSOR_FRAMES if monitors[n].valid or not monitors[n].health.frames_seen()}
         timeout = (self.config.service.lockstep_timeout_s if self.lockstep
                    else self.config.service.collect_timeout_us * 1e-6)
         end = t_sync + timeout
@@ -85,9 +92,8 @@ class FirmwareLoop:
                 return
             if self.hooks.recorder is not None:
                 self.hooks.recorder(msg, False)
-            name = self.receiver.feed(msg)
-            if name is not None:
-                waiting.discard(name)
+            self.receiver.feed(msg)
+            waiting.discard(msg.arbitration_id)
 
     def run(self, duration_s: float | None = None) -> LoopResult:
         cfg = self.config

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import os
 import signal
 import sys
 import time
@@ -61,6 +62,17 @@ class TruthWriter:
 def run(sim: Simulator, port, clock: str, duration_s: float, truth: TruthWriter,
         frames: TraceWriter | None, idle_timeout_s: float, stop) -> str:
     """The bus loop; returns why it ended."""
+    crash_at = min((f.start_s for f in sim.sc.faults if f.kind == "sim_crash"), default=None)
+    if crash_at is not None:
+        inner_stop = stop
+
+        def stop():
+            if sim.t_s >= crash_at:
+                truth.close()  # what happened until now is on disk, then a hard death
+                if frames is not None:
+                    frames.close()
+                os.kill(os.getpid(), signal.SIGKILL)
+            return inner_stop()
     def send(msgs):
         for msg in msgs:
             port.send(msg)

@@ -149,7 +149,8 @@ FRAME_SOURCES = ("CABLE_ANGLE", "WINCH_SENSOR", "LOAD_CELL", "ACCELEROMETER", "D
 @dataclass(frozen=True)
 class FaultAction:
     kind: str = choice("drop", ("drop", "delay", "repeat", "corrupt", "stuck", "drift",
-                                "drive_fault", "overload", "slack"))
+                                "drive_fault", "overload", "slack", "sim_crash"),
+                       doc="sim_crash: the simulator process dies on the spot (SIGKILL) at start_s")
     start_s: float = num(0.0, 0.0, 1e6)
     duration_s: float = num(INF, 0.0, INF)
     source: str = choice("CABLE_ANGLE", (*FRAME_SOURCES, "X", "Y", "Z"))

@@ -26,7 +26,7 @@ CASES = {
     "disagree": ("hil_disagree", {}),
     "overload": ("hil_overload", {}),
     "slack": ("hil_slack", {}),
-    "kill_sim": ("hil_coop", {"kill_sim_after_s": 2.4}),
+    "kill_sim": ("hil_sim_crash", {"sim_dies": True}),
 }
 
 
@@ -42,7 +42,7 @@ def main() -> int:
     summary = {}
     for case in args.cases.split(","):
         scenario, options = CASES[case]
-        if "kill_sim_after_s" in options and args.clock == "lockstep":
+        if options.get("sim_dies") and args.clock == "lockstep":
             options = {**options, "after_kill_s": 8.0}
         t0 = time.monotonic()
         r = run_pair(str(SCENARIOS / f"{scenario}.toml"), out / case, args.interface, args.channel,

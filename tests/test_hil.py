@@ -176,6 +176,7 @@ def check_overload(rec: Record):
 def check_kill_sim(rec: Record):
     assert rec.summary["sim_rc"] == -9
     assert rec.summary["firmware_rc"] == 0  # it kept running until told to stop
+    assert max(rec.column("vx_mps")) > 0.05  # the crane was moving when the nodes died
     ev = rec.events()
     assert any("angle_sensor_timeout" in e for e in ev)
     # the simulator's record ends with it: what the firmware commanded after, from its signals
