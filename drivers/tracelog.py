@@ -32,6 +32,69 @@ class TraceWriter:
         self.close()
 
 
-def read_trace(path: str | Path):
-    """Iterate over the frames of a trace file (python-can's LogReader)."""
-    return can.LogReader(str(path))
+class TraceError(ValueError):
+    """A trace that cannot be read; the message says which file and why, in one line."""
+
+
+SUFFIXES = (".log", ".asc", ".blf", ".trc", ".csv")
+
+
+def read_trace(path: str | Path) -> list[can.Message]:
+    """Every frame of a trace file, by its suffix (.gz allowed); raises TraceError."""
+    p = Path(path)
+    name = p.name[:-3] if p.name.endswith(".gz") else p.name
+    if not name.endswith(SUFFIXES):
+        raise TraceError(f"{p}: unknown trace format (suffix must be one of "
+                         f"{', '.join(SUFFIXES)}, optionally .gz)")
+    if not p.exists():
+        raise TraceError(f"{p}: no such file")
+    try:
+        reader = can.LogReader(str(p))
+        frames = list(reader)
+    except Exception as exc:  # every reader raises its own kinds on bad content
+        raise TraceError(f"{p}: not a readable {name.rsplit('.', 1)[-1]} trace "
+                         f"({type(exc).__name__}: {str(exc)[:120] or 'truncated or corrupt'})") from None
+    # python-can's BLF reader stops quietly at a cut: its header says how big it was
+    size_said = getattr(reader, "file_size", None)
+    if name.endswith(".blf") and not p.name.endswith(".gz") and size_said and p.stat().st_size < size_said:
+        raise TraceError(f"{p}: truncated BLF trace ({p.stat().st_size} of {size_said} bytes, "
+                         f"{len(frames)} of {getattr(reader, 'object_count', '?')} objects readable)")
+    if not frames:
+        raise TraceError(f"{p}: no frames in it (empty, truncated or not a trace)")
+    return frames
+
+
+class BlackBox:
+    """A rotating recording of every frame seen and sent, bounded in size.
+
+    Files of at most ``max_bytes`` each; when a file is full the next one starts
+    and only the newest ``keep_files`` are kept, so the disk use is bounded.
+    """
+
+    def __init__(self, path: str | Path, max_bytes: int, keep_files: int):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.keep_files = keep_files
+        self._logger = can.SizedRotatingLogger(str(self.path), max_bytes=max_bytes)
+
+    def record(self, msg: can.Message, timestamp_s: float) -> None:
+        out = can.Message(timestamp=timestamp_s, arbitration_id=msg.arbitration_id, data=msg.data,
+                          is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                          is_error_frame=msg.is_error_frame, channel="can0", check=False)
+        before = self._logger.rollover_count
+        self._logger(out)
+        if self._logger.rollover_count != before:
+            self._prune()
+
+    def files(self) -> list[Path]:
+        stem, suffix = self.path.stem, "".join(self.path.suffixes)
+        found = sorted(self.path.parent.glob(f"{stem}*{suffix}"), key=lambda p: p.stat().st_mtime)
+        return found
+
+    def _prune(self) -> None:
+        files = self.files()
+        for old in files[:-self.keep_files]:
+            old.unlink(missing_ok=True)
+
+    def close(self) -> None:
+        self._logger.stop()

@@ -11,6 +11,7 @@ import argparse
 import json
 import signal
 import sys
+import time
 from dataclasses import replace
 
 from drivers.bus import UDP_MULTICAST_GROUP, BusConfig, BusUnavailable, open_bus
@@ -98,7 +99,19 @@ def main(argv: list[str] | None = None) -> int:
         if not args.quiet:
             print(f"crane-firmware: t {cycle * 0.002:.3f} s: {text}", flush=True)
 
-    hooks = LoopHooks(on_cycle=on_cycle, on_event=on_event, should_stop=lambda: bool(stopping))
+    blackbox = None
+    if config.blackbox.enabled:
+        from .replay import write_meta
+        from drivers.tracelog import BlackBox
+        bb = config.blackbox
+        try:
+            blackbox = BlackBox(bb.path, bb.max_bytes, bb.keep_files)
+            write_meta(bb.path, config)
+        except OSError as exc:
+            print(f"crane-firmware: black box {bb.path}: {exc.strerror}; running without it", file=sys.stderr)
+    recorder = (lambda msg, sent: blackbox.record(msg, time.time())) if blackbox else None
+    hooks = LoopHooks(on_cycle=on_cycle, on_event=on_event, should_stop=lambda: bool(stopping),
+                      recorder=recorder)
     loop = FirmwareLoop(port, config, lockstep=args.lockstep, hooks=hooks)
     loop_ref.append(loop)
     print(f"crane-firmware: running on {bus.describe()}"
@@ -109,6 +122,8 @@ def main(argv: list[str] | None = None) -> int:
         port.close()
         if signals_file is not None:
             signals_file.close()
+        if blackbox is not None:
+            blackbox.close()
     if args.status_line:
         sys.stderr.write("\n")
     print(f"crane-firmware: {result.reason}; faults: {describe(result.final_faults)}", flush=True)

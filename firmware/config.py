@@ -197,9 +197,18 @@ class ServiceConfig:
 
 
 @dataclass(frozen=True)
+class BlackBoxConfig:
+    enabled: bool = flag(False, doc="keep a rotating recording of every frame seen and sent")
+    path: str = text("/var/log/crane-assist/blackbox.log", doc="suffix picks the format (.log, .asc, .blf ...)")
+    max_bytes: int = num(20_000_000, 10_000, 10_000_000_000, doc="size of one file")
+    keep_files: int = num(5, 1, 1000, doc="files kept: the recording never exceeds max_bytes x keep_files")
+
+
+@dataclass(frozen=True)
 class Config:
     bus: BusSection = field(default_factory=BusSection)
     service: ServiceConfig = field(default_factory=ServiceConfig)
+    blackbox: BlackBoxConfig = field(default_factory=BlackBoxConfig)
     cycle: CycleConfig = field(default_factory=CycleConfig)
     geometry: GeometryConfig = field(default_factory=GeometryConfig)
     angle_sensor: AngleSensorConfig = field(default_factory=AngleSensorConfig)
@@ -216,13 +225,31 @@ class Config:
 
     def with_(self, **sections: dict[str, Any]) -> "Config":
         """A copy with some fields changed, validated: ``with_(horizontal={"zeta": 0.5})``."""
-        merged = {name: {f.name: getattr(getattr(self, name), f.name) for f in fields(getattr(self, name))}
-                  for name in (f.name for f in fields(self))}
+        merged = as_dict(self)
         for section, values in sections.items():
             if section not in merged:
                 raise ConfigError([f"unknown section [{section}]"])
             merged[section].update(values)
         return from_dict(merged)
+
+
+def as_dict(cfg: Config) -> dict[str, dict[str, Any]]:
+    return {sf.name: {f.name: getattr(getattr(cfg, sf.name), f.name) for f in fields(getattr(cfg, sf.name))}
+            for sf in fields(cfg)}
+
+
+#: sections that do not change what the cycle computes (where it runs, what it records)
+NOT_BEHAVIOUR = ("bus", "service", "blackbox")
+
+
+def fingerprint(cfg: Config) -> str:
+    """A hash of everything that shapes the cycle's outputs: two configurations with
+    the same fingerprint compute the same commands from the same frames."""
+    import hashlib
+    import json
+
+    behaviour = {k: v for k, v in as_dict(cfg).items() if k not in NOT_BEHAVIOUR}
+    return hashlib.sha256(json.dumps(behaviour, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def _check_value(section: str, f, value: Any) -> tuple[Any, str | None]:

@@ -1,0 +1,384 @@
+"""crane-replay (python -m firmware.replay): CAN traces after the fact.
+
+    crane-replay offline TRACE [--config FILE] [--out-trace F] [--signals F.csv] [--tolerance V]
+    crane-replay play TRACE [bus arguments] [--speed F] [--gap S] [--skip S] [--ids ..] [--loop N]
+    crane-replay inspect TRACE [--decode]
+
+offline feeds the trace's sensor, drive and pendant frames, SYNC by SYNC,
+through the firmware's own ``step`` (no bus, no sleeping), writes the commands
+it computes and the per-cycle internal signals, and compares its commands with
+those recorded: the first diverging cycle and the largest difference per
+signal; exit status 1 past the tolerance. Every format python-can reads
+(candump .log, .asc, .blf, .trc, .csv, and .gz of them), chosen by suffix.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+
+from drivers.bus import BusConfig, BusUnavailable, open_bus
+from drivers.busload import frame_bits_worst
+from drivers.codec import Codec, FrameError, Packer
+from drivers.dbc import CYCLE_S
+from drivers.e2e import counter_delta
+from drivers.frames import DRIVE_COMMANDS, FirmwareMode, Sync
+from drivers.receiver import Receiver
+from drivers.tracelog import TraceError, TraceWriter, read_trace
+
+from . import config as cfgmod
+from .cycle import initial_state, inputs_from_receiver, source_timeouts, step
+from .safety import describe
+
+SYNC_ID = 0x080
+FIRMWARE_OUTPUTS = ("DRIVE_X_CMD", "DRIVE_Y_CMD", "DRIVE_Z_CMD", "FW_STATUS", "FW_LOOP_STATS")
+COMPARED = ("x_mps", "y_mps", "z_mps", "x_word", "y_word", "z_word")
+
+
+def meta_path(trace: str | Path) -> Path:
+    p = Path(trace)
+    base = p.name.split(".")[0].split("_20")[0]  # the black box's rotated files share one meta
+    return p.with_name(f"{base}.meta.json")
+
+
+def write_meta(trace: str | Path, config: cfgmod.Config) -> None:
+    """Beside a recording: the configuration it was made with, so a replay can tell."""
+    meta = {"config_fingerprint": cfgmod.fingerprint(config), "config": cfgmod.as_dict(config),
+            "dbc": "crane.dbc", "written": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    meta_path(trace).write_text(json.dumps(meta, indent=1, default=str))
+
+
+@dataclass
+class Cycle:
+    t_sync: float
+    inputs: list = field(default_factory=list)
+    recorded: dict = field(default_factory=dict)  # axis -> DriveCommand
+    status_sent: bool = False
+
+
+def split_cycles(frames: list[can.Message], codec: Codec) -> tuple[list[Cycle], dict]:
+    """The trace SYNC by SYNC. A frame that came after the firmware's commands of a
+    cycle was read by the live loop at its next collection: it goes to the next cycle."""
+    cmd_ids = {codec.specs[n].frame_id: n[6] for n in DRIVE_COMMANDS}
+    output_ids = {codec.specs[n].frame_id for n in FIRMWARE_OUTPUTS}
+    status_id = codec.specs["FW_STATUS"].frame_id
+    cycles: list[Cycle] = []
+    cur: Cycle | None = None
+    late: list = []
+    unknown: dict[int, int] = defaultdict(int)
+    for msg in frames:
+        if msg.is_error_frame or msg.is_remote_frame:
+            continue
+        if msg.arbitration_id == SYNC_ID and not msg.is_extended_id:
+            if cur is not None:
+                cycles.append(cur)
+            cur = Cycle(msg.timestamp, late, {})
+            late = []
+            continue
+        if msg.arbitration_id not in codec.by_id or msg.is_extended_id:
+            unknown[msg.arbitration_id] += 1
+        if cur is None:
+            continue  # before the first SYNC: no cycle to belong to
+        axis = cmd_ids.get(msg.arbitration_id)
+        if axis is not None:
+            try:
+                cur.recorded[axis] = codec.decode(codec.specs[f"DRIVE_{axis}_CMD"], msg.data)[0]
+            except FrameError:
+                pass
+        elif msg.arbitration_id in output_ids:
+            cur.status_sent |= msg.arbitration_id == status_id
+        elif cur.recorded:
+            late.append(msg)
+        else:
+            cur.inputs.append(msg)
+    if cur is not None and cur.recorded:
+        cycles.append(cur)
+    return cycles, dict(unknown)
+
+
+@dataclass
+class Comparison:
+    cycles: int = 0
+    compared: int = 0
+    first_divergence: dict = field(default_factory=dict)  # signal -> cycle
+    max_diff: dict = field(default_factory=lambda: {k: 0.0 for k in COMPARED})
+
+    def diverged(self, tolerance: float) -> bool:
+        return any(v > tolerance for v in self.max_diff.values())
+
+
+def offline(trace: str, config: cfgmod.Config, out_trace: str | None, signals_csv: str | None,
+            tolerance: float, report=print) -> tuple[Comparison, dict]:
+    codec = Codec()
+    frames = read_trace(trace)
+    cycles, unknown = split_cycles(frames, codec)
+    if not cycles:
+        raise TraceError(f"{trace}: no SYNC in it: not a trace of this crane's bus")
+    meta = meta_path(trace)
+    if meta.exists():
+        recorded_meta = json.loads(meta.read_text())
+        if recorded_meta.get("config_fingerprint") != cfgmod.fingerprint(config):
+            diffs = _config_diff(recorded_meta.get("config", {}), cfgmod.as_dict(config))
+            report(f"replay: the trace was recorded with another configuration "
+                   f"({recorded_meta.get('config_fingerprint')} there, {cfgmod.fingerprint(config)} here): "
+                   + ("; ".join(diffs[:8]) or "unknown differences"))
+    else:
+        report(f"replay: no {meta.name} beside the trace: cannot tell which configuration recorded it")
+    if unknown:
+        report("replay: unknown identifiers (ignored): " +
+               ", ".join(f"0x{i:03X} x{n}" for i, n in sorted(unknown.items())))
+    # the service sends FW_STATUS every cycle once it is shutting down (else on its
+    # schedule): a status off schedule marks the cycles of the shutdown
+    status_schedule = codec.specs["FW_STATUS"].schedule
+    shutdown_from = next((k for k, c in enumerate(cycles) if c.status_sent and not status_schedule.due(k)),
+                         None)
+    rx = Receiver(codec, source_timeouts(config))
+    state = initial_state(config)
+    packer = Packer(codec)
+    conv = codec.specs["DRIVE_X_CMD"].message.get_signal_by_name("target_velocity_mps").conversion
+
+    def to_wire(v: float) -> float:
+        return conv.raw_to_scaled(conv.numeric_scaled_to_raw(v))
+    writer = TraceWriter(out_trace) if out_trace else None
+    sig_fh = open(signals_csv, "w", newline="") if signals_csv else None
+    sig_writer = None
+    cmp = Comparison()
+    try:
+        for k, cyc in enumerate(cycles):
+            for msg in cyc.inputs:
+                rx.feed(msg)
+            inputs = inputs_from_receiver(rx, k, shutdown=shutdown_from is not None and k >= shutdown_from)
+            rx.tick()
+            state, out = step(state, inputs, config)
+            # quantised as on the wire (the DBC's conversion), so they compare exactly
+            wire = [(c.control_word, to_wire(c.target_velocity_mps)) for c in out.commands]
+            if writer is not None:
+                writer.write(packer.pack("SYNC", Sync()), cyc.t_sync)
+                for name, c in zip(DRIVE_COMMANDS, out.commands):
+                    writer.write(packer.pack(name, c), cyc.t_sync)
+            if sig_fh is not None:
+                if sig_writer is None:
+                    sig_writer = csv.writer(sig_fh)
+                    sig_writer.writerow(["cycle", "t_s", *out.signals, "mode_name", "fault_names"])
+                sig_writer.writerow([k, f"{cyc.t_sync - cycles[0].t_sync:.6f}",
+                                     *(f"{v:.9g}" for v in out.signals.values()),
+                                     FirmwareMode(out.status.mode).name, describe(out.status.fault_bits)])
+            cmp.cycles += 1
+            if len(cyc.recorded) == 3:
+                cmp.compared += 1
+                for axis, (word, velocity) in zip("XYZ", wire):
+                    theirs = cyc.recorded[axis]
+                    a = axis.lower()
+                    for sig, d in ((f"{a}_mps", abs(velocity - theirs.target_velocity_mps)),
+                                   (f"{a}_word", float(word != theirs.control_word))):
+                        cmp.max_diff[sig] = max(cmp.max_diff[sig], d)
+                        if d > tolerance and sig not in cmp.first_divergence:
+                            cmp.first_divergence[sig] = k
+    finally:
+        if writer is not None:
+            writer.close()
+        if sig_fh is not None:
+            sig_fh.close()
+    return cmp, unknown
+
+
+def _config_diff(recorded: dict, given: dict) -> list[str]:
+    out = []
+    for section, values in given.items():
+        if section in cfgmod.NOT_BEHAVIOUR:
+            continue
+        for key, v in values.items():
+            r = recorded.get(section, {}).get(key, "?")
+            if str(r) != str(v):
+                out.append(f"{section}.{key} {r} -> {v}")
+    return out
+
+
+def inspect(trace: str, decode: bool, bitrate: int = 1_000_000, out=print) -> dict:
+    codec = Codec()
+    frames = read_trace(trace)
+    per_id: dict[int, list[float]] = defaultdict(list)
+    counters: dict[int, int] = {}
+    jumps = defaultdict(int)
+    repeats = defaultdict(int)
+    bad = defaultdict(int)
+    bits = 0
+    for msg in frames:
+        per_id[msg.arbitration_id].append(msg.timestamp)
+        bits += frame_bits_worst(len(msg.data))
+        spec = None if msg.is_extended_id else codec.by_id.get(msg.arbitration_id)
+        if spec is None:
+            if decode:
+                out(f"{msg.timestamp:.6f} 0x{msg.arbitration_id:03X} unknown {msg.data.hex()}")
+            continue
+        try:
+            frame, counter = codec.decode(spec, msg.data)
+        except FrameError as exc:
+            bad[(msg.arbitration_id, exc.kind)] += 1
+            if decode:
+                out(f"{msg.timestamp:.6f} {spec.name} BAD {exc.kind}: {msg.data.hex()}")
+            continue
+        if counter is not None:
+            prev = counters.get(msg.arbitration_id)
+            if prev is not None:
+                d = counter_delta(prev, counter)
+                if d == 0:
+                    repeats[msg.arbitration_id] += 1
+                elif d > 1:
+                    jumps[msg.arbitration_id] += 1
+            counters[msg.arbitration_id] = counter
+        if decode:
+            out(f"{msg.timestamp:.6f} {spec.name} {frame}")
+    t0, t1 = frames[0].timestamp, frames[-1].timestamp
+    duration = max(t1 - t0, 1e-9)
+    rows = []
+    out(f"{trace}: {len(frames)} frames over {duration:.3f} s")
+    out(f"{'id':>5} {'frame':16} {'count':>7} {'rate Hz':>8} {'gap min/mean/max ms':>22} {'jumps':>6} {'repeats':>7} {'bad':>5}")
+    for fid in sorted(per_id):
+        ts = per_id[fid]
+        gaps = [b - a for a, b in zip(ts, ts[1:])]
+        name = codec.by_id[fid].name if fid in codec.by_id else "UNKNOWN"
+        nbad = sum(n for (i, _), n in bad.items() if i == fid)
+        row = {"id": fid, "name": name, "count": len(ts), "rate_hz": (len(ts) - 1) / duration if len(ts) > 1 else 0.0,
+               "gap_min_ms": min(gaps) * 1e3 if gaps else 0.0, "gap_mean_ms": sum(gaps) / len(gaps) * 1e3 if gaps else 0.0,
+               "gap_max_ms": max(gaps) * 1e3 if gaps else 0.0, "counter_jumps": jumps[fid], "repeats": repeats[fid],
+               "bad": nbad}
+        rows.append(row)
+        out(f"0x{fid:03X} {name:16} {row['count']:7d} {row['rate_hz']:8.1f} "
+            f"{row['gap_min_ms']:7.2f}/{row['gap_mean_ms']:6.2f}/{row['gap_max_ms']:7.2f} "
+            f"{row['counter_jumps']:6d} {row['repeats']:7d} {nbad:5d}")
+    crc = sum(n for (_, kind), n in bad.items() if kind == "crc")
+    unknown = {r["id"]: r["count"] for r in rows if r["name"] == "UNKNOWN"}
+    load = 100 * bits / (duration * bitrate)
+    out(f"CRC errors {crc}, other bad frames {sum(bad.values()) - crc}, counter jumps {sum(jumps.values())}, "
+        f"repeats {sum(repeats.values())}")
+    out("unknown identifiers: " + (", ".join(f"0x{i:03X} x{n}" for i, n in unknown.items()) or "none"))
+    out(f"bus load: {load:.1f} % (worst-case stuffing at {bitrate / 1e6:g} Mbit/s)")
+    return {"frames": len(frames), "duration_s": duration, "ids": rows, "crc_errors": crc,
+            "unknown": unknown, "bus_load_pct": load}
+
+
+def play(trace: str, port, speed: float, gap_s: float, skip_s: float | None, ids: set[int] | None,
+         exclude: set[int], loops: int) -> dict:
+    """Put a trace on a live bus with its timing; returns the send-time errors."""
+    frames = [m for m in read_trace(trace)
+              if (ids is None or m.arbitration_id in ids) and m.arbitration_id not in exclude]
+    errors_us = []
+    sent = 0
+    for _ in range(max(1, loops)):
+        schedule, t = [], 0.0
+        for prev, msg in zip([None] + frames[:-1], frames):
+            if prev is not None:
+                d = (msg.timestamp - prev.timestamp) / speed
+                if skip_s is not None and d > skip_s:
+                    d = gap_s
+                t += max(d, gap_s)
+            schedule.append(t)
+        start = time.monotonic() + 0.01
+        for when, msg in zip(schedule, frames):
+            target = start + when
+            now = time.monotonic()
+            if target - now > 0.0003:
+                time.sleep(target - now - 0.0002)
+            while time.monotonic() < target:
+                pass
+            port.send(can.Message(arbitration_id=msg.arbitration_id, data=msg.data,
+                                  is_extended_id=msg.is_extended_id, check=False))
+            errors_us.append((time.monotonic() - target) * 1e6)
+            sent += 1
+    errors_us.sort()
+    p99 = errors_us[min(len(errors_us) - 1, int(0.99 * len(errors_us)))] if errors_us else 0.0
+    return {"sent": sent, "timing_p50_us": errors_us[len(errors_us) // 2] if errors_us else 0.0,
+            "timing_p99_us": p99, "timing_max_us": errors_us[-1] if errors_us else 0.0}
+
+
+def _ids(text: str | None) -> set[int] | None:
+    return None if not text else {int(x, 16) for x in text.split(",") if x}
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .__main__ import bus_arguments
+
+    parser = argparse.ArgumentParser(prog="crane-replay", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("offline", help="run a trace through the firmware's cycle and compare")
+    p.add_argument("trace")
+    p.add_argument("--config", help="firmware configuration (default: the shipped one)")
+    p.add_argument("--out-trace", help="write the commands computed here as a trace")
+    p.add_argument("--signals", help="write the per-cycle internal signals as CSV")
+    p.add_argument("--tolerance", type=float, default=1e-4,
+                   help="largest command difference accepted, m/s (default 1e-4, one LSB)")
+    p.add_argument("--json", help="write the comparison as JSON")
+    p = sub.add_parser("play", help="put a trace on a live bus with its timing")
+    p.add_argument("trace")
+    bus_arguments(p)
+    p.add_argument("--speed", type=float, default=1.0, help="speed factor (2: twice as fast)")
+    p.add_argument("--gap", type=float, default=0.0, help="minimum gap between frames, s")
+    p.add_argument("--skip", type=float, help="gaps longer than this (s) shrink to --gap")
+    p.add_argument("--ids", help="only these identifiers (hex, comma separated)")
+    p.add_argument("--exclude-ids", help="never these identifiers (hex, comma separated)")
+    p.add_argument("--loop", type=int, default=1, help="play it this many times")
+    p.add_argument("--json", help="write the send-timing statistics as JSON")
+    p = sub.add_parser("inspect", help="decode and summarise a trace")
+    p.add_argument("trace")
+    p.add_argument("--decode", action="store_true", help="print every decoded frame")
+    p.add_argument("--bitrate", type=int, default=1_000_000)
+    args = parser.parse_args(argv)
+    try:
+        if args.cmd == "inspect":
+            inspect(args.trace, args.decode, args.bitrate)
+            return 0
+        if args.cmd == "play":
+            try:
+                cfg = cfgmod.load(None)
+                from .__main__ import bus_from
+                port = open_bus(bus_from(args, cfg.bus))
+            except BusUnavailable as exc:
+                print(f"crane-replay: {exc}", file=sys.stderr)
+                return 2
+            with port:
+                res = play(args.trace, port, args.speed, args.gap, args.skip, _ids(args.ids),
+                           _ids(args.exclude_ids) or set(), args.loop)
+            print(f"crane-replay: sent {res['sent']} frames, timing error p50 {res['timing_p50_us']:.0f} us, "
+                  f"p99 {res['timing_p99_us']:.0f} us")
+            if args.json:
+                Path(args.json).write_text(json.dumps(res, indent=2))
+            return 0
+        config = cfgmod.load(args.config)
+        t0 = time.perf_counter()
+        cmp, _ = offline(args.trace, config, args.out_trace, args.signals, args.tolerance)
+        elapsed = time.perf_counter() - t0
+        print(f"replay: {cmp.cycles} cycles in {elapsed:.2f} s ({cmp.cycles / max(elapsed, 1e-9):.0f} cycles/s, "
+              f"{cmp.cycles * CYCLE_S / max(elapsed, 1e-9):.1f} x real time), {cmp.compared} compared")
+        for sig in COMPARED:
+            first = cmp.first_divergence.get(sig)
+            print(f"  {sig:7} largest difference {cmp.max_diff[sig]:.6g}"
+                  + (f", first diverging cycle {first}" if first is not None else ""))
+        if args.json:
+            Path(args.json).write_text(json.dumps({"cycles": cmp.cycles, "compared": cmp.compared,
+                                                   "max_diff": cmp.max_diff, "first_divergence": cmp.first_divergence,
+                                                   "seconds": elapsed}, indent=2))
+        if cmp.compared == 0:
+            print("replay: no recorded commands in the trace to compare with", file=sys.stderr)
+            return 1
+        if cmp.diverged(args.tolerance):
+            first = min(cmp.first_divergence.values())
+            print(f"replay: DIVERGES from cycle {first} (tolerance {args.tolerance:g})")
+            return 1
+        print("replay: matches the recording")
+        return 0
+    except (TraceError, cfgmod.ConfigError) as exc:
+        print(f"crane-replay: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,49 @@
+"""Regenerate the golden regression data (on purpose, after a deliberate change):
+
+    python tests/data/golden/make_golden.py
+
+1. a HIL run (hil_coop, simulator and firmware as two processes, real time over
+   udp_multicast in a private namespace; root needed) with the firmware's black box on:
+   hil_coop.log.gz and its hil_coop.meta.json;
+2. the offline replay of that trace with the shipped configuration:
+   hil_coop.signals.csv.gz, the golden per-cycle signals.
+"""
+import gzip
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent.parent.parent
+sys.path.insert(0, str(ROOT))
+
+from drivers import netns  # noqa: E402
+from drivers.bus import UDP_MULTICAST_GROUP  # noqa: E402
+from firmware.bench import run_pair  # noqa: E402
+
+
+def main() -> int:
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        cfg = tmp / "record.toml"
+        trace = tmp / "hil_coop.log"
+        cfg.write_text(f'[blackbox]\nenabled = true\npath = "{trace}"\nmax_bytes = 100000000\n')
+        with netns.namespace("crane-golden") as ns:
+            run_pair(str(ROOT / "tests/data/scenarios/hil_coop.toml"), tmp / "run", "udp_multicast",
+                     UDP_MULTICAST_GROUP, config=str(cfg), prefix=netns.exec_argv(ns, []))
+        with open(trace, "rb") as src, gzip.open(HERE / "hil_coop.log.gz", "wb") as dst:
+            shutil.copyfileobj(src, dst)
+        shutil.copy(tmp / "hil_coop.meta.json", HERE / "hil_coop.meta.json")
+    signals = HERE / "hil_coop.signals.csv"
+    rc = subprocess.call([sys.executable, "-m", "firmware.replay", "offline", str(HERE / "hil_coop.log.gz"),
+                          "--signals", str(signals), "--tolerance", "0"], cwd=ROOT)
+    with open(signals, "rb") as src, gzip.GzipFile(str(signals) + ".gz", "wb", mtime=0) as dst:
+        shutil.copyfileobj(src, dst)
+    signals.unlink()
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())
