@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 NETNS  ?= crane-bench
 
-.PHONY: setup sysdeps run test busload bench-codec bench-cycle bench-sim bench-realtime install-service vcan netns-up netns-down uml-run clean
+.PHONY: setup sysdeps run test busload bench-codec bench-cycle bench-sim bench-realtime bench-replay install-service vcan netns-up netns-down uml-run clean
 
 setup: $(STAMP)
 
@@ -47,6 +47,9 @@ bench-cycle: setup
 
 bench-sim: setup
 	$(BIN)/python tests/bench/bench_sim.py --out build/bench/sim.json
+
+bench-replay: setup
+	$(BIN)/python tests/bench/bench_replay.py --out build/bench/replay.json
 
 bench-realtime: setup sysdeps
 	$(BIN)/python tests/bench/bench_realtime.py --out build/bench/realtime.json

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import gc
 import json
 import sys
 import time
@@ -117,8 +118,17 @@ class Comparison:
 def offline(trace: str, config: cfgmod.Config, out_trace: str | None, signals_csv: str | None,
             tolerance: float, report=print) -> tuple[Comparison, dict]:
     codec = Codec()
-    frames = read_trace(trace)
-    cycles, unknown = split_cycles(frames, codec)
+    # the trace's hundreds of thousands of frames live for the whole replay: keep the
+    # garbage collector from walking them again and again (nothing here makes cycles)
+    gc_was = gc.isenabled()
+    gc.disable()
+    try:
+        frames = read_trace(trace)
+        cycles, unknown = split_cycles(frames, codec)
+    except BaseException:
+        if gc_was:
+            gc.enable()
+        raise
     if not cycles:
         raise TraceError(f"{trace}: no SYNC in it: not a trace of this crane's bus")
     meta = meta_path(trace)
@@ -182,6 +192,8 @@ def offline(trace: str, config: cfgmod.Config, out_trace: str | None, signals_cs
                         if d > tolerance and sig not in cmp.first_divergence:
                             cmp.first_divergence[sig] = k
     finally:
+        if gc_was:
+            gc.enable()
         if writer is not None:
             writer.close()
         if sig_fh is not None:
