@@ -128,10 +128,14 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write("\n")
     print(f"crane-firmware: {result.reason}; faults: {describe(result.final_faults)}", flush=True)
     print(f"crane-firmware: {result.stats.line()}", flush=True)
+    if result.receive_errors:
+        print("crane-firmware: receive errors: " + "; ".join(
+            f"{n} " + ", ".join(f"{k} {v}" for k, v in e.items()) for n, e in result.receive_errors.items()),
+            flush=True)
     if args.stats_json:
         with open(args.stats_json, "w") as fh:
             json.dump({**result.stats.summary(), "bus": bus.describe(), "reason": result.reason,
-                       "faults": result.final_faults}, fh, indent=2)
+                       "faults": result.final_faults, "receive_errors": result.receive_errors}, fh, indent=2)
     return 0
 
 

@@ -45,6 +45,8 @@ class LoopResult:
     reason: str
     final_faults: int = 0
     events: list = field(default_factory=list)
+    #: source -> its receive error counters, for the sources that had any
+    receive_errors: dict = field(default_factory=dict)
 
 
 class FirmwareLoop:
@@ -178,4 +180,8 @@ class FirmwareLoop:
         finally:
             gc.enable()
             gc.unfreeze()
-        return LoopResult(cycle, self.stats, out, reason, self.state.faults, events)
+        from dataclasses import asdict
+
+        errors = {n: {k: v for k, v in asdict(m.health).items() if v and k != "frames_ok"}
+                  for n, m in self.receiver.monitors.items() if m.health.errors()}
+        return LoopResult(cycle, self.stats, out, reason, self.state.faults, events, errors)
