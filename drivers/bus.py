@@ -34,6 +34,23 @@ class BusConfig:
         return f"{self.interface}:{self.channel}"
 
 
+def add_bus_arguments(parser) -> None:
+    """The bus arguments every program of the product shares (argparse)."""
+    parser.add_argument("--interface", help="python-can interface: socketcan, udp_multicast, virtual, ...")
+    parser.add_argument("--channel", help=f"channel (can0, vcan0; {UDP_MULTICAST_GROUP} for udp_multicast)")
+    parser.add_argument("--bitrate", type=int, help="bit/s, for adapters that set it (default 1000000)")
+
+
+def bus_from_arguments(args, default: BusConfig) -> BusConfig:
+    """The bus the arguments name, the rest from ``default`` (a configuration's bus)."""
+    interface = args.interface or default.interface
+    channel = args.channel
+    if channel is None:
+        channel = default.channel if interface == default.interface else {
+            "udp_multicast": UDP_MULTICAST_GROUP, "virtual": "crane"}.get(interface, "can0")
+    return BusConfig(interface, channel, args.bitrate or default.bitrate_bps)
+
+
 def network_interfaces() -> list[str]:
     """Names of the network interfaces of the current network namespace."""
     return sorted(name for _, name in socket.if_nameindex())

@@ -14,27 +14,18 @@ import sys
 import time
 from dataclasses import replace
 
-from drivers.bus import UDP_MULTICAST_GROUP, BusConfig, BusUnavailable, open_bus
+from drivers.bus import BusConfig, BusUnavailable, add_bus_arguments, bus_from_arguments, open_bus
 from drivers.frames import FirmwareMode
 
 from . import config as cfgmod
 from . import realtime
 from .safety import describe
-from .service import FirmwareLoop, LoopHooks
-
-
-def bus_arguments(parser: argparse.ArgumentParser) -> None:
-    """The bus arguments every program of the product shares."""
-    parser.add_argument("--interface", help="python-can interface (default: the configuration's)")
-    parser.add_argument("--channel", help="channel (default: the configuration's)")
-    parser.add_argument("--bitrate", type=int, help="bit/s (default: the configuration's)")
+from .service import FirmwareLoop, LoopHooks, SignalsCsv
 
 
 def bus_from(args, bus: cfgmod.BusSection) -> BusConfig:
-    interface = args.interface or bus.interface
-    default_channel = UDP_MULTICAST_GROUP if interface == "udp_multicast" and not args.channel \
-        and bus.interface != "udp_multicast" else bus.channel
-    return BusConfig(interface, args.channel or default_channel, args.bitrate or bus.bitrate_bps)
+    """The bus of the arguments, else of the configuration."""
+    return bus_from_arguments(args, BusConfig(bus.interface, bus.channel, bus.bitrate_bps))
 
 
 def _status_line(cycle, out) -> str:
@@ -50,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="crane-firmware", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--config", help=f"TOML configuration (default {cfgmod.DEFAULT_PATH})")
-    bus_arguments(parser)
+    add_bus_arguments(parser)
     parser.add_argument("--lockstep", action="store_true",
                         help="no sleeping: next SYNC as soon as the commands are out (tests, benches)")
     parser.add_argument("--duration", type=float, help="stop after this many seconds of cycles")
@@ -80,15 +71,11 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, lambda *_: stopping.append(1))
     signal.signal(signal.SIGUSR1, lambda *_: print(f"crane-firmware: {loop_ref[0].stats.line()}",
                                                    flush=True) if loop_ref else None)
-    signals_file = open(args.signals, "w") if args.signals else None
-    columns: list[str] = []
+    signals_file = SignalsCsv(args.signals, period_s=config.cycle.period_s) if args.signals else None
 
     def on_cycle(cycle, out):
-        if signals_file is not None and cycle % 5 == 0:
-            if not columns:
-                columns.extend(["t_s", *out.signals])
-                signals_file.write(",".join(columns) + "\n")
-            signals_file.write(f"{cycle * 0.002:.3f}," + ",".join(f"{out.signals[c]:.6g}" for c in columns[1:]) + "\n")
+        if signals_file is not None:
+            signals_file.write(cycle, out)
         if args.status_line and cycle % 50 == 0:
             sys.stderr.write(_status_line(cycle, out))
             sys.stderr.flush()

@@ -158,7 +158,7 @@ def run_threads_virtual(scenario_name: str, workdir: Path, status_line: bool) ->
 
     from . import config as cfgmod
     from .__main__ import _status_line
-    from .service import FirmwareLoop, LoopHooks
+    from .service import FirmwareLoop, LoopHooks, SignalsCsv
 
     workdir.mkdir(parents=True, exist_ok=True)
     cfg_bus = BusConfig("virtual", "crane-bench")
@@ -171,15 +171,10 @@ def run_threads_virtual(scenario_name: str, workdir: Path, status_line: bool) ->
     t = threading.Thread(target=lambda: done.append(sim_run(sim, sim_port, "realtime", sc.run.duration_s,
                                                             truth, frames, 10.0, lambda: False)))
     t.start()
-    sig_file = open(workdir / "signals.csv", "w")
-    cols: list[str] = []
+    sig_file = SignalsCsv(workdir / "signals.csv")
 
     def on_cycle(cycle, out):
-        if cycle % 5 == 0:
-            if not cols:
-                cols.extend(["t_s", *out.signals])
-                sig_file.write(",".join(cols) + "\n")
-            sig_file.write(f"{cycle * 0.002:.3f}," + ",".join(f"{out.signals[c]:.6g}" for c in cols[1:]) + "\n")
+        sig_file.write(cycle, out)
         if status_line and cycle % 50 == 0:
             sys.stderr.write(_status_line(cycle, out))
 

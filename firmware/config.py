@@ -170,6 +170,7 @@ class SafetyConfig:
     e2e_error_limit: int = num(5, 1, 1000, doc="leaky bucket of counter/CRC errors: fault when it reaches this")
     e2e_leak_cycles: int = num(100, 1, 100000, doc="good cycles that drain one error")
     slack_tension_N: float = num(20.0, 0.0, 500.0, doc="tension below this with a load on the hook is a slack cable")
+    drive_enable_cycles: int = num(25, 1, 10000, doc="a drive not in operation enabled this long while it should be is a drive fault")
     overrun_limit: int = num(5, 1, 1000, doc="loop overruns in a row (work past the next deadline) that make a fault")
     wall_breach_m: float = num(0.02, 0.0, 1.0, doc="beyond the workspace by more than this is a fault")
     stop_deceleration_mps2: float = num(1.5, 0.05, 20.0, doc="controlled stop ramp (within the acceleration limits)")
@@ -352,17 +353,21 @@ def from_dict(data: dict[str, Any], source: str = "configuration") -> Config:
     return cfg
 
 
-def load(path: str | Path | None = None) -> Config:
-    """Load and validate a TOML configuration (the shipped default when no path)."""
-    path = Path(path) if path else DEFAULT_PATH
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """A TOML file as a mapping; an unreadable or invalid one is a one-line ConfigError."""
     try:
         with open(path, "rb") as fh:
-            data = tomllib.load(fh)
+            return tomllib.load(fh)
     except OSError as exc:
         raise ConfigError([f"cannot read: {exc.strerror}"], str(path)) from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError([f"not valid TOML: {exc}"], str(path)) from None
-    return from_dict(data, str(path))
+
+
+def load(path: str | Path | None = None) -> Config:
+    """Load and validate a TOML configuration (the shipped default when no path)."""
+    path = Path(path) if path else DEFAULT_PATH
+    return from_dict(read_toml(path), str(path))
 
 
 def defaults_as_toml() -> str:

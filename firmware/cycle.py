@@ -33,6 +33,7 @@ from .safety import (ACTIVE_MODES, INHIBIT_LIFT, NO_FAULT, STOPPING, TIMEOUT_FAU
                      LeakyBucket, describe, latch)
 
 _DRIVE_FAULT_BIT = int(StatusWord.FAULT)
+_OPERATION_ENABLED_BIT = int(StatusWord.OPERATION_ENABLED)
 
 SOURCES = ("CABLE_ANGLE", "WINCH_SENSOR", "LOAD_CELL", "ACCELEROMETER",
            "DRIVE_X_STATUS", "DRIVE_Y_STATUS", "DRIVE_Z_STATUS", "PENDANT")
@@ -121,6 +122,7 @@ class FirmwareState:
     mass: MassEstimator | None = None
     e2e_bucket: LeakyBucket | None = None
     commanded: list = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    drive_off_cycles: list = field(default_factory=lambda: [0, 0, 0])
     commanded_accel: list = field(default_factory=lambda: [0.0, 0.0, 0.0])
 
 
@@ -309,7 +311,8 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config | None = None) -> tu
         s.mass.update(tension, a_p)
     mass_valid = s.mass.updates >= mass_cycles_needed
     mass = s.mass.mass_kg
-    f_h = operator_force(tension, mass, a_p) if lc is not None else 0.0
+    # no force estimate before there is a mass to subtract
+    f_h = operator_force(tension, mass, a_p) if lc is not None and s.mass.updates else 0.0
     loaded = mass_valid and mass > m_cfg.unloaded_kg
     if loaded and lc is not None and tension < saf.slack_tension_N:
         active |= F.SLACK_CABLE
@@ -330,8 +333,17 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config | None = None) -> tu
             active |= TIMEOUT_FAULTS[name]
     if s.e2e_bucket.step(inp.e2e_errors):
         active |= F.E2E_ERRORS
-    for d in (inp.drive_x, inp.drive_y, dz):
-        if d is not None and d.status_word & _DRIVE_FAULT_BIT:
+    enabled_wanted = s.mode in ACTIVE_MODES or s.mode == FirmwareMode.CONTROLLED_STOP
+    for i, d in enumerate((inp.drive_x, inp.drive_y, dz)):
+        if d is None:
+            continue
+        if d.status_word & _DRIVE_FAULT_BIT:
+            active |= F.DRIVE_FAULT
+        # a drive that left operation enabled by itself (its watchdog, a quick stop)
+        # while the firmware believes it is moving the crane
+        off = enabled_wanted and not d.status_word & _OPERATION_ENABLED_BIT
+        s.drive_off_cycles[i] = s.drive_off_cycles[i] + 1 if off else 0
+        if s.drive_off_cycles[i] > saf.drive_enable_cycles:
             active |= F.DRIVE_FAULT
     if inp.overruns_in_row >= saf.overrun_limit:
         active |= F.LOOP_OVERRUNS

@@ -316,7 +316,7 @@ def _ids(text: str | None) -> set[int] | None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .__main__ import bus_arguments
+    from drivers.bus import add_bus_arguments
 
     parser = argparse.ArgumentParser(prog="crane-replay", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -331,7 +331,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", help="write the comparison as JSON")
     p = sub.add_parser("play", help="put a trace on a live bus with its timing")
     p.add_argument("trace")
-    bus_arguments(p)
+    add_bus_arguments(p)
     p.add_argument("--speed", type=float, default=1.0, help="speed factor (2: twice as fast)")
     p.add_argument("--gap", type=float, default=0.0, help="minimum gap between frames, s")
     p.add_argument("--skip", type=float, help="gaps longer than this (s) shrink to --gap")

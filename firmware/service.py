@@ -27,6 +27,28 @@ from .loopstats import LoopStatistics
 from .realtime import SystemdNotifier
 
 
+class SignalsCsv:
+    """The cycle's internal signals, every ``every``-th cycle, as CSV (for plots)."""
+
+    def __init__(self, path, every: int = 5, period_s: float = 0.002):
+        self._fh = open(path, "w")
+        self.every = every
+        self.period_s = period_s
+        self._columns: list[str] = []
+
+    def write(self, cycle: int, out: CycleOutputs) -> None:
+        if cycle % self.every:
+            return
+        if not self._columns:
+            self._columns = list(out.signals)
+            self._fh.write(",".join(["t_s", *self._columns]) + "\n")
+        sig = out.signals
+        self._fh.write(f"{cycle * self.period_s:.3f}," + ",".join(f"{sig[c]:.6g}" for c in self._columns) + "\n")
+
+    def close(self) -> None:
+        self._fh.close()
+
+
 @dataclass
 class LoopHooks:
     """What the caller may watch; all optional."""

@@ -16,7 +16,7 @@ import signal
 import sys
 import time
 
-from drivers.bus import UDP_MULTICAST_GROUP, BusConfig, BusUnavailable, open_bus
+from drivers.bus import BusConfig, BusUnavailable, add_bus_arguments, bus_from_arguments, open_bus
 from drivers.tracelog import TraceWriter
 from firmware.config import ConfigError
 
@@ -24,21 +24,6 @@ from . import scenario as scenario_mod
 from .sim import PERIOD_S, Simulator
 
 SYNC_ID = 0x080
-
-
-def bus_arguments(parser: argparse.ArgumentParser) -> None:
-    """The bus arguments every program of the product shares."""
-    parser.add_argument("--interface", default="socketcan",
-                        help="python-can interface: socketcan, udp_multicast, virtual (default socketcan)")
-    parser.add_argument("--channel", default=None,
-                        help=f"channel (default can0; {UDP_MULTICAST_GROUP} for udp_multicast)")
-    parser.add_argument("--bitrate", type=int, default=1_000_000, help="bit/s (default 1000000)")
-
-
-def bus_config(args) -> BusConfig:
-    channel = args.channel or (UDP_MULTICAST_GROUP if args.interface == "udp_multicast" else
-                               "crane" if args.interface == "virtual" else "can0")
-    return BusConfig(args.interface, channel, args.bitrate)
 
 
 class TruthWriter:
@@ -143,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenario", required=True,
                         help="scenario TOML file, or the name of a shipped one: "
                              + ", ".join(p.stem for p in scenario_mod.shipped()))
-    bus_arguments(parser)
+    add_bus_arguments(parser)
     parser.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
     parser.add_argument("--duration", type=float, help="seconds (default: the scenario's)")
     parser.add_argument("--truth", help="write the true state of every period to this CSV")
@@ -158,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"hil_sim: {exc}", file=sys.stderr)
         return 2
     try:
-        port = open_bus(bus_config(args))
+        port = open_bus(bus_from_arguments(args, BusConfig()))
     except BusUnavailable as exc:
         print(f"hil_sim: {exc}", file=sys.stderr)
         return 2

@@ -9,12 +9,11 @@ an experiment come out.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from firmware.config import ConfigError, build, build_sections, choice, flag, num, text
+from firmware.config import ConfigError, build, build_sections, choice, flag, num, read_toml, text
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 INF = math.inf
@@ -210,14 +209,7 @@ def load(path: str | Path) -> Scenario:
     p = Path(path)
     if not p.exists() and (SCENARIO_DIR / f"{path}.toml").exists():
         p = SCENARIO_DIR / f"{path}.toml"
-    try:
-        with open(p, "rb") as fh:
-            data = tomllib.load(fh)
-    except OSError as exc:
-        raise ConfigError([f"cannot read: {exc.strerror}"], str(p)) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError([f"not valid TOML: {exc}"], str(p)) from None
-    return from_dict(data, str(p))
+    return from_dict(read_toml(p), str(p))
 
 
 def shipped() -> list[Path]:

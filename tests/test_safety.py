@@ -202,3 +202,13 @@ def test_shutdown_stops_under_control_then_disables_the_drives():
     assert h.mode == FirmwareMode.IDLE and h.state.faults == 0
     _check_controlled_stop(h, start, h.config.safety.stop_deceleration_mps2)
     assert h.outputs.commands[0].control_word == int(CW_SHUTDOWN)
+
+
+def test_a_drive_that_disables_itself_is_a_drive_fault():
+    """Its watchdog tripped (the firmware stalled), or it quick-stopped on its own."""
+    h = moving_harness()
+    h.tamper = change("drive_z", status_word=int(StatusWord.SWITCH_ON_DISABLED | StatusWord.VOLTAGE_ENABLED))
+    h.run(20)
+    assert not h.state.faults & Fault.DRIVE_FAULT  # not at once: enabling takes a moment
+    h.run(600)
+    assert h.state.faults & Fault.DRIVE_FAULT and h.mode == FirmwareMode.FAULT
