@@ -29,6 +29,19 @@ def available() -> tuple[bool, str]:
     return True, ""
 
 
+def best_bus() -> tuple[str, str]:
+    """The best bus for two processes here: ('vcan0' | 'netns' | 'virtual', why)."""
+    import socket
+
+    if "vcan0" in {name for _, name in socket.if_nameindex()}:
+        return "vcan0", "socketcan on vcan0"
+    ok, why = available()
+    if ok:
+        return "netns", "no vcan0: udp_multicast in a private loopback-only network namespace"
+    return "virtual", (f"no vcan0, and {why}: python-can's virtual bus, both ends in ONE process "
+                       "on two threads (not a two-process bench)")
+
+
 def _ip(*args: str) -> None:
     subprocess.run(["ip", *args], check=True, capture_output=True, text=True)
 

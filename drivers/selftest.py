@@ -28,7 +28,7 @@ from dataclasses import asdict
 import can
 
 from . import netns
-from .bus import UDP_MULTICAST_GROUP, BusConfig, BusUnavailable, CanPort, network_interfaces, open_bus
+from .bus import UDP_MULTICAST_GROUP, BusConfig, BusUnavailable, CanPort, open_bus
 from .codec import Codec, Packer
 from .receiver import Receiver
 
@@ -163,16 +163,6 @@ def run_threads_virtual(rounds: int, reply_timeout_s: float) -> dict:
     return result
 
 
-def best_bus() -> tuple[str, str]:
-    """(how, why) for --auto: 'vcan0', 'netns' or 'virtual'."""
-    if "vcan0" in network_interfaces():
-        return "vcan0", "vcan0 exists"
-    ok, why = netns.available()
-    if ok:
-        return "netns", "no vcan0; udp_multicast in a private loopback-only namespace"
-    return "virtual", f"no vcan0 and {why}: python-can virtual bus in one process, two threads"
-
-
 def _print_report(result: dict, bus: str) -> None:
     print(f"{'frame':16} {'sent':>5} {'ok':>5} {'bad':>5} {'lost':>5}")
     for name, s in result["per_frame"].items():
@@ -207,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(json.dumps(run_echo(port, Codec())), flush=True)
             return 0
         if args.auto:
-            how, why = best_bus()
+            how, why = netns.best_bus()
             print(f"bus: {why}", flush=True)
             if how == "netns":
                 with netns.namespace("crane-selftest") as ns:

@@ -12,7 +12,6 @@ import json
 import signal
 import sys
 import time
-from dataclasses import replace
 
 from drivers.bus import BusConfig, BusUnavailable, add_bus_arguments, bus_from_arguments, open_bus
 from drivers.frames import FirmwareMode

@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -23,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from drivers import netns
-from drivers.bus import UDP_MULTICAST_GROUP, BusConfig, network_interfaces
+from drivers.bus import UDP_MULTICAST_GROUP, BusConfig
 
 PY = sys.executable
 
@@ -52,16 +51,6 @@ def _num(v: str):
         return float(v)
     except ValueError:
         return v
-
-
-def best_bus() -> tuple[str, str]:
-    if "vcan0" in network_interfaces():
-        return "vcan0", "socketcan on vcan0"
-    ok, why = netns.available()
-    if ok:
-        return "netns", "no vcan0: udp_multicast in a private loopback-only network namespace"
-    return "virtual", (f"no vcan0, and {why}: python-can's virtual bus, firmware and simulator "
-                       "in ONE process on two threads (not a two-process bench)")
 
 
 def run_pair(scenario: str, workdir: Path, interface: str, channel: str, *, clock: str = "realtime",
@@ -214,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="build/run")
     parser.add_argument("--bus", choices=("auto", "vcan0", "netns", "virtual"), default="auto")
     args = parser.parse_args(argv)
-    how, why = best_bus() if args.bus == "auto" else (args.bus, args.bus)
+    how, why = netns.best_bus() if args.bus == "auto" else (args.bus, args.bus)
     print(f"bench: {why}", flush=True)
     out = Path(args.out)
     if how == "virtual":

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import can
 
-from drivers.bus import BusConfig, BusUnavailable, open_bus
+from drivers.bus import BusUnavailable, open_bus
 from drivers.busload import frame_bits_worst
 from drivers.codec import Codec, FrameError, Packer
 from drivers.dbc import CYCLE_S

@@ -18,7 +18,7 @@ from drivers.codec import Codec, Packer
 from drivers.frames import DRIVE_COMMANDS, ModeRequest, Pendant
 from drivers.receiver import Receiver
 
-from .drives import Drive, DriveState, VelocityLoop, WinchLoop
+from .drives import Drive, VelocityLoop, WinchLoop
 from .operator_model import Operator
 from .plant import G, Plant
 from .scenario import Scenario

@@ -103,7 +103,7 @@ def _commands_within_limits(rec: Record):
 
 def _stopped_under_control(rec: Record, fault: str):
     ev = rec.events()
-    assert any(f"fault: " in e and fault in e for e in ev), ev
+    assert any("fault: " in e and fault in e for e in ev), ev
     i = next(k for k, e in enumerate(ev) if fault in e)
     assert any("-> CONTROLLED_STOP" in e for e in ev[i:i + 3]), ev
     assert any("CONTROLLED_STOP -> FAULT" in e for e in ev[i:]), ev

@@ -167,7 +167,6 @@ def test_play_puts_the_trace_on_a_bus_with_filters_speed_and_loops():
     want = [m for m in frames if m.arbitration_id in (0x180, 0x080)]
     assert res["sent"] == 2 * len(want) == len(got)
     assert [m.data for m in got[: len(want)]] == [m.data for m in want]
-    span = frames[-1].timestamp - frames[0].timestamp
     assert res["timing_p99_us"] < 5000  # generous: this is a shared machine
 
 

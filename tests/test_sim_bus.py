@@ -1,7 +1,6 @@
 """The simulator's drives and fault injectors, checked on a bus (python-can's
 virtual bus: what the firmware would receive), and lockstep repeatability."""
 import hashlib
-import math
 
 import can
 import numpy as np

@@ -9,7 +9,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchlib import write_result  # noqa: E402
 from drivers import netns  # noqa: E402
 from drivers.bus import UDP_MULTICAST_GROUP  # noqa: E402
-from firmware.bench import best_bus, run_pair  # noqa: E402
+from firmware.bench import run_pair  # noqa: E402
 
 SCENARIO = Path(__file__).resolve().parent.parent / "data" / "scenarios" / "bench_realtime.toml"
 
@@ -19,7 +19,7 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default="build/bench/realtime.json")
     parser.add_argument("--work", default="build/bench/realtime-run")
     args = parser.parse_args(argv)
-    how, why = best_bus()
+    how, why = netns.best_bus()
     print(f"bench-realtime: {why}", flush=True)
     work = Path(args.work)
     if how == "vcan0":
