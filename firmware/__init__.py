@@ -1,4 +1,5 @@
-"""The 500 Hz firmware process (estimation, control, modes, safety).
+"""The crane assist firmware.
 
-Not built yet: the cycle arrives with issue 3, the process on the bus with issue 5.
+``cycle.step`` is the 500 Hz cycle as pure code (estimation, control, modes,
+safety); ``service`` runs it on the bus; ``replay`` runs recorded traces through it.
 """

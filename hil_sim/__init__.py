@@ -1,4 +1,2 @@
-"""The hardware-in-the-loop simulator process.
-
-Not built yet: it arrives with issue 4.
-"""
+"""The hardware-in-the-loop simulator: drives, gantry, cable and payload, sensors
+and operator, on the firmware's bus (``python -m hil_sim``)."""
