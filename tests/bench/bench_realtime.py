@@ -11,7 +11,9 @@ from drivers import netns  # noqa: E402
 from drivers.bus import UDP_MULTICAST_GROUP  # noqa: E402
 from firmware.bench import run_pair  # noqa: E402
 
-SCENARIO = Path(__file__).resolve().parent.parent / "data" / "scenarios" / "bench_realtime.toml"
+DATA = Path(__file__).resolve().parent.parent / "data"
+SCENARIO = DATA / "scenarios" / "bench_realtime.toml"
+CONFIG = DATA / "realtime_firmware.toml"  # SCHED_FIFO 80 and locked memory, as deployed
 
 
 def main(argv=None) -> int:
@@ -23,10 +25,11 @@ def main(argv=None) -> int:
     print(f"bench-realtime: {why}", flush=True)
     work = Path(args.work)
     if how == "vcan0":
-        r = run_pair(str(SCENARIO), work, "socketcan", "vcan0")
+        r = run_pair(str(SCENARIO), work, "socketcan", "vcan0", config=str(CONFIG))
     elif how == "netns":
         with netns.namespace("crane-rt") as ns:
-            r = run_pair(str(SCENARIO), work, "udp_multicast", UDP_MULTICAST_GROUP, prefix=netns.exec_argv(ns, []))
+            r = run_pair(str(SCENARIO), work, "udp_multicast", UDP_MULTICAST_GROUP, prefix=netns.exec_argv(ns, []),
+                         config=str(CONFIG))
     else:
         print("bench-realtime: needs two processes on a bus (vcan0, or root for a namespace)", file=sys.stderr)
         return 2
@@ -34,7 +37,8 @@ def main(argv=None) -> int:
     if not s:
         print(f"bench-realtime: the firmware left no statistics:\n{r.firmware_out[-2000:]}", file=sys.stderr)
         return 1
-    write_result({"bus": r.bus, "seconds": round(s["cycles"] * 0.002, 1), "cycles": s["cycles"],
+    refused = [l for l in r.firmware_out.splitlines() if "refused" in l]
+    write_result({"bus": r.bus, "sched_fifo_80": not refused, "seconds": round(s["cycles"] * 0.002, 1), "cycles": s["cycles"],
                   "missed_cycles": s["missed_cycles"], "overruns": s["overruns"],
                   "jitter_p50_us": s["jitter_p50_us"], "jitter_p99_us": s["jitter_p99_us"],
                   "jitter_max_us": s["jitter_max_us"], "latency_p50_us": s["latency_p50_us"],
