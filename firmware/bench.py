@@ -41,10 +41,6 @@ class PairResult:
         with open(self.workdir / "truth.csv", newline="") as fh:
             return [{k: _num(v) for k, v in r.items()} for r in csv.DictReader(fh)]
 
-    def signals(self) -> list[dict]:
-        with open(self.workdir / "signals.csv", newline="") as fh:
-            return [{k: _num(v) for k, v in r.items()} for r in csv.DictReader(fh)]
-
 
 def _num(v: str):
     try:

@@ -246,7 +246,7 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config | None = None) -> tu
     # --- cable length and cart motion --------------------------------------------------
     winch, dz = inp.winch, inp.drive_z
     if winch is not None and "WINCH_SENSOR" in inp.fresh:
-        s.length.step(winch.cable_enc_m, winch.cable_hall_m, dz.velocity_mps if dz else None)
+        s.length.step(winch.cable_enc_m, winch.cable_hall_m)
         if s.length.homed and s.length_monitor.step(s.length.length_m, winch.cable_hall_m):
             active |= F.WINCH_DISAGREEMENT
     length_ok = s.length.homed and _finite(s.length.length_m)

@@ -187,8 +187,3 @@ class AngleKalman:
     @property
     def rate_radps(self) -> float:
         return float(self.kf.x[1, 0])
-
-    def accel_radps2(self, cart_accel_mps2: float, length_m: float) -> float:
-        if self.model == "pendulum":
-            return -(G * self.angle_rad + cart_accel_mps2) / length_m
-        return float(self.kf.x[2, 0])

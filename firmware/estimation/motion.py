@@ -51,7 +51,6 @@ class CableLength:
         self._n = 0
         self.offset_m: float | None = None
         self.length_m = math.nan  # L_c
-        self.rate_mps = 0.0
         self._track = dt_s / self.TRACK_TIME_S
 
     @property
@@ -63,8 +62,7 @@ class CableLength:
         """L_p, pivot to payload centre of mass."""
         return self.length_m + self.cm_offset_m
 
-    def step(self, encoder_m: float | None, hall_m: float | None,
-             drive_velocity_mps: float | None) -> None:
+    def step(self, encoder_m: float | None, hall_m: float | None) -> None:
         if encoder_m is None:
             return
         if self.offset_m is None:
@@ -77,5 +75,3 @@ class CableLength:
                 return
         self.offset_m += self._track * ((hall_m - encoder_m) - self.offset_m)
         self.length_m = encoder_m + self.offset_m
-        if drive_velocity_mps is not None:
-            self.rate_mps = drive_velocity_mps
