@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 NETNS  ?= crane-bench
 
-.PHONY: setup sysdeps run test busload bench-codec bench-cycle bench-sim bench-realtime bench-replay install-service vcan netns-up netns-down uml-run clean
+.PHONY: experiments setup sysdeps run test busload bench-codec bench-cycle bench-sim bench-realtime bench-replay install-service vcan netns-up netns-down uml-run clean
 
 setup: $(STAMP)
 
@@ -85,3 +85,7 @@ install-service:
 	install -m 0644 firmware/deploy/crane-firmware.service /etc/systemd/system/crane-firmware.service
 	systemd-analyze verify /etc/systemd/system/crane-firmware.service
 	if [ -d /run/systemd/system ]; then systemctl daemon-reload; echo "now: systemctl enable --now crane-firmware"; fi
+
+# The paper's experiments E1-E7 and ours beyond them: build/experiments/{results.json,REPORT.md,*.png}
+experiments: setup
+	$(BIN)/python -m hil_sim.experiments --out build/experiments

@@ -106,6 +106,16 @@ class HorizontalConfig:
     cart_position_gain_per_s: float = num(4.0, 0.0, 100.0, doc="k_p of v_cmd = v_d + k_p (x_d - x)")
     baseline_tuned_length_m: float = num(2.5, 0.2, 10.0, doc="fixed-gain baseline: length it is tuned for")
     baseline_zeta: float = num(0.7, 0.05, 3.0, doc="fixed-gain baseline: damping at its tuned length")
+    baseline_lowpass_hz: float = num(1.5, 0.0, 50.0,
+                                     doc="fixed-gain baseline: two-pole low-pass on the angle against "
+                                         "cable vibration, as that method needs; 0: none")
+    autonomous_angle_feedback: bool = flag(True, doc="autonomous law uses K_theta and K_theta_p; false: "
+                                                     "position only (the paper's no-angle-feedback case)")
+    reference_shaper: str = choice("none", ("none", "zv", "zvd"),
+                                   doc="input shaper on the autonomous reference, timed on the pendulum "
+                                       "period of the measured length")
+    gain_length_factor: float = num(1.0, 0.5, 2.0, doc="gains are computed for this times the measured "
+                                                       "length: 1 in service, other values test robustness")
 
 
 @dataclass(frozen=True)
@@ -156,7 +166,7 @@ class MassConfig:
 @dataclass(frozen=True)
 class FloatConfig:
     virtual_mass_kg: float = num(15.0, 0.1, 1000.0, doc="M_v of the admittance")
-    virtual_damping_Nspm: float = num(70.0, 1.0, 1e4, doc="B_v of the admittance")
+    virtual_damping_Nspm: float = num(50.0, 1.0, 1e4, doc="B_v of the admittance")
     force_deadband_N: float = num(3.0, 0.0, 100.0)
     force_filter_hz: float = num(8.0, 0.5, 250.0, doc="low-pass on the operator-force estimate before the admittance")
     min_length_m: float = num(0.75, 0.1, 10.0, doc="top of the vertical range (shortest cable)")

@@ -20,7 +20,7 @@ from drivers.frames import (CW_ENABLE_OPERATION, CW_FAULT_RESET, CW_SHUTDOWN, CW
                             FirmwareStatus, LoadCell, ModeRequest, Pendant, StatusWord, WinchSensor)
 
 from .config import Config
-from .control.gains import autonomous_gains, baseline_gain, cooperation_gains
+from .control.gains import Gains, autonomous_gains, baseline_gain, cooperation_gains
 from .control.horizontal import AUTONOMOUS, COOPERATION, AxisController
 from .control.limits import AxisLimits, ramp_to_zero
 from .control.vertical import FloatAdmittance
@@ -148,7 +148,8 @@ def initial_state(config: Config) -> FirmwareState:
     h = config.horizontal
     s.axes = [AxisController(AxisLimits(lim.velocity_max_mps, lim.acceleration_max_mps2,
                                         lim.wall_margin_m, span - lim.wall_margin_m),
-                             dt, h.cart_position_gain_per_s, h.reference_tau_s)
+                             dt, h.cart_position_gain_per_s, h.reference_tau_s, h.reference_shaper,
+                             g.cable_length_max_m, h.baseline_lowpass_hz)
               for span in (g.workspace_x_m, g.workspace_y_m)]
     f = config.float
     s.float_ctl = FloatAdmittance(f.virtual_mass_kg, f.virtual_damping_Nspm, f.force_deadband_N,
@@ -420,8 +421,11 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config | None = None) -> tu
 
     # --- horizontal control ---------------------------------------------------------------
     h = cfg.horizontal
-    gains_c = cooperation_gains(L_ctl, h.zeta, h.cooperation_omega_ratio, h.cooperation_angle_rate_gain)
-    gains_a = autonomous_gains(L_ctl, h.zeta, h.autonomous_omega_ratio)
+    L_gains = L_ctl * h.gain_length_factor
+    gains_c = cooperation_gains(L_gains, h.zeta, h.cooperation_omega_ratio, h.cooperation_angle_rate_gain)
+    gains_a = autonomous_gains(L_gains, h.zeta, h.autonomous_omega_ratio)
+    if not h.autonomous_angle_feedback:
+        gains_a = Gains(gains_a.k_x, gains_a.k_v, 0.0, 0.0)
     theta_ctl = [0.0, 0.0]
     for i in range(2):
         theta_ctl[i] = _processed_angle(s, i, thetas[i], dt) if angle_ready else 0.0
@@ -431,11 +435,11 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config | None = None) -> tu
         if mode in (FirmwareMode.COOPERATION, FirmwareMode.AUTONOMOUS) and drives[i] is not None:
             if mode == FirmwareMode.COOPERATION and h.controller == "fixed_gain":
                 cmd[i] = ax.step_fixed_gain(baseline_gain(h.baseline_tuned_length_m, h.baseline_zeta),
-                                            theta_ctl[i], positions[i])
+                                            thetas[i], positions[i])
             else:
                 law = AUTONOMOUS if mode == FirmwareMode.AUTONOMOUS else COOPERATION
                 cmd[i] = ax.step(law, gains_c, gains_a, theta_ctl[i], rates[i], positions[i],
-                                 speeds[i], targets[i])
+                                 speeds[i], targets[i], L_ctl)
         elif mode == FirmwareMode.CONTROLLED_STOP or (mode in ACTIVE_MODES and drives[i] is None):
             cmd[i] = ramp_to_zero(s.commanded[i], saf.stop_deceleration_mps2, dt)
             ax.hold(positions[i], cmd[i])

@@ -8,7 +8,9 @@ the experiments; the two-process bench puts the same exchange on a real bus.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
+from typing import Callable
 
 from drivers.codec import Codec, Packer
 from drivers.frames import DRIVE_COMMANDS, FirmwareStatus
@@ -30,7 +32,15 @@ class Run:
 
 
 class Lockstep:
-    def __init__(self, scenario: Scenario, config: Config | None = None, codec: Codec | None = None):
+    def __init__(self, scenario: Scenario, config: Config | None = None, codec: Codec | None = None,
+                 winch_profile: Callable[[float], float | None] | None = None):
+        """``winch_profile``: time -> winch velocity (m/s, positive pays out), or None to
+        leave the winch to the firmware. The experiments drive the winch with it the
+        way the paper's real-time computer did for its vertical autonomous moves; the
+        firmware is told it is its own command, so its estimators see what they
+        would have seen had it sent it."""
+        self.winch_profile = winch_profile
+        self._winch_previous = 0.0
         self.codec = codec or Codec()
         self.sim = Simulator(scenario, self.codec)
         self.config = config or Config()
@@ -46,6 +56,15 @@ class Lockstep:
         inputs = inputs_from_receiver(self.receiver, self.cycle)
         self.receiver.tick()
         self.state, out = step(self.state, inputs, self.config)
+        if self.winch_profile is not None:
+            v = self.winch_profile(self.cycle * 0.002)
+            if v is not None:
+                z = out.commands[2]
+                out = dataclasses.replace(out, commands=(*out.commands[:2], dataclasses.replace(
+                    z, target_velocity_mps=round(v, 4))))
+                s = self.state  # step has just recorded its own command: put ours there
+                s.commanded_accel[2] = (v - self._winch_previous) / 0.002
+                s.commanded[2] = self._winch_previous = v
         for name, cmd in zip(DRIVE_COMMANDS, out.commands):
             self.sim.on_frame(self.packer.pack(name, cmd))
         self.cycle += 1

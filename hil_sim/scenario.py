@@ -137,6 +137,9 @@ class OperatorAction:
     speed_y_mps: float = num(0.0, -2.0, 2.0)
     speed_z_mps: float = num(0.0, -2.0, 2.0, doc="payload up positive")
     gain_Nspm: float = num(150.0, 0.0, 1e5, doc="human model: force per speed error")
+    integral_gain_Nspm_per_s: float = num(0.0, 0.0, 1e5,
+                                          doc="human model: force per integrated speed error (a person "
+                                              "who keeps pushing harder until he gets the speed)")
     max_force_N: float = num(80.0, 0.0, 2000.0)
     delay_s: float = num(0.15, 0.0, 2.0, doc="human reaction delay")
 

@@ -86,10 +86,14 @@ class Sensors:
         eddx = (rddx - ldd * ex - 2 * s.length_rate_mps * edx) / l
         eddy = (rddy - ldd * ey - 2 * s.length_rate_mps * edy) / l
         eddz = (rddz - ldd * ez - 2 * s.length_rate_mps * edz) / l
-        # the sensor point q = c + (la / l) (p - c) moves with the cable
-        qx = acc.acx + la * eddx
-        qy = acc.acy + la * eddy
-        qz = la * eddz
+        # the sensor is clamped on the cable, in line with it, so it rides with the
+        # cable when the winch reels: it is la from the pivot at the start and
+        # d = la + (l - l0) now; q = c + d e, q_dd = c_dd + l_dd e + 2 l_dot e_dot + d e_dd
+        d = la + (l - self._winch0)
+        ld = s.length_rate_mps
+        qx = acc.acx + ldd * ex + 2 * ld * edx + d * eddx
+        qy = acc.acy + ldd * ey + 2 * ld * edy + d * eddy
+        qz = ldd * ez + 2 * ld * edz + d * eddz
         fx, fy, fz = qx, qy, qz + G  # specific force = acceleration - gravity
         axial = fx * ex + fy * ey + fz * ez
         # transverse axes: x in the cable's XZ plane, y completing the frame

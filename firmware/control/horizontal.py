@@ -13,6 +13,7 @@ import math
 
 from .gains import Gains
 from .limits import AxisLimits, limit_velocity
+from .shaping import ReferenceShaper
 
 COOPERATION = "cooperation"
 AUTONOMOUS = "autonomous"
@@ -21,8 +22,15 @@ BLEND_TIME_S = 0.3
 
 class AxisController:
     def __init__(self, limits: AxisLimits, dt_s: float, position_gain_per_s: float,
-                 reference_tau_s: float):
+                 reference_tau_s: float, shaper: str = "none", longest_length_m: float = 3.5,
+                 baseline_lowpass_hz: float = 0.0):
         self.limits = limits
+        self.shaper = ReferenceShaper(shaper, dt_s, longest_length_m)
+        self._lowpassed_m = 0.0
+        # the baseline's two-pole low-pass on the angle
+        self.baseline_alpha = (1.0 - math.exp(-2 * math.pi * baseline_lowpass_hz * dt_s)
+                               if baseline_lowpass_hz > 0 else 1.0)
+        self._baseline_lp = [0.0, 0.0]
         self.dt_s = dt_s
         self.k_p = position_gain_per_s
         self.ref_alpha = 1.0 if reference_tau_s <= 0 else 1.0 - math.exp(-dt_s / reference_tau_s)
@@ -39,6 +47,9 @@ class AxisController:
         self.a_d = 0.0
         self.v_cmd = velocity_mps
         self.reference_m = position_m
+        self._lowpassed_m = position_m
+        self.shaper.reset(position_m)
+        self._baseline_lp = [0.0, 0.0]
         self.law = None
         self._blend = 1.0
 
@@ -49,6 +60,8 @@ class AxisController:
         self.v_cmd = v_cmd_mps
         self.a_d = 0.0
         self.reference_m = position_m
+        self._lowpassed_m = position_m
+        self.shaper.reset(position_m)
         self.law = None
 
     def _law_accel(self, law: str, coop: Gains, auto: Gains, theta: float, theta_dot: float,
@@ -58,7 +71,7 @@ class AxisController:
         return coop.acceleration(0.0, v, theta, theta_dot)
 
     def step(self, law: str, coop: Gains, auto: Gains, theta_rad: float, theta_dot_radps: float,
-             position_m: float, velocity_mps: float, target_m: float) -> float:
+             position_m: float, velocity_mps: float, target_m: float, length_m: float = 1.25) -> float:
         """One cycle of the adaptive controller; returns the limited velocity command."""
         if self.law is None:
             self.law, self._blend = law, 1.0
@@ -66,9 +79,12 @@ class AxisController:
             self._law_from, self.law, self._blend = self.law, law, 0.0
         if law == AUTONOMOUS or (self._blend < 1.0 and self._law_from == AUTONOMOUS):
             # (the autonomous law is still blended out on its own reference)
-            self.reference_m += self.ref_alpha * (target_m - self.reference_m)
+            self._lowpassed_m += self.ref_alpha * (target_m - self._lowpassed_m)
+            self.reference_m = self.shaper.step(self._lowpassed_m, length_m)
         else:
             self.reference_m = position_m  # ready for a bumpless start of autonomous
+            self._lowpassed_m = position_m
+            self.shaper.reset(position_m)
         u = self._law_accel(self.law, coop, auto, theta_rad, theta_dot_radps, position_m, velocity_mps)
         if self._blend < 1.0:
             self._blend = min(1.0, self._blend + self.dt_s / BLEND_TIME_S)
@@ -84,8 +100,13 @@ class AxisController:
         return self._command(self.v_d + self.k_p * (self.x_d - position_m), position_m)
 
     def step_fixed_gain(self, gain_mps_per_rad: float, theta_rad: float, position_m: float) -> float:
-        """The literature's baseline: velocity proportional to the cable angle."""
-        v = self._command(gain_mps_per_rad * theta_rad, position_m)
+        """The literature's baseline: velocity proportional to the cable angle, the
+        angle low-passed against cable vibration (the lag that costs it damping on
+        short cables)."""
+        lp, a = self._baseline_lp, self.baseline_alpha
+        lp[0] += a * (theta_rad - lp[0])
+        lp[1] += a * (lp[0] - lp[1])
+        v = self._command(gain_mps_per_rad * lp[1], position_m)
         self.x_d, self.v_d = position_m, v
         return v
 
