@@ -101,7 +101,7 @@ class HorizontalConfig:
     zeta: float = num(0.9, 0.05, 2.0, doc="damping of the complex poles")
     cooperation_omega_ratio: float = num(1.5, 1.0, 10.0, lo_open=True, doc="omega_n / sqrt(g/L), above 1 (eq. 21)")
     cooperation_angle_rate_gain: bool = flag(False, doc="use K_theta_p in cooperation, placing p1 = omega_n")
-    autonomous_omega_ratio: float = num(1.2, 1.0, 10.0, doc="omega_n / sqrt(g/L); p1 = omega_n (eq. 26)")
+    autonomous_omega_ratio: float = num(1.5, 1.0, 10.0, doc="omega_n / sqrt(g/L); p1 = omega_n (eq. 26)")
     reference_tau_s: float = num(0.8, 0.0, 10.0, doc="first-order low-pass on the autonomous target")
     cart_position_gain_per_s: float = num(4.0, 0.0, 100.0, doc="k_p of v_cmd = v_d + k_p (x_d - x)")
     baseline_tuned_length_m: float = num(2.5, 0.2, 10.0, doc="fixed-gain baseline: length it is tuned for")
@@ -114,6 +114,10 @@ class HorizontalConfig:
     reference_shaper: str = choice("none", ("none", "zv", "zvd"),
                                    doc="input shaper on the autonomous reference, timed on the pendulum "
                                        "period of the measured length")
+    assist_gain_mps_per_rad: float = num(0.0, 0.0, 100.0,
+                                         doc="cooperation: cart speed asked per rad of the deadbanded "
+                                             "angle, the operator's intent, on top of the paper's law "
+                                             "(which damps the speed towards 0); 0: the paper's law")
     gain_length_factor: float = num(1.0, 0.5, 2.0, doc="gains are computed for this times the measured "
                                                        "length: 1 in service, other values test robustness")
 

@@ -112,7 +112,7 @@ class FirmwareState:
     angle_monitor: list = field(default_factory=list)
     rate_limiter: list = field(default_factory=list)
     sway_hp: list = field(default_factory=lambda: [0.0, 0.0])
-    sway_prev: list = field(default_factory=lambda: [0.0, 0.0])
+    sway_prev: list = field(default_factory=lambda: [None, None])
     length: CableLength | None = None
     length_monitor: DisagreementMonitor | None = None
     cart_accel: list = field(default_factory=list)
@@ -211,6 +211,8 @@ def _processed_angle(s: FirmwareState, axis: int, theta: float, dt: float) -> fl
     theta_p = deadband(theta, p.deadband_deg * DEG)
     if p.sway_path:
         rest = theta - theta_p
+        if s.sway_prev[axis] is None:  # first angle after homing: an offset is not a step
+            s.sway_prev[axis] = rest
         tau = 1.0 / (2 * math.pi * p.sway_highpass_hz)
         a = tau / (tau + dt)
         s.sway_hp[axis] = a * (s.sway_hp[axis] + rest - s.sway_prev[axis])
@@ -438,8 +440,9 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config | None = None) -> tu
                                             thetas[i], positions[i])
             else:
                 law = AUTONOMOUS if mode == FirmwareMode.AUTONOMOUS else COOPERATION
+                intent = h.assist_gain_mps_per_rad * deadband(thetas[i], cfg.angle_processing.deadband_deg * DEG)
                 cmd[i] = ax.step(law, gains_c, gains_a, theta_ctl[i], rates[i], positions[i],
-                                 speeds[i], targets[i], L_ctl)
+                                 speeds[i], targets[i], L_ctl, intent)
         elif mode == FirmwareMode.CONTROLLED_STOP or (mode in ACTIVE_MODES and drives[i] is None):
             cmd[i] = ramp_to_zero(s.commanded[i], saf.stop_deceleration_mps2, dt)
             ax.hold(positions[i], cmd[i])

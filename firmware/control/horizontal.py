@@ -34,6 +34,7 @@ class AxisController:
         self.dt_s = dt_s
         self.k_p = position_gain_per_s
         self.ref_alpha = 1.0 if reference_tau_s <= 0 else 1.0 - math.exp(-dt_s / reference_tau_s)
+        self.intent_mps = 0.0
         self.law: str | None = None
         self._law_from: str | None = None
         self._blend = 1.0
@@ -68,11 +69,17 @@ class AxisController:
                    x: float, v: float) -> float:
         if law == AUTONOMOUS:
             return auto.acceleration(self.reference_m - x, v, theta, theta_dot)
-        return coop.acceleration(0.0, v, theta, theta_dot)
+        # cooperation: the cart speed is pulled towards the operator's intent, not to zero
+        return coop.acceleration(0.0, v - self.intent_mps, theta, theta_dot)
 
     def step(self, law: str, coop: Gains, auto: Gains, theta_rad: float, theta_dot_radps: float,
-             position_m: float, velocity_mps: float, target_m: float, length_m: float = 1.25) -> float:
-        """One cycle of the adaptive controller; returns the limited velocity command."""
+             position_m: float, velocity_mps: float, target_m: float, length_m: float = 1.25,
+             intent_mps: float = 0.0) -> float:
+        """One cycle of the adaptive controller; returns the limited velocity command.
+
+        ``intent_mps``: in cooperation, the speed the operator asks for (0 in the
+        paper's law, where the cart speed is damped towards zero)."""
+        self.intent_mps = intent_mps
         if self.law is None:
             self.law, self._blend = law, 1.0
         elif law != self.law:

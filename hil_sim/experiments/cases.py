@@ -162,6 +162,7 @@ def untouched_drift(deadband_deg: float, seconds: float, seed: int = 14) -> dict
             "angle_rms_deg": rms(tr.truth["theta1_rad"][after]) / DEG}
 
 
+ASSIST_GAIN = 8.0
 DRIFT_LIMIT_MPS = 0.002     # 12 cm a minute: nobody would call that standing still
 SPEED_RMS_LIMIT_MPS = 0.003  # a cart that jitters visibly
 
@@ -188,6 +189,16 @@ def e3(short: bool = False, cfg_over: dict | None = None, name: str = "E3"):
     for v in (0.2, 0.6):
         if v in low:
             metrics.append(figure_only(f"operator force at {v} m/s with the smallest deadband", "N", low[v]))
+    # beyond the paper: the operator's intent as a speed (assist gain) on top of its law
+    assist = {}
+    if not short:
+        over = merge(cfg_over or {}, {"horizontal": {"assist_gain_mps_per_rad": ASSIST_GAIN}})
+        for v in (0.2, 0.6):
+            traces[("assist", v)], assist[v] = steady_push(v, over, short)
+            metrics.append(figure_only(f"operator force at {v} m/s, assist gain {ASSIST_GAIN:g} m/s/rad", "N",
+                                       assist[v]))
+        settle = impulse_measures(impulse_run(1.2, over, 10.0))["settle_s"]
+        metrics.append(figure_only(f"E1 settle at 1.2 m, assist gain {ASSIST_GAIN:g} m/s/rad", "s", settle, 1.59))
     discussion = [
         "A person pushes the 45 kg payload along X to reach and hold the speed (proportional and "
         "integral on the speed error he saw 0.15 s before, as a person who pushes harder until he "
@@ -196,6 +207,14 @@ def e3(short: bool = False, cfg_over: dict | None = None, name: str = "E3"):
         "The deadband search leaves the payload alone in cooperation mode and watches the cart: the "
         "simulated Hall sensors carry their datasheet offset (0.23 deg after homing), which is the "
         "zero error the fused angle lives with.",
+        "The paper's law cannot meet both E1 and E3 (SPEC 5, design tensions): at steady speed v the "
+        "cable must hold theta = theta_db + (K_v / K_theta) v, about 1 deg + 2.2 deg at 0.2 m/s with "
+        "the gains that settle E1, which is 20 N on 45 kg. Adding the operator's intent as a speed "
+        "(assist gain times the deadbanded angle, the cart pulled towards it instead of towards "
+        "zero) cuts the force, but after an impulse the cart coasts on that intent and the cable "
+        "settles later: the figures above with the assist gain show both sides. The shipped "
+        "default keeps the paper's law (E1 met, E3 not); separating intent from sway with an "
+        "estimate of the operator's horizontal force is the way SPEC 5 points to, not built.",
     ]
     return Result(name, "Cooperation: operator force for steady motion", "45 kg, L_p = 1.25 m",
                   metrics, discussion, extra={"deadband_search": search}), traces
@@ -265,7 +284,7 @@ def e4(short: bool = False):
                                     "no angle feedback"))
     discussion = [
         "Move of the bridge from -0.3 to +0.3 m (x = 1.35 -> 1.95 m) at t = 2 s in autonomous mode, "
-        "target through the 0.8 s first-order low-pass, L_p = 1.25 m, omega = 1.2 sqrt(g/L), p1 = omega; "
+        "target through the 0.8 s first-order low-pass, L_p = 1.25 m, omega = 1.5 sqrt(g/L), p1 = omega; "
         "angle RMS over the 8 s from the start of the move.",
         "No angle feedback keeps K_x and K_v of the zeta 0.9 design and drops K_theta and K_theta_p.",
     ]

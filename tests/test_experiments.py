@@ -1,0 +1,124 @@
+"""Shortened versions of the reference experiments (hil_sim.experiments --short).
+
+Each asserts the direction of the paper's comparison, and our figure inside a
+two-sided band around what the full experiment measures, so that a regression
+in control or estimation quality fails here. Seeded lockstep runs: the same
+code gives the same figures.
+"""
+import math
+
+import pytest
+
+from hil_sim.experiments import cases
+from hil_sim.experiments.__main__ import main as experiments_main
+
+
+@pytest.fixture(scope="module")
+def e1():
+    return cases.e1(short=True)[0].extra
+
+
+def test_e1_adaptive_settles_within_the_paper_at_both_lengths(e1):
+    assert 1.0 < e1["adaptive@2.5"]["settle_s"] <= 2.12
+    assert 0.8 < e1["adaptive@1.2"]["settle_s"] <= 1.59
+    # the peak tells the impulse really happened (16 N s on 45 kg)
+    assert 1.0 < e1["adaptive@1.2"]["peak_deg"] < 6.0
+
+
+def test_e1_fixed_gains_tuned_long_swing_on_a_short_cable(e1):
+    fixed, adaptive = e1["fixed_gain@1.2"], e1["adaptive@1.2"]
+    assert fixed["half_swings"] >= 3 and adaptive["half_swings"] <= 2
+    assert 0.05 < fixed["damping"] < 0.3
+    assert fixed["settle_s"] > adaptive["settle_s"]
+
+
+def test_e2_wrong_cable_length_still_returns_to_vertical():
+    res, _ = cases.e2(short=True)
+    for f in ("0.8", "1.2"):
+        m = res.extra[float(f)] if float(f) in res.extra else res.extra[f]
+        assert 0.5 < m["settle_s"] < 3.0, (f, m)
+        assert m["tail_max_deg"] < 0.25 and m["half_swings"] <= 4
+
+
+def test_e3_force_grows_with_speed_and_deadband_search_sees_drift():
+    res, _ = cases.e3(short=True)
+    f02 = res.metric("operator force at 0.2 m/s").ours
+    f06 = res.metric("operator force at 0.6 m/s").ours
+    # the paper's law: about 20 and 53 N here (the paper: 11 and 35 N, see REPORT.md)
+    assert 12.0 < f02 < 28.0 and 35.0 < f06 < 70.0 and f06 > 2 * f02
+    search = {s["deadband_deg"]: s for s in res.extra["deadband_search"]}
+    # below the fused angle's zero error (0.23 deg) the cart creeps
+    assert search[0.1]["drift_m"] > 1.5 * search[1.0]["drift_m"]
+
+
+def test_e4_zeta_09_meets_the_paper_and_sway_orders_as_in_the_paper():
+    res, _ = cases.e4(short=True)
+    m = res.extra
+    z9 = m["zeta 0.9"]
+    assert 2.5 < z9["response95_s"] <= 3.74
+    assert z9["overshoot_pct"] <= 0.8
+    assert 0.2 < z9["angle_rms_deg"] <= 1.72
+    assert z9["angle_rms_deg"] < m["zeta 0.4"]["angle_rms_deg"] < m["no angle feedback"]["angle_rms_deg"]
+    assert m["no angle feedback"]["angle_below_2deg_s"] > m["zeta 0.4"]["angle_below_2deg_s"]
+
+
+def test_input_shaping_trades_move_time_for_less_sway():
+    res, _ = cases.shaping(short=True)
+    m = res.extra
+    paper, zv = m["paper, zeta 0.9"], m["ZV shaper + paper's law"]
+    assert zv["angle_rms_deg"] < 0.8 * paper["angle_rms_deg"]
+    assert paper["within_1cm_s"] < zv["within_1cm_s"] < paper["within_1cm_s"] + 2.0
+    assert m["ZVD shaper, no angle feedback"]["residual_sway_deg"] < 0.5
+
+
+@pytest.fixture(scope="module")
+def float_run():
+    return cases.e5_run(short=True)
+
+
+def test_e5_float_forces_within_the_paper(float_run):
+    res, _ = cases.e5(short=True, trace=float_run)
+    forces = {k: float(v) for k, v in res.extra["forces"].items()}
+    assert 5.0 < forces["0.2"] <= 15.0
+    assert 20.0 < forces["0.6"] <= 50.0 and 20.0 < forces["-0.6"] <= 50.0
+    err = res.metric("operator-force estimate error RMS (float on)").ours
+    assert 0.5 < err < 5.0
+
+
+def test_e6_mass_estimation_methods(float_run):
+    res, _ = cases.e6(short=True, float_trace=float_run)
+    z, overall = res.extra["zones"], res.extra["overall"]
+    assert z["II"]["individual"] < z["II"]["accelerometer"]          # the paper's zone II finding
+    assert overall["fusion"] < overall["accelerometer"]
+    for m in cases.METHODS:
+        assert 1e-5 < overall[m] < 0.02, (m, overall[m])
+    f = res.extra["force_error_N"]
+    assert f["fusion"] < f["accelerometer"] and 0.5 < f["fusion"] < 5.0
+
+
+def test_e7_rate_limiter_lags_less_than_an_equal_low_pass():
+    res, _ = cases.e7()
+    slow = res.extra["slow rise"]
+    assert slow["ripple_out_deg"] < 0.5 * slow["ripple_in_deg"]
+    assert slow["release_lag_rate_limiter_s"] < slow["release_lag_lowpass_s"] - 0.03
+    assert slow["rise_lag_rate_limiter_s"] > slow["rise_lag_lowpass_s"]  # the price, on the way out
+
+
+def test_kalman_models_both_track_the_cable():
+    res, _ = cases.kalman_models(short=True)
+    for model, r in res.extra.items():
+        assert r["angle_err_rms_deg"] < 0.4, model       # mostly the Hall zero error, 0.23 deg
+        assert r["rate_err_rms_degps"] < 6.0, model
+        assert 0.8 < r["e1_settle_1p2_s"] <= 1.59, model
+    assert res.extra["pendulum"]["rate_err_rms_degps"] < res.extra["kinematic3"]["rate_err_rms_degps"]
+
+
+def test_experiments_command_writes_the_report(tmp_path):
+    assert experiments_main(["--short", "--only", "E7", "--out", str(tmp_path)]) == 0
+    text = (tmp_path / "REPORT.md").read_text()
+    assert "## E7" in text and "| measure | ours | paper |" in text
+    assert (tmp_path / "E7.png").stat().st_size > 10_000
+    import json
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert data["E7"]["metrics"] and all("ours" in m and "paper" in m for m in data["E7"]["metrics"])
+    assert experiments_main(["--only", "E9", "--out", str(tmp_path)]) == 2
