@@ -202,22 +202,27 @@ def _processed_angle(s: FirmwareState, axis: int, theta: float, dt: float) -> fl
     eq. 1 and Fig. 3: deadband, then the magnitude rate limiter, robust to an
     angle offset and to small fast cable vibration. A plain deadband leaves
     sway smaller than itself undamped (the pendulum has almost no damping of
-    its own), so what the deadband hides is added back high-passed: the sway
-    is damped, while a constant offset decays through the high-pass instead of
-    making the cart creep. The sum goes through the rate limiter, which passes
+    its own), so inside the deadband the angle is used high-passed instead: the
+    controller works on the angle less a zero that follows it slowly while it
+    is inside the deadband and holds while the operator pushes past it. Sway is
+    damped to the end, a constant offset is learned instead of making the cart
+    creep, and the end of a push does not leave a step behind (which made the
+    cart creep back after a release). The sum goes through the rate limiter, which passes
     the pendulum's slow swing and stops the fast vibration.
     """
     p = s.config.angle_processing
-    theta_p = deadband(theta, p.deadband_deg * DEG)
-    if p.sway_path:
-        rest = theta - theta_p
-        if s.sway_prev[axis] is None:  # first angle after homing: an offset is not a step
-            s.sway_prev[axis] = rest
+    width = p.deadband_deg * DEG
+    if not p.sway_path:
+        return s.rate_limiter[axis].step(deadband(theta, width), dt)
+    # the zero the controller trusts: it follows the angle slowly while the angle is
+    # inside the deadband and holds while the operator pushes past it
+    if s.sway_prev[axis] is None:  # first angle after homing: an offset is not a step
+        s.sway_prev[axis] = min(max(theta, -width), width)
+    if abs(theta) <= width:
         tau = 1.0 / (2 * math.pi * p.sway_highpass_hz)
-        a = tau / (tau + dt)
-        s.sway_hp[axis] = a * (s.sway_hp[axis] + rest - s.sway_prev[axis])
-        s.sway_prev[axis] = rest
-        theta_p += s.sway_hp[axis]
+        s.sway_prev[axis] += (theta - s.sway_prev[axis]) * dt / (tau + dt)
+    s.sway_hp[axis] = theta - s.sway_prev[axis]
+    theta_p = s.sway_hp[axis]
     return s.rate_limiter[axis].step(theta_p, dt)
 
 

@@ -111,8 +111,15 @@ def test_switching_modes_is_bumpless():
     acc = np.diff(cmds) / DT
     jerk = np.diff(acc) / DT
     assert np.max(np.abs(acc)) <= h.config.limits.acceleration_max_mps2 + 1e-9
-    # no step in acceleration at the switches: jerk stays moderate everywhere
-    assert np.max(np.abs(jerk)) < 50.0
+    # no step in acceleration at the switches: jerk stays moderate around them
+    switches = [k for k in range(1, len(h.history) - start + 4)
+                if h.history[start - 5 + k][0] != h.history[start - 5 + k - 1][0]]
+    assert len(switches) >= 2
+    for k in switches:
+        assert np.max(np.abs(jerk[max(0, k - 25):k + 25])) < 50.0, k
+    # elsewhere the angle's rate limiter puts kinks in K_theta theta (it is clipped,
+    # then not), larger with the autonomous gains; still no step
+    assert np.max(np.abs(jerk)) < 120.0
 
 
 def test_mass_is_estimated_before_float_and_float_follows_a_lift():
