@@ -315,8 +315,20 @@ def shaping(short: bool = False):
                     figure_only(f"angle RMS, {k}", "deg", m[k]["angle_rms_deg"]),
                     figure_only(f"largest angle 6 s after the start (residual sway), {k}", "deg",
                                 m[k]["residual_sway_deg"])]
+    discussion = [
+        "The shaper (horizontal.reference_shaper) convolves the low-passed target with impulses "
+        "half a pendulum period apart (ZV: 1/2, 1/2; ZVD: 1/4, 1/2, 1/4 over a full period), the "
+        "period from the measured cable length every cycle. With the paper's law kept on top it "
+        "cuts the sway of the move (angle RMS) at the cost of the shaper's delay in move time; "
+        "without angle feedback it leaves more residual sway, since nothing damps what the cart's "
+        "own lag and the operator put in.",
+        "Default shipped: no shaper. The paper's law already keeps the angle RMS well under the "
+        "paper's figure, moves faster, and damps sway from any cause (an operator's push, a "
+        "wrong length); the ZV shaper on top of it is the option for sway-sensitive loads "
+        "(horizontal.reference_shaper = \"zv\").",
+    ]
     return Result("S", "Beyond the paper: input-shaped autonomous moves", "as E4, zeta 0.9", metrics,
-                  [], extra=m), traces
+                  discussion, extra=m), traces
 
 
 # --- E5 ---------------------------------------------------------------------------------
@@ -599,5 +611,13 @@ def kalman_models(short: bool = False, e1_traces=None):
                     figure_only(f"angular rate error RMS, {model}", "deg/s", r["rate_err_rms_degps"]),
                     figure_only(f"E1 settle at 1.2 m, {model}", "s", r["e1_settle_1p2_s"]),
                     figure_only(f"E3 force at 0.2 m/s, {model}", "N", r["e3_force_0p2_N"])]
+    discussion = [
+        "Errors against the simulator's true angle (the angle error is mostly the Hall sensor's "
+        "datasheet offset, 0.23 deg, which homing passes to the encoder) and the true angular rate "
+        "(its numerical derivative). The pendulum model, driven by the measured cart acceleration, "
+        "knows why the cable moves and gives the better rate; the kinematic model has to infer it "
+        "from the angle. Both give the same E1 and E3 within a few per cent: the controller's "
+        "quality is limited by the law, not by the filter. Shipped default: pendulum.",
+    ]
     return Result("K", "Beyond the paper: the two Kalman process models", "E1 at 1.2 m and E3 at 0.2 m/s",
-                  metrics, [], extra=rows), traces
+                  metrics, discussion, extra=rows), traces
