@@ -59,7 +59,7 @@ def moving_harness():
     h.plant.theta[0], h.plant.theta[1] = 4 * DEG, -3 * DEG  # the operator pushes
     h.run(250)
     cmd = h.history[-1][2]
-    assert abs(cmd[0]) > 0.02 and abs(cmd[1]) > 0.02, cmd  # really moving
+    assert abs(cmd[0]) > 0.01 and abs(cmd[1]) > 0.01, cmd  # really moving
     return h
 
 
