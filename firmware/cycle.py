@@ -111,8 +111,7 @@ class FirmwareState:
     angle_kf: list = field(default_factory=list)
     angle_monitor: list = field(default_factory=list)
     rate_limiter: list = field(default_factory=list)
-    sway_hp: list = field(default_factory=lambda: [0.0, 0.0])
-    sway_prev: list = field(default_factory=lambda: [None, None])
+    angle_zero: list = field(default_factory=lambda: [None, None])  # learned in the deadband
     length: CableLength | None = None
     length_monitor: DisagreementMonitor | None = None
     cart_accel: list = field(default_factory=list)
@@ -207,7 +206,7 @@ def _processed_angle(s: FirmwareState, axis: int, theta: float, dt: float) -> fl
     is inside the deadband and holds while the operator pushes past it. Sway is
     damped to the end, a constant offset is learned instead of making the cart
     creep, and the end of a push does not leave a step behind (which made the
-    cart creep back after a release). The sum goes through the rate limiter, which passes
+    cart creep back after a release). The result goes through the rate limiter, which passes
     the pendulum's slow swing and stops the fast vibration.
     """
     p = s.config.angle_processing
@@ -216,14 +215,14 @@ def _processed_angle(s: FirmwareState, axis: int, theta: float, dt: float) -> fl
         return s.rate_limiter[axis].step(deadband(theta, width), dt)
     # the zero the controller trusts: it follows the angle slowly while the angle is
     # inside the deadband and holds while the operator pushes past it
-    if s.sway_prev[axis] is None:  # first angle after homing: an offset is not a step
-        s.sway_prev[axis] = min(max(theta, -width), width)
+    zero = s.angle_zero[axis]
+    if zero is None:  # first angle after homing: an offset is not a step
+        zero = min(max(theta, -width), width)
     if abs(theta) <= width:
         tau = 1.0 / (2 * math.pi * p.sway_highpass_hz)
-        s.sway_prev[axis] += (theta - s.sway_prev[axis]) * dt / (tau + dt)
-    s.sway_hp[axis] = theta - s.sway_prev[axis]
-    theta_p = s.sway_hp[axis]
-    return s.rate_limiter[axis].step(theta_p, dt)
+        zero += (theta - zero) * dt / (tau + dt)
+    s.angle_zero[axis] = zero
+    return s.rate_limiter[axis].step(theta - zero, dt)
 
 
 def _pendant_request(s: FirmwareState, pendant: Pendant | None) -> tuple[bool, int, bool, bool, bool]:

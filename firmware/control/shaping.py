@@ -52,7 +52,3 @@ class ReferenceShaper:
         self._history[self._head] = value
         period_samples = 2 * math.pi * math.sqrt(length_m / G) / self.dt_s
         return sum(w * self._past(t * period_samples) for t, w in self.impulses)
-
-    def move_delay_s(self, length_m: float) -> float:
-        """How much later the shaped reference arrives than the unshaped one."""
-        return self.impulses[-1][0] * 2 * math.pi * math.sqrt(length_m / G)

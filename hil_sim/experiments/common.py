@@ -114,10 +114,6 @@ def rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(x)))) if len(x) else math.nan
 
 
-def window_mean(t: np.ndarray, x: np.ndarray, mask: np.ndarray) -> float:
-    return float(np.mean(x[mask])) if mask.any() else math.nan
-
-
 def steady_mask(t: np.ndarray, speed: np.ndarray, target: float, start_s: float, end_s: float,
                 tolerance: float = 0.05, min_s: float = 0.5) -> np.ndarray:
     """Where the speed holds within tolerance x target inside [start, end], from the

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .cases import METHODS, MOVE_FROM_M, MOVE_TO_M, ZONES
 from .common import DEG, Result
 
 RAD2DEG = 1 / DEG
@@ -81,7 +82,7 @@ def fig_e4(traces, path: Path, title: str = "Autonomous move -0.3 -> +0.3 m") ->
     plt = _plt()
     fig, ax = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
     for name, tr in traces.items():
-        ax[0].plot(tr.t, tr.truth["x_m"] - 1.65, label=name)
+        ax[0].plot(tr.t, tr.truth["x_m"] - (MOVE_FROM_M + MOVE_TO_M) / 2, label=name)
         ax[1].plot(tr.t, tr.truth["theta1_rad"] * RAD2DEG, label=name)
     ax[0].set_ylabel("cart position (m)")
     ax[1].set_ylabel("cable angle (deg)")
@@ -110,7 +111,6 @@ def fig_e5(traces, path: Path) -> str:
 
 
 def fig_e6(data, path: Path) -> str:
-    from .cases import METHODS, ZONES
     plt = _plt()
     tr, est = data["mass"], data["estimates"]
     fig, ax = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
