@@ -31,7 +31,7 @@ sysdeps:
 	fi
 
 run: setup sysdeps
-	$(BIN)/python -m firmware.bench --scenario demo --out build/run
+	$(BIN)/python -m hil_sim.bench --scenario demo --out build/run
 
 test: setup sysdeps
 	$(BIN)/python -m pytest -q

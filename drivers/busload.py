@@ -16,7 +16,7 @@ import sys
 from dataclasses import dataclass
 
 from .codec import Codec
-from .dbc import CYCLE_S, load_database
+from .dbc import PERIOD_S, load_database
 
 
 def frame_bits_worst(data_bytes: int) -> int:
@@ -33,7 +33,7 @@ class BusLoad:
 
 
 def compute(codec: Codec, bitrate_bps: int = 1_000_000) -> BusLoad:
-    cycle_bits = bitrate_bps * CYCLE_S
+    cycle_bits = bitrate_bps * PERIOD_S
     frames = [(s.name, s.length, frame_bits_worst(s.length), s.schedule.divider)
               for s in codec.specs.values()]
     sustained = sum(bits / divider for _, _, bits, divider in frames)
@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'frame':16} {'bytes':>5} {'bits':>5} {'every':>6}")
     for name, length, bits, divider in load.frames:
         print(f"{name:16} {length:5d} {bits:5d} {divider:5d}x")
-    print(f"bits per cycle (sustained): {load.bits_per_cycle:.1f} of {args.bitrate * CYCLE_S:.0f}")
+    print(f"bits per cycle (sustained): {load.bits_per_cycle:.1f} of {args.bitrate * PERIOD_S:.0f}")
     print(f"worst cycle: {load.worst_cycle_pct:.1f} %")
     print(f"bus load: {load.sustained_pct:.1f} %")
     return 0

@@ -9,9 +9,6 @@ from pathlib import Path
 import cantools
 from cantools.database.can import Database, Message
 
-#: Period of the synchronous cycle. Every cycle time in the DBC is a multiple.
-CYCLE_S = 0.002
-
 #: Names of the E2E signals every safety-relevant frame carries.
 CRC_SIGNAL = "crc"
 COUNTER_SIGNAL = "counter"
@@ -54,7 +51,18 @@ class Schedule:
         return cycle % self.divider == self.phase
 
 
+def sync_period_s(database: Database) -> float:
+    """The period of the synchronous cycle: SYNC's cycle time. Every other cycle
+    time in the DBC is a whole number of these."""
+    return database.get_message_by_name("SYNC").cycle_time / 1000
+
+
 def schedule(database: Database, message: Message) -> Schedule:
     cycle_ms = message.cycle_time or 0
-    divider = max(1, round(cycle_ms / (CYCLE_S * 1000)))
+    divider = max(1, round(cycle_ms / 1000 / sync_period_s(database)))
     return Schedule(divider, attribute(database, message, "SyncPhase") % divider)
+
+
+#: The period of the synchronous cycle (500 Hz, as the paper's QNX controller ran):
+#: the firmware's loop, the simulator's lockstep and every replay use this one.
+PERIOD_S = sync_period_s(load_database())

@@ -157,8 +157,6 @@ FRAME_TYPES: dict[str, type] = {
 AXES = ("X", "Y", "Z")
 DRIVE_COMMANDS = tuple(f"DRIVE_{a}_CMD" for a in AXES)
 DRIVE_STATUSES = tuple(f"DRIVE_{a}_STATUS" for a in AXES)
-#: Frames the sensor nodes and drives send on every SYNC.
-SENSOR_FRAMES = ("CABLE_ANGLE", "WINCH_SENSOR", "LOAD_CELL", "ACCELEROMETER", *DRIVE_STATUSES)
 
 
 def field_names(frame_type: type) -> tuple[str, ...]:

@@ -13,27 +13,15 @@ import signal
 import sys
 import time
 
-from drivers.bus import BusConfig, BusUnavailable, add_bus_arguments, bus_from_arguments, open_bus
-from drivers.frames import FirmwareMode
+from drivers.bus import BusUnavailable, add_bus_arguments, bus_from_arguments, open_bus
+from drivers.dbc import PERIOD_S
+from drivers.tracelog import BlackBox
 
 from . import config as cfgmod
 from . import realtime
+from .blackbox import write_meta
 from .safety import describe
-from .service import FirmwareLoop, LoopHooks, SignalsCsv
-
-
-def bus_from(args, bus: cfgmod.BusSection) -> BusConfig:
-    """The bus of the arguments, else of the configuration."""
-    return bus_from_arguments(args, BusConfig(bus.interface, bus.channel, bus.bitrate_bps))
-
-
-def _status_line(cycle, out) -> str:
-    s, sig = out.status, out.signals
-    return (f"\r t {cycle * 0.002:6.2f} s  {FirmwareMode(s.mode).name:<15} "
-            f"angle {sig['theta1_rad'] * 57.2958:+5.2f} {sig['theta2_rad'] * 57.2958:+5.2f} deg  "
-            f"v {out.commands[0].target_velocity_mps:+5.2f} {out.commands[1].target_velocity_mps:+5.2f} "
-            f"{out.commands[2].target_velocity_mps:+5.2f} m/s  mass {s.mass_est_kg:5.1f} kg  "
-            f"f_H {sig['operator_force_N']:+6.1f} N  faults {describe(s.fault_bits)[:30]:<30}")
+from .service import FirmwareLoop, LoopHooks, SignalsCsv, status_line
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -54,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     except cfgmod.ConfigError as exc:
         print(f"crane-firmware: {exc}", file=sys.stderr)
         return 2
-    bus = bus_from(args, config.bus)
+    bus = bus_from_arguments(args, config.bus.bus_config())
     try:
         port = open_bus(bus)
     except BusUnavailable as exc:
@@ -70,25 +58,23 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, lambda *_: stopping.append(1))
     signal.signal(signal.SIGUSR1, lambda *_: print(f"crane-firmware: {loop_ref[0].stats.line()}",
                                                    flush=True) if loop_ref else None)
-    signals_file = SignalsCsv(args.signals, period_s=config.cycle.period_s) if args.signals else None
+    signals_file = SignalsCsv(args.signals) if args.signals else None
 
     def on_cycle(cycle, out):
         if signals_file is not None:
             signals_file.write(cycle, out)
         if args.status_line and cycle % 50 == 0:
-            sys.stderr.write(_status_line(cycle, out))
+            sys.stderr.write(status_line(cycle, out))
             sys.stderr.flush()
-        if svc.stats_interval_s and cycle and cycle % round(svc.stats_interval_s / 0.002) == 0:
+        if svc.stats_interval_s and cycle and cycle % max(1, round(svc.stats_interval_s / PERIOD_S)) == 0:
             print(f"crane-firmware: {loop.stats.line()}", flush=True)
 
     def on_event(cycle, text):
         if not args.quiet:
-            print(f"crane-firmware: t {cycle * 0.002:.3f} s: {text}", flush=True)
+            print(f"crane-firmware: t {cycle * PERIOD_S:.3f} s: {text}", flush=True)
 
     blackbox = None
     if config.blackbox.enabled:
-        from .replay import write_meta
-        from drivers.tracelog import BlackBox
         bb = config.blackbox
         try:
             blackbox = BlackBox(bb.path, bb.max_bytes, bb.keep_files)
@@ -101,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     loop = FirmwareLoop(port, config, lockstep=args.lockstep, hooks=hooks)
     loop_ref.append(loop)
     print(f"crane-firmware: running on {bus.describe()}"
-          f"{' (lockstep)' if args.lockstep else ''}, {config.cycle.rate_hz:g} Hz", flush=True)
+          f"{' (lockstep)' if args.lockstep else ''}, {1 / PERIOD_S:g} Hz", flush=True)
     try:
         result = loop.run(args.duration)
     finally:

@@ -7,49 +7,19 @@ keys are errors, so a typo never silently leaves a default in force.
 """
 from __future__ import annotations
 
-import math
-import tomllib
-from dataclasses import MISSING, dataclass, field, fields
+import hashlib
+import json
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from drivers.bus import BusConfig
+from drivers.dbc import PERIOD_S
+from drivers.schema import ConfigError, as_dict, build_sections, choice, flag, num, read_toml, table, text, toml_lines
+
+__all__ = ["Config", "ConfigError", "DEFAULT_PATH", "as_dict", "fingerprint", "from_dict", "load", "upgrade"]
+
 DEFAULT_PATH = Path(__file__).parent / "config" / "default.toml"
-
-
-class ConfigError(ValueError):
-    """A configuration that must not be used; ``problems`` lists one line per field."""
-
-    def __init__(self, problems: list[str], source: str = "configuration"):
-        self.problems = problems
-        super().__init__(f"{source}: " + "; ".join(problems))
-
-
-def num(default: float, lo: float = -math.inf, hi: float = math.inf, *, lo_open: bool = False,
-        hi_open: bool = False, doc: str = ""):
-    """A number in [lo, hi] (either end open if asked)."""
-    return field(default=default, metadata={"lo": lo, "hi": hi, "lo_open": lo_open,
-                                             "hi_open": hi_open, "doc": doc})
-
-
-def choice(default: str, options: tuple[str, ...], doc: str = ""):
-    return field(default=default, metadata={"options": options, "doc": doc})
-
-
-def flag(default: bool, doc: str = ""):
-    return field(default=default, metadata={"doc": doc})
-
-
-def text(default: str, doc: str = ""):
-    return field(default=default, metadata={"text": True, "doc": doc})
-
-
-@dataclass(frozen=True)
-class CycleConfig:
-    rate_hz: float = num(500.0, 50.0, 2000.0, doc="cycle rate; the paper runs at 500 Hz")
-
-    @property
-    def period_s(self) -> float:
-        return 1.0 / self.rate_hz
 
 
 @dataclass(frozen=True)
@@ -63,16 +33,22 @@ class GeometryConfig:
 
 
 @dataclass(frozen=True)
+class HallCalibration:
+    """The calibration of one axis's Hall sensor against the nominal transfer."""
+
+    hall_offset_rad: float = num(0.0, -0.2, 0.2, doc="Hall reading at a vertical cable")
+    hall_gain: float = num(1.0, 0.5, 1.5, doc="Hall gain against the nominal transfer")
+
+
+@dataclass(frozen=True)
 class AngleSensorConfig:
-    hall1_offset_rad: float = num(0.0, -0.2, 0.2, doc="Hall XZ reading at a vertical cable")
-    hall1_gain: float = num(1.0, 0.5, 1.5, doc="Hall XZ gain against the nominal transfer")
-    hall2_offset_rad: float = num(0.0, -0.2, 0.2)
-    hall2_gain: float = num(1.0, 0.5, 1.5)
     homing_time_s: float = num(0.5, 0.02, 10.0, doc="Hall averaging at start-up to zero the encoders")
     homing_max_motion_deg: float = num(2.0, 0.1, 20.0, doc="cable must be this still while homing")
     disagreement_limit_deg: float = num(2.0, 0.2, 20.0, doc="encoder vs Hall")
     disagreement_time_s: float = num(0.2, 0.0, 5.0, doc="how long a disagreement must last to be a fault")
     angle_limit_deg: float = num(30.0, 2.0, 45.0, doc="cable angle beyond which motion stops")
+    x: HallCalibration = table(HallCalibration, doc="theta1, the cable in the XZ plane (bridge axis)")
+    y: HallCalibration = table(HallCalibration, doc="theta2, the cable in the YZ plane (trolley axis)")
 
 
 @dataclass(frozen=True)
@@ -138,12 +114,9 @@ class CartConfig:
 
 @dataclass(frozen=True)
 class WinchConfig:
-    hall_noise_m: float = num(0.003, 1e-5, 1.0)
-    encoder_noise_m: float = num(2e-5, 1e-7, 1e-2)
-    length_accel_noise_mps2: float = num(2.0, 1e-3, 1e3)
-    disagreement_limit_m: float = num(0.05, 0.001, 1.0)
-    disagreement_time_s: float = num(0.5, 0.0, 10.0)
-    accel_blend_hz: float = num(5.0, 0.1, 100.0)
+    disagreement_limit_m: float = num(0.05, 0.001, 1.0, doc="drum encoder vs Hall length")
+    disagreement_time_s: float = num(0.5, 0.0, 10.0, doc="how long a disagreement must last to be a fault")
+    accel_blend_hz: float = num(5.0, 0.1, 100.0, doc="measured correction of the commanded winch acceleration")
 
 
 @dataclass(frozen=True)
@@ -198,6 +171,9 @@ class BusSection:
     channel: str = text("can0")
     bitrate_bps: int = num(1_000_000, 10_000, 1_000_000, doc="for adapters that set it; SocketCAN takes it from ip link")
 
+    def bus_config(self) -> BusConfig:
+        return BusConfig(self.interface, self.channel, self.bitrate_bps)
+
 
 @dataclass(frozen=True)
 class ServiceConfig:
@@ -224,7 +200,6 @@ class Config:
     bus: BusSection = field(default_factory=BusSection)
     service: ServiceConfig = field(default_factory=ServiceConfig)
     blackbox: BlackBoxConfig = field(default_factory=BlackBoxConfig)
-    cycle: CycleConfig = field(default_factory=CycleConfig)
     geometry: GeometryConfig = field(default_factory=GeometryConfig)
     angle_sensor: AngleSensorConfig = field(default_factory=AngleSensorConfig)
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
@@ -244,13 +219,16 @@ class Config:
         for section, values in sections.items():
             if section not in merged:
                 raise ConfigError([f"unknown section [{section}]"])
-            merged[section].update(values)
+            _merge(merged[section], values)
         return from_dict(merged)
 
 
-def as_dict(cfg: Config) -> dict[str, dict[str, Any]]:
-    return {sf.name: {f.name: getattr(getattr(cfg, sf.name), f.name) for f in fields(getattr(cfg, sf.name))}
-            for sf in fields(cfg)}
+def _merge(into: dict, over: dict) -> None:
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(into.get(key), dict):
+            _merge(into[key], value)
+        else:
+            into[key] = value
 
 
 #: sections that do not change what the cycle computes (where it runs, what it records)
@@ -260,38 +238,8 @@ NOT_BEHAVIOUR = ("bus", "service", "blackbox")
 def fingerprint(cfg: Config) -> str:
     """A hash of everything that shapes the cycle's outputs: two configurations with
     the same fingerprint compute the same commands from the same frames."""
-    import hashlib
-    import json
-
     behaviour = {k: v for k, v in as_dict(cfg).items() if k not in NOT_BEHAVIOUR}
     return hashlib.sha256(json.dumps(behaviour, sort_keys=True).encode()).hexdigest()[:16]
-
-
-def _check_value(section: str, f, value: Any) -> tuple[Any, str | None]:
-    name = f"{section}.{f.name}"
-    meta = f.metadata
-    if meta.get("text"):
-        if not isinstance(value, str):
-            return None, f"{name} = {value!r}: must be a string"
-        return value, None
-    if "options" in meta:
-        if not isinstance(value, str) or value not in meta["options"]:
-            return None, f"{name} = {value!r}: must be one of {', '.join(meta['options'])}"
-        return value, None
-    if f.type in ("bool", bool):
-        if not isinstance(value, bool):
-            return None, f"{name} = {value!r}: must be true or false"
-        return value, None
-    is_int = f.type in ("int", int)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or (is_int and not isinstance(value, int)):
-        return None, f"{name} = {value!r}: must be {'an integer' if is_int else 'a number'}"
-    lo, hi = meta["lo"], meta["hi"]
-    if not math.isfinite(value) or value < lo or value > hi or (meta["lo_open"] and value == lo) \
-            or (meta["hi_open"] and value == hi):
-        left = "(" if meta["lo_open"] else "["
-        right = ")" if meta["hi_open"] else "]"
-        return None, f"{name} = {value!r}: must be in {left}{lo:g}, {hi:g}{right}"
-    return (int(value) if is_int else float(value)), None
 
 
 def _cross_checks(cfg: Config) -> list[str]:
@@ -311,52 +259,56 @@ def _cross_checks(cfg: Config) -> list[str]:
     return problems
 
 
-def build(cls, given: dict[str, Any], prefix: str, problems: list[str]):
-    """An instance of the dataclass ``cls`` from ``given``, every field checked.
+#: keys of earlier layouts: old name -> new name (None: the key is gone, it never
+#: shaped what the cycle computes). Old files get a message naming the new key;
+#: recordings' configurations are upgraded (``upgrade``) so a replay can compare them.
+RENAMED = {
+    ("angle_sensor", "hall1_offset_rad"): ("angle_sensor", "x", "hall_offset_rad"),
+    ("angle_sensor", "hall1_gain"): ("angle_sensor", "x", "hall_gain"),
+    ("angle_sensor", "hall2_offset_rad"): ("angle_sensor", "y", "hall_offset_rad"),
+    ("angle_sensor", "hall2_gain"): ("angle_sensor", "y", "hall_gain"),
+    ("winch", "hall_noise_m"): None,
+    ("winch", "encoder_noise_m"): None,
+    ("winch", "length_accel_noise_mps2"): None,
+}
+#: sections of earlier layouts that are gone: the cycle rate is the network's (the DBC's SYNC)
+REMOVED_SECTIONS = {"cycle": "the period is the DBC's SYNC cycle time"}
 
-    Problems (unknown keys, wrong types, values out of range) are appended to
-    ``problems``, one line each; the result is None when there was any.
-    """
-    known = {f.name: f for f in fields(cls)}
-    kwargs = {}
-    bad = False
-    for key, value in given.items():
-        if key not in known:
-            problems.append(f"{prefix}.{key}: unknown key (known: {', '.join(known)})")
-            bad = True
+
+def upgrade(data: dict[str, Any]) -> dict[str, Any]:
+    """A configuration mapping of an earlier layout in this one (for recordings' meta).
+
+    A recording made at another cycle rate than the network's keeps its [cycle]
+    section, which this layout rejects: it cannot be taken for this configuration."""
+    out = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
+    if isinstance(out.get("cycle"), dict) and out["cycle"].get("rate_hz") == 1 / PERIOD_S:
+        del out["cycle"]
+    for (section, key), new in RENAMED.items():
+        values = out.get(section)
+        if not isinstance(values, dict) or key not in values:
             continue
-        checked, problem = _check_value(prefix, known[key], value)
-        if problem:
-            problems.append(problem)
-            bad = True
-        else:
-            kwargs[key] = checked
-    missing = [n for n, f in known.items() if n not in kwargs and f.default is MISSING
-               and f.default_factory is MISSING]
-    for name in missing:
-        problems.append(f"{prefix}.{name}: missing (no default)")
-    return None if bad or missing else cls(**kwargs)
+        value = values.pop(key)
+        if new is not None:
+            values.setdefault(new[1], {})[new[2]] = value
+    return out
 
 
-def build_sections(root, data: dict[str, Any], problems: list[str]) -> dict[str, Any]:
-    """Each ``[section]`` of ``data`` built into the dataclass of ``root``'s field of that name."""
-    sections = {f.name: f for f in fields(root)}
-    built: dict[str, Any] = {}
-    for key, value in data.items():
-        if key not in sections:
-            problems.append(f"[{key}]: unknown section (known: {', '.join(sections)})")
-        elif not isinstance(value, dict):
-            problems.append(f"{key} = {value!r}: must be a table [{key}]")
-    for name, sf in sections.items():
-        given = data.get(name, {})
-        if isinstance(given, dict):
-            built[name] = build(sf.default_factory, given, name, problems)
-    return built
+def _old_keys(data: dict[str, Any]) -> list[str]:
+    problems = [f"[{s}]: no longer exists ({why})" for s, why in REMOVED_SECTIONS.items() if s in data]
+    for (section, key), new in RENAMED.items():
+        if isinstance(data.get(section), dict) and key in data[section]:
+            problems.append(f"{section}.{key}: renamed {'.'.join(new)}" if new else
+                            f"{section}.{key}: no longer exists (it was never used)")
+    return problems
 
 
 def from_dict(data: dict[str, Any], source: str = "configuration") -> Config:
     """Build and validate a Config from a mapping of sections; raises ConfigError."""
-    problems: list[str] = []
+    if not isinstance(data, dict):
+        raise ConfigError([f"must be a mapping of sections, not {type(data).__name__}"], source)
+    problems = _old_keys(data)
+    if problems:
+        raise ConfigError(problems, source)
     built = build_sections(Config, data, problems)
     if problems:
         raise ConfigError(problems, source)
@@ -365,17 +317,6 @@ def from_dict(data: dict[str, Any], source: str = "configuration") -> Config:
     if problems:
         raise ConfigError(problems, source)
     return cfg
-
-
-def read_toml(path: str | Path) -> dict[str, Any]:
-    """A TOML file as a mapping; an unreadable or invalid one is a one-line ConfigError."""
-    try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except OSError as exc:
-        raise ConfigError([f"cannot read: {exc.strerror}"], str(path)) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError([f"not valid TOML: {exc}"], str(path)) from None
 
 
 def load(path: str | Path | None = None) -> Config:
@@ -390,25 +331,5 @@ def defaults_as_toml() -> str:
              "# Units are in the names (_m, _s, _deg, _hz, _N, _kg ...). Unknown keys are errors.", ""]
     cfg = Config()
     for sf in fields(Config):
-        section = getattr(cfg, sf.name)
-        lines.append(f"[{sf.name}]")
-        for f in fields(section):
-            value = getattr(section, f.name)
-            meta = f.metadata
-            if "options" in meta:
-                allowed = "one of " + ", ".join(meta["options"])
-                text = f'"{value}"'
-            elif isinstance(value, bool):
-                allowed, text = "true or false", "true" if value else "false"
-            elif meta.get("text"):
-                allowed, text = "a string", f'"{value}"'
-            else:
-                left = "(" if meta["lo_open"] else "["
-                right = ")" if meta["hi_open"] else "]"
-                allowed = f"{left}{meta['lo']:g}, {meta['hi']:g}{right}"
-                text = f"{value}" if isinstance(value, int) else f"{value!r}"
-            doc = meta.get("doc", "")
-            lines.append(f"# {doc + '; ' if doc else ''}allowed {allowed}")
-            lines.append(f"{f.name} = {text}")
-        lines.append("")
+        lines.extend(toml_lines(getattr(cfg, sf.name), sf.name))
     return "\n".join(lines)

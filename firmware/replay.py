@@ -25,35 +25,23 @@ from pathlib import Path
 
 import can
 
-from drivers.bus import BusUnavailable, open_bus
+from drivers.bus import BusUnavailable, add_bus_arguments, bus_from_arguments, open_bus
 from drivers.busload import frame_bits_worst
 from drivers.codec import Codec, FrameError, Packer
-from drivers.dbc import CYCLE_S
+from drivers.dbc import PERIOD_S
 from drivers.e2e import counter_delta
 from drivers.frames import DRIVE_COMMANDS, FirmwareMode, Sync
 from drivers.receiver import Receiver
 from drivers.tracelog import TraceError, TraceWriter, read_trace
 
 from . import config as cfgmod
-from .cycle import initial_state, inputs_from_receiver, source_timeouts, step
+from .blackbox import meta_path, recorded_config
+from .cycle import initial_state, step
+from .inputs import inputs_from_receiver, source_timeouts
 from .safety import describe
 
-SYNC_ID = 0x080
 FIRMWARE_OUTPUTS = ("DRIVE_X_CMD", "DRIVE_Y_CMD", "DRIVE_Z_CMD", "FW_STATUS", "FW_LOOP_STATS")
 COMPARED = ("x_mps", "y_mps", "z_mps", "x_word", "y_word", "z_word")
-
-
-def meta_path(trace: str | Path) -> Path:
-    p = Path(trace)
-    base = p.name.split(".")[0].split("_20")[0]  # the black box's rotated files share one meta
-    return p.with_name(f"{base}.meta.json")
-
-
-def write_meta(trace: str | Path, config: cfgmod.Config) -> None:
-    """Beside a recording: the configuration it was made with, so a replay can tell."""
-    meta = {"config_fingerprint": cfgmod.fingerprint(config), "config": cfgmod.as_dict(config),
-            "dbc": "crane.dbc", "written": time.strftime("%Y-%m-%dT%H:%M:%S")}
-    meta_path(trace).write_text(json.dumps(meta, indent=1, default=str))
 
 
 @dataclass
@@ -67,6 +55,7 @@ class Cycle:
 def split_cycles(frames: list[can.Message], codec: Codec) -> tuple[list[Cycle], dict]:
     """The trace SYNC by SYNC. A frame that came after the firmware's commands of a
     cycle was read by the live loop at its next collection: it goes to the next cycle."""
+    sync_id = codec.specs["SYNC"].frame_id
     cmd_ids = {codec.specs[n].frame_id: n[6] for n in DRIVE_COMMANDS}
     output_ids = {codec.specs[n].frame_id for n in FIRMWARE_OUTPUTS}
     status_id = codec.specs["FW_STATUS"].frame_id
@@ -77,7 +66,7 @@ def split_cycles(frames: list[can.Message], codec: Codec) -> tuple[list[Cycle], 
     for msg in frames:
         if msg.is_error_frame or msg.is_remote_frame:
             continue
-        if msg.arbitration_id == SYNC_ID and not msg.is_extended_id:
+        if msg.arbitration_id == sync_id and not msg.is_extended_id:
             if cur is not None:
                 cycles.append(cur)
             cur = Cycle(msg.timestamp, late, {})
@@ -131,16 +120,15 @@ def offline(trace: str, config: cfgmod.Config, out_trace: str | None, signals_cs
         raise
     if not cycles:
         raise TraceError(f"{trace}: no SYNC in it: not a trace of this crane's bus")
-    meta = meta_path(trace)
-    if meta.exists():
-        recorded_meta = json.loads(meta.read_text())
-        if recorded_meta.get("config_fingerprint") != cfgmod.fingerprint(config):
-            diffs = _config_diff(recorded_meta.get("config", {}), cfgmod.as_dict(config))
-            report(f"replay: the trace was recorded with another configuration "
-                   f"({recorded_meta.get('config_fingerprint')} there, {cfgmod.fingerprint(config)} here): "
-                   + ("; ".join(diffs[:8]) or "unknown differences"))
-    else:
-        report(f"replay: no {meta.name} beside the trace: cannot tell which configuration recorded it")
+    recorded, recorded_fp = recorded_config(trace)
+    if recorded is None:
+        report(f"replay: no {meta_path(trace).name} beside the trace: cannot tell which configuration "
+               "recorded it")
+    elif recorded_fp != cfgmod.fingerprint(config):
+        diffs = _config_diff(recorded, cfgmod.as_dict(config))
+        report(f"replay: the trace was recorded with another configuration "
+               f"({recorded_fp} there, {cfgmod.fingerprint(config)} here): "
+               + ("; ".join(diffs[:8]) or "unknown differences"))
     if unknown:
         report("replay: unknown identifiers (ignored): " +
                ", ".join(f"0x{i:03X} x{n}" for i, n in sorted(unknown.items())))
@@ -201,15 +189,17 @@ def offline(trace: str, config: cfgmod.Config, out_trace: str | None, signals_cs
     return cmp, unknown
 
 
-def _config_diff(recorded: dict, given: dict) -> list[str]:
+def _config_diff(recorded: dict, given: dict, prefix: str = "") -> list[str]:
+    """``section.key recorded -> given`` for every behaviour key that differs."""
     out = []
-    for section, values in given.items():
-        if section in cfgmod.NOT_BEHAVIOUR:
+    for key, v in given.items():
+        if not prefix and key in cfgmod.NOT_BEHAVIOUR:
             continue
-        for key, v in values.items():
-            r = recorded.get(section, {}).get(key, "?")
-            if str(r) != str(v):
-                out.append(f"{section}.{key} {r} -> {v}")
+        r = recorded.get(key, "?") if isinstance(recorded, dict) else "?"
+        if isinstance(v, dict):
+            out.extend(_config_diff(r if isinstance(r, dict) else {}, v, f"{prefix}{key}."))
+        elif str(r) != str(v):
+            out.append(f"{prefix}{key} {r} -> {v}")
     return out
 
 
@@ -316,8 +306,6 @@ def _ids(text: str | None) -> set[int] | None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from drivers.bus import add_bus_arguments
-
     parser = argparse.ArgumentParser(prog="crane-replay", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="cmd", required=True)
@@ -351,8 +339,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.cmd == "play":
             try:
                 cfg = cfgmod.load(None)
-                from .__main__ import bus_from
-                port = open_bus(bus_from(args, cfg.bus))
+                port = open_bus(bus_from_arguments(args, cfg.bus.bus_config()))
             except BusUnavailable as exc:
                 print(f"crane-replay: {exc}", file=sys.stderr)
                 return 2
@@ -369,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
         cmp, _ = offline(args.trace, config, args.out_trace, args.signals, args.tolerance)
         elapsed = time.perf_counter() - t0
         print(f"replay: {cmp.cycles} cycles in {elapsed:.2f} s ({cmp.cycles / max(elapsed, 1e-9):.0f} cycles/s, "
-              f"{cmp.cycles * CYCLE_S / max(elapsed, 1e-9):.1f} x real time), {cmp.compared} compared")
+              f"{cmp.cycles * PERIOD_S / max(elapsed, 1e-9):.1f} x real time), {cmp.compared} compared")
         for sig in COMPARED:
             first = cmp.first_divergence.get(sig)
             print(f"  {sig:7} largest difference {cmp.max_diff[sig]:.6g}"

@@ -12,28 +12,41 @@ from __future__ import annotations
 
 import gc
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import can
 
 from drivers.bus import CanPort
 from drivers.codec import Codec, Packer
-from drivers.frames import DRIVE_COMMANDS, SENSOR_FRAMES, Sync
+from drivers.dbc import PERIOD_S
+from drivers.frames import CW_ENABLE_OPERATION, DRIVE_COMMANDS, FirmwareMode, Sync
 from drivers.receiver import Receiver
 
 from .config import Config
-from .cycle import CycleOutputs, initial_state, inputs_from_receiver, source_timeouts, step
+from .cycle import initial_state, step
+from .inputs import SOURCES, CycleInputs, inputs_from_receiver, source_timeouts
 from .loopstats import LoopStatistics
+from .outputs import CycleOutputs
 from .realtime import SystemdNotifier
+from .safety import describe
+
+
+def status_line(cycle: int, out: CycleOutputs) -> str:
+    """A live one-line status (mode, angles, commands, mass, operator force, faults)."""
+    s, sig = out.status, out.signals
+    return (f"\r t {cycle * PERIOD_S:6.2f} s  {FirmwareMode(s.mode).name:<15} "
+            f"angle {sig['theta1_rad'] * 57.2958:+5.2f} {sig['theta2_rad'] * 57.2958:+5.2f} deg  "
+            f"v {out.commands[0].target_velocity_mps:+5.2f} {out.commands[1].target_velocity_mps:+5.2f} "
+            f"{out.commands[2].target_velocity_mps:+5.2f} m/s  mass {s.mass_est_kg:5.1f} kg  "
+            f"f_H {sig['operator_force_N']:+6.1f} N  faults {describe(s.fault_bits)[:30]:<30}")
 
 
 class SignalsCsv:
     """The cycle's internal signals, every ``every``-th cycle, as CSV (for plots)."""
 
-    def __init__(self, path, every: int = 5, period_s: float = 0.002):
+    def __init__(self, path, every: int = 5):
         self._fh = open(path, "w")
         self.every = every
-        self.period_s = period_s
         self._columns: list[str] = []
 
     def write(self, cycle: int, out: CycleOutputs) -> None:
@@ -43,7 +56,7 @@ class SignalsCsv:
             self._columns = list(out.signals)
             self._fh.write(",".join(["t_s", *self._columns]) + "\n")
         sig = out.signals
-        self._fh.write(f"{cycle * self.period_s:.3f}," + ",".join(f"{sig[c]:.6g}" for c in self._columns) + "\n")
+        self._fh.write(f"{cycle * PERIOD_S:.3f}," + ",".join(f"{sig[c]:.6g}" for c in self._columns) + "\n")
 
     def close(self) -> None:
         self._fh.close()
@@ -72,6 +85,8 @@ class LoopResult:
 
 
 class FirmwareLoop:
+    """The firmware on a bus: ``run`` is read, update, write on absolute deadlines."""
+
     def __init__(self, port: CanPort, config: Config, lockstep: bool = False,
                  codec: Codec | None = None, hooks: LoopHooks | None = None):
         self.port = port
@@ -83,13 +98,139 @@ class FirmwareLoop:
         self.state = initial_state(config)
         self.stats = LoopStatistics()
         self.hooks = hooks or LoopHooks()
-        self.period_s = config.cycle.period_s
-        self._ids = {n: self.codec.specs[n].frame_id for n in SENSOR_FRAMES}
+        self.period_s = PERIOD_S
+        # the nodes that answer every SYNC (the pendant has its own, slower schedule)
+        self._answering = {s.frame: self.codec.specs[s.frame].frame_id for s in SOURCES
+                           if self.codec.specs[s.frame].schedule.divider == 1}
         self._status_spec = self.codec.specs["FW_STATUS"]
         self._stats_spec = self.codec.specs["FW_LOOP_STATS"]
         self._sync = self.packer.pack("SYNC", Sync())
         self._notifier = SystemdNotifier()
+        svc = config.service
+        self._spin_s = svc.spin_us * 1e-6
+        self._collect_s = svc.lockstep_timeout_s if lockstep else svc.collect_timeout_us * 1e-6
+        self._watchdog_every = max(1, round(svc.watchdog_interval_s / PERIOD_S))
+        self._stop_timeout_cycles = round((config.safety.stop_timeout_s + 0.5) / PERIOD_S)
 
+    def run(self, duration_s: float | None = None) -> LoopResult:
+        """Cycle until the duration is over or ``should_stop``, then a controlled stop."""
+        self._begin(duration_s)
+        try:
+            while not self._finished:
+                jitter_us = self._wait_for_deadline()
+                inputs = self._read()
+                out = self._update(inputs)
+                self._write(out, jitter_us)
+                self._housekeeping(out)
+                self._shutdown(out)
+        finally:
+            gc.enable()
+            gc.unfreeze()
+        return self._result()
+
+    # -- the steps of one period ------------------------------------------------------------
+    def _begin(self, duration_s: float | None) -> None:
+        self._max_cycles = None if duration_s is None else round(duration_s / PERIOD_S)
+        self._cycle = 0
+        self._shutdown_cycles: int | None = None
+        self._finished = False
+        self._reason = "duration reached"
+        self._events: list[tuple[int, str]] = []
+        self._out: CycleOutputs | None = None
+        self._notifier.notify("READY=1")
+        gc.collect()
+        gc.freeze()  # what exists now is never scanned again
+        gc.disable()  # collections run in the slack after a cycle, never inside one
+        self._deadline = time.monotonic() + PERIOD_S
+
+    def _wait_for_deadline(self) -> float:
+        """Sleep to just before the deadline, then spin the last stretch (a plain sleep
+        oversleeps by a scheduler tick's worth of jitter); returns the wake-up jitter, us.
+        A wake-up later than a whole period skips the missed cycles and counts them."""
+        if self.lockstep:
+            return 0.0
+        deadline = self._deadline
+        now = time.monotonic()
+        if deadline - self._spin_s > now:
+            time.sleep(deadline - self._spin_s - now)
+        while time.monotonic() < deadline:
+            pass
+        wake = time.monotonic()
+        late = wake - deadline
+        if late >= PERIOD_S:
+            missed = int(late // PERIOD_S)
+            self.stats.missed_cycles += missed
+            self._deadline = deadline = deadline + missed * PERIOD_S
+        return max(0.0, (wake - deadline) * 1e6)
+
+    def _read(self) -> CycleInputs:
+        """SYNC out, the nodes' answers in, this period's inputs."""
+        self._t_sync = time.monotonic()
+        self._send(self._sync)
+        self._collect(self._t_sync)
+        inputs = inputs_from_receiver(self.receiver, self._cycle, self.stats.overruns_in_row,
+                                      self._shutdown_cycles is not None)
+        self.receiver.tick()
+        return inputs
+
+    def _update(self, inputs: CycleInputs) -> CycleOutputs:
+        t0 = time.monotonic()
+        self.state, out = step(self.state, inputs, self.config)
+        self._compute_us = (time.monotonic() - t0) * 1e6
+        return out
+
+    def _write(self, out: CycleOutputs, jitter_us: float) -> None:
+        """The three commands, then FW_STATUS and FW_LOOP_STATS when due; the period's statistics."""
+        for name, cmd in zip(DRIVE_COMMANDS, out.commands):
+            self._send(self.packer.pack(name, cmd))
+        t_cmd = time.monotonic()
+        cycle = self._cycle
+        if self._status_spec.schedule.due(cycle) or self._shutdown_cycles is not None:
+            self._send(self.packer.pack("FW_STATUS", out.status))
+        if self._stats_spec.schedule.due(cycle):
+            self._send(self.packer.pack("FW_LOOP_STATS", self.stats.frame()))
+        overrun = not self.lockstep and time.monotonic() > self._deadline + PERIOD_S
+        self.stats.record(jitter_us, self._compute_us, (t_cmd - self._t_sync) * 1e6, overrun)
+
+    def _housekeeping(self, out: CycleOutputs) -> None:
+        """Events and hooks, the next deadline, the systemd watchdog, the garbage collector."""
+        for e in out.events:
+            self._events.append((self._cycle, e))
+            if self.hooks.on_event:
+                self.hooks.on_event(self._cycle, e)
+        if self.hooks.on_cycle:
+            self.hooks.on_cycle(self._cycle, out)
+        self._out = out
+        self._cycle += 1
+        self._deadline += PERIOD_S
+        if self._cycle % self._watchdog_every == 0:
+            self._notifier.notify("WATCHDOG=1")
+        if gc.get_count()[0] > 700 and (self.lockstep or self._deadline - time.monotonic() > 0.0008):
+            gc.collect(0)
+
+    def _shutdown(self, out: CycleOutputs) -> None:
+        """Shutting down: a controlled stop (the cycle ramps every axis down), then one
+        more period with the drives disabled, then out."""
+        if self._shutdown_cycles is None:
+            if self.hooks.should_stop and self.hooks.should_stop():
+                self._shutdown_cycles, self._reason = 0, "stopped"
+            elif self._max_cycles is not None and self._cycle >= self._max_cycles:
+                self._shutdown_cycles = 0  # the duration is over: stop as on SIGTERM
+            if self._shutdown_cycles is not None:
+                self._notifier.notify("STOPPING=1")
+            return
+        self._shutdown_cycles += 1
+        at_rest = all(c.target_velocity_mps == 0.0 for c in out.commands)
+        disabled = out.commands[0].control_word != int(CW_ENABLE_OPERATION)
+        self._finished = (at_rest and disabled) or self._shutdown_cycles > self._stop_timeout_cycles
+
+    def _result(self) -> LoopResult:
+        errors = {n: {k: v for k, v in asdict(m.health).items() if v and k != "frames_ok"}
+                  for n, m in self.receiver.monitors.items() if m.health.errors()}
+        return LoopResult(self._cycle, self.stats, self._out, self._reason, self.state.faults,
+                          self._events, errors)
+
+    # -- the bus ------------------------------------------------------------------------------
     def _send(self, msg: can.Message) -> None:
         self.port.send(msg)
         if self.hooks.recorder is not None:
@@ -103,10 +244,9 @@ class FirmwareLoop:
         timeout every period, for nothing).
         """
         monitors = self.receiver.monitors
-        waiting = {self._ids[n] for n in SENSOR_FRAMES if monitors[n].valid or not monitors[n].health.frames_seen()}
-        timeout = (self.config.service.lockstep_timeout_s if self.lockstep
-                   else self.config.service.collect_timeout_us * 1e-6)
-        end = t_sync + timeout
+        waiting = {fid for n, fid in self._answering.items()
+                   if monitors[n].valid or not monitors[n].health.frames_seen()}
+        end = t_sync + self._collect_s
         while waiting:
             remaining = end - time.monotonic()
             if remaining <= 0:
@@ -118,92 +258,3 @@ class FirmwareLoop:
                 self.hooks.recorder(msg, False)
             self.receiver.feed(msg)
             waiting.discard(msg.arbitration_id)
-
-    def run(self, duration_s: float | None = None) -> LoopResult:
-        cfg = self.config
-        period = self.period_s
-        stop_timeout_cycles = round((cfg.safety.stop_timeout_s + 0.5) / period)
-        max_cycles = None if duration_s is None else round(duration_s / period)
-        watchdog_every = max(1, round(cfg.service.watchdog_interval_s / period))
-        spin_s = cfg.service.spin_us * 1e-6
-        self._notifier.notify("READY=1")
-        gc.collect()
-        gc.freeze()  # what exists now is never scanned again
-        gc.disable()  # collections run in the slack after a cycle, never inside one
-        cycle = 0
-        shutdown_cycles = None
-        reason = "duration reached"
-        events = []
-        out = None
-        deadline = time.monotonic() + period
-        try:
-            while True:
-                if not self.lockstep:
-                    # sleep to just before the deadline, then spin the last stretch:
-                    # a plain sleep oversleeps by a scheduler tick's worth of jitter
-                    now = time.monotonic()
-                    if deadline - spin_s > now:
-                        time.sleep(deadline - spin_s - now)
-                    while time.monotonic() < deadline:
-                        pass
-                    wake = time.monotonic()
-                    late = wake - deadline
-                    if late >= period:
-                        missed = int(late // period)
-                        self.stats.missed_cycles += missed
-                        deadline += missed * period
-                    jitter_us = max(0.0, (wake - deadline) * 1e6)
-                else:
-                    jitter_us = 0.0
-                t_sync = time.monotonic()
-                self._send(self._sync)
-                self._collect(t_sync)
-                shutting = shutdown_cycles is not None
-                inputs = inputs_from_receiver(self.receiver, cycle, self.stats.overruns_in_row, shutting)
-                self.receiver.tick()
-                t0 = time.monotonic()
-                self.state, out = step(self.state, inputs, cfg)
-                compute_us = (time.monotonic() - t0) * 1e6
-                for name, cmd in zip(DRIVE_COMMANDS, out.commands):
-                    self._send(self.packer.pack(name, cmd))
-                t_cmd = time.monotonic()
-                if self._status_spec.schedule.due(cycle) or shutting:
-                    self._send(self.packer.pack("FW_STATUS", out.status))
-                if self._stats_spec.schedule.due(cycle):
-                    self._send(self.packer.pack("FW_LOOP_STATS", self.stats.frame()))
-                overrun = not self.lockstep and time.monotonic() > deadline + period
-                self.stats.record(jitter_us, compute_us, (t_cmd - t_sync) * 1e6, overrun)
-                for e in out.events:
-                    events.append((cycle, e))
-                    if self.hooks.on_event:
-                        self.hooks.on_event(cycle, e)
-                if self.hooks.on_cycle:
-                    self.hooks.on_cycle(cycle, out)
-                cycle += 1
-                deadline += period
-                if cycle % watchdog_every == 0:
-                    self._notifier.notify("WATCHDOG=1")
-                if gc.get_count()[0] > 700 and (self.lockstep or deadline - time.monotonic() > 0.0008):
-                    gc.collect(0)
-                # shutting down: controlled stop (the cycle ramps every axis down), then
-                # one more period with the drives disabled, then out
-                if shutdown_cycles is None:
-                    if self.hooks.should_stop and self.hooks.should_stop():
-                        shutdown_cycles, reason = 0, "stopped"
-                    elif max_cycles is not None and cycle >= max_cycles:
-                        shutdown_cycles = 0  # the duration is over: stop as on SIGTERM
-                    if shutdown_cycles is not None:
-                        self._notifier.notify("STOPPING=1")
-                else:
-                    shutdown_cycles += 1
-                    at_rest = all(c.target_velocity_mps == 0.0 for c in out.commands)
-                    if (at_rest and out.commands[0].control_word != 15) or shutdown_cycles > stop_timeout_cycles:
-                        break
-        finally:
-            gc.enable()
-            gc.unfreeze()
-        from dataclasses import asdict
-
-        errors = {n: {k: v for k, v in asdict(m.health).items() if v and k != "frames_ok"}
-                  for n, m in self.receiver.monitors.items() if m.health.errors()}
-        return LoopResult(cycle, self.stats, out, reason, self.state.faults, events, errors)

@@ -13,10 +13,13 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from drivers.codec import Codec, Packer
+from drivers.dbc import PERIOD_S
 from drivers.frames import DRIVE_COMMANDS, FirmwareStatus
 from drivers.receiver import Receiver
 from firmware.config import Config
-from firmware.cycle import CycleOutputs, initial_state, inputs_from_receiver, source_timeouts, step
+from firmware.cycle import initial_state, step
+from firmware.inputs import inputs_from_receiver, source_timeouts
+from firmware.outputs import CycleOutputs
 
 from .scenario import Scenario
 from .sim import Simulator
@@ -24,6 +27,10 @@ from .sim import Simulator
 
 @dataclass
 class Run:
+    """What a lockstep run recorded, one row every ``every`` periods: the simulator's
+    truth, the firmware's signals and status, the commands it sent (X, Y, Z, m/s),
+    and every event with its period."""
+
     truth: list[dict] = field(default_factory=list)
     signals: list[dict] = field(default_factory=list)
     status: list[FirmwareStatus] = field(default_factory=list)
@@ -32,6 +39,8 @@ class Run:
 
 
 class Lockstep:
+    """The firmware's ``step`` and the simulator, one period at a time: ``run(seconds)``."""
+
     def __init__(self, scenario: Scenario, config: Config | None = None, codec: Codec | None = None,
                  winch_profile: Callable[[float], float | None] | None = None):
         """``winch_profile``: time -> winch velocity (m/s, positive pays out), or None to
@@ -57,14 +66,14 @@ class Lockstep:
         self.receiver.tick()
         self.state, out = step(self.state, inputs, self.config)
         if self.winch_profile is not None:
-            v = self.winch_profile(self.cycle * 0.002)
+            v = self.winch_profile(self.cycle * PERIOD_S)
             if v is not None:
                 z = out.commands[2]
                 out = dataclasses.replace(out, commands=(*out.commands[:2], dataclasses.replace(
                     z, target_velocity_mps=round(v, 4))))
-                s = self.state  # step has just recorded its own command: put ours there
-                s.commanded_accel[2] = (v - self._winch_previous) / 0.002
-                s.commanded[2] = self._winch_previous = v
+                winch = self.state.winch  # step has just recorded its own command: put ours there
+                winch.commanded_accel = (v - self._winch_previous) / PERIOD_S
+                winch.commanded = self._winch_previous = v
         for name, cmd in zip(DRIVE_COMMANDS, out.commands):
             self.sim.on_frame(self.packer.pack(name, cmd))
         self.cycle += 1
@@ -72,8 +81,9 @@ class Lockstep:
         return out
 
     def run(self, seconds: float, record: Run | None = None, every: int = 1) -> Run:
+        """Run on for ``seconds`` (whole periods); rows go to ``record`` (a new Run if None)."""
         record = record if record is not None else Run()
-        for k in range(round(seconds / 0.002)):
+        for k in range(round(seconds / PERIOD_S)):
             out = self.step()
             for e in out.events:
                 record.events.append((self.cycle, e))

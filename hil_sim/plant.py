@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-G = 9.81
+from firmware.units import G
 
 
 @dataclass

@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from firmware.config import ConfigError, build, build_sections, choice, flag, num, read_toml, text
+from drivers.schema import ConfigError, build, build_sections, choice, flag, num, read_toml, text
+from firmware.inputs import SOURCE_NAMES
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 INF = math.inf
@@ -144,8 +145,8 @@ class OperatorAction:
     delay_s: float = num(0.15, 0.0, 2.0, doc="human reaction delay")
 
 
-FRAME_SOURCES = ("CABLE_ANGLE", "WINCH_SENSOR", "LOAD_CELL", "ACCELEROMETER", "DRIVE_X_STATUS",
-                 "DRIVE_Y_STATUS", "DRIVE_Z_STATUS", "PENDANT")
+#: the frames the nodes send: those the firmware listens to
+FRAME_SOURCES = SOURCE_NAMES
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,9 @@ import random
 
 from drivers.frames import Accelerometer, CableAngle, DriveStatus, LoadCell, WinchSensor
 
-from .plant import G, Plant
+from firmware.units import G
+
+from .plant import Plant
 from .scenario import Scenario
 
 COUNT_RAD = 2 * math.pi / 4000     # cable angle encoders, 4000 counts/rev

@@ -1,9 +1,9 @@
-"""The simulator core: one 2 ms period at a time, no I/O.
+"""The simulator core: one period (the DBC's SYNC period) at a time, no I/O.
 
 ``on_frame`` takes what arrives from the firmware (drive commands, through
 the receive checks); ``period`` advances the physics by one period and returns
 the frames every node answers the SYNC with, after the fault injectors. The
-process in ``__main__`` puts this on a bus, in lockstep or in real time.
+loop in ``runner`` puts this on a bus, in lockstep or in real time.
 """
 from __future__ import annotations
 
@@ -15,16 +15,18 @@ from dataclasses import dataclass
 import can
 
 from drivers.codec import Codec, Packer
+from drivers.dbc import PERIOD_S
 from drivers.frames import DRIVE_COMMANDS, ModeRequest, Pendant
 from drivers.receiver import Receiver
 
 from .drives import Drive, VelocityLoop, WinchLoop
 from .operator_model import Operator
-from .plant import G, Plant
+from firmware.units import G
+
+from .plant import Plant
 from .scenario import Scenario
 from .sensors import Sensors, drive_status
 
-PERIOD_S = 0.002
 SUBSTEPS = 2  # RK4 at 1 ms: (omega h)^4 is tiny for the pendulum and the 15 Hz drive loops
 _MODES = {"none": ModeRequest.NONE, "idle": ModeRequest.IDLE,
           "cooperation": ModeRequest.COOPERATION, "autonomous": ModeRequest.AUTONOMOUS}

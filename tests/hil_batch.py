@@ -10,7 +10,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from firmware.bench import run_pair  # noqa: E402
+from hil_sim.bench import run_pair  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 SCENARIOS = HERE / "data" / "scenarios"

@@ -15,9 +15,10 @@ from dataclasses import dataclass, field
 
 from drivers.frames import (Accelerometer, CableAngle, DriveStatus, LoadCell, ModeRequest,
                             Pendant, StatusWord, WinchSensor)
-from firmware.cycle import SOURCES, CycleInputs
+from drivers.dbc import PERIOD_S
+from firmware.inputs import SOURCE_NAMES, CycleInputs
 
-G = 9.81
+from firmware.units import G
 COUNT = 2 * math.pi / 4000
 ENABLED = int(StatusWord.READY_TO_SWITCH_ON | StatusWord.SWITCHED_ON | StatusWord.OPERATION_ENABLED
               | StatusWord.VOLTAGE_ENABLED | StatusWord.QUICK_STOP_N)
@@ -47,7 +48,7 @@ class SimplePlant:
         self.rng = random.Random(self.seed)
         self._enc0 = [self.theta[i] for i in range(2)]
 
-    def step(self, v_cmd: tuple[float, float, float], dt: float = 0.002, substeps: int = 4) -> None:
+    def step(self, v_cmd: tuple[float, float, float], dt: float = PERIOD_S, substeps: int = 4) -> None:
         h = dt / substeps
         for _ in range(substeps):
             for i in range(2):
@@ -77,7 +78,7 @@ class SimplePlant:
             drive_z=DriveStatus(ENABLED, self.length_m - 0.1, 0.0),
             pendant=Pendant(int(self.deadman), int(self.mode_request), int(self.float_request),
                             int(self.fault_reset), int(self.stop_request), *self.target),
-            fresh=frozenset(SOURCES))
+            fresh=frozenset(SOURCE_NAMES))
 
 
 class Harness:
@@ -104,7 +105,7 @@ class Harness:
             self.state, self.outputs = step(self.state, inputs, self.config)
             cmd = tuple(c.target_velocity_mps for c in self.outputs.commands)
             self.history.append((self.state.mode, self.state.faults, cmd, self.outputs.signals))
-            self.plant.step(cmd, self.config.cycle.period_s)
+            self.plant.step(cmd, PERIOD_S)
             if until is not None and until(self):
                 return True
         return until is None

@@ -1,5 +1,6 @@
 import pytest
 
+from drivers.dbc import PERIOD_S
 from firmware import config as cfgmod
 from firmware.config import Config, ConfigError
 
@@ -18,7 +19,7 @@ def test_default_file_is_the_commented_defaults():
 
 def test_paper_defaults():
     c = Config()
-    assert c.cycle.rate_hz == 500 and c.cycle.period_s == pytest.approx(0.002)
+    assert PERIOD_S == 0.002  # 500 Hz, the DBC's SYNC
     assert c.horizontal.zeta == 0.9 and c.angle_processing.deadband_deg == 1.0
     assert c.geometry.accel_distance_m == 0.9 and c.mass.rating_kg == 45.0
     assert (c.geometry.workspace_x_m, c.geometry.workspace_y_m) == (3.3, 2.15)

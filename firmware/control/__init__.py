@@ -1,1 +1,99 @@
-"""Controllers: horizontal (main + cart controller), limits, float mode."""
+"""Controllers: horizontal (main + cart controller), limits, float mode.
+
+``control`` is the cycle's control phase: per cart axis the mode's law (or the
+stop ramp, or holding still), for the winch float mode (or its ramp to rest);
+``limits.limit_commands`` is the last line of defence after it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from drivers.dbc import PERIOD_S
+from drivers.frames import FirmwareMode
+
+from ..config import Config
+from ..estimation import Estimates
+from ..estimation.cable_angle import deadband
+from ..inputs import CycleInputs
+from ..modes import PendantRequest, cart_positions, lift_inhibited
+from ..safety import ACTIVE_MODES
+from .gains import Gains, autonomous_gains, baseline_gain, cooperation_gains
+from .horizontal import AUTONOMOUS, COOPERATION
+from .limits import ramp_to_zero
+
+
+@dataclass(slots=True)
+class Control:
+    """What the control phase decided (before the last limits)."""
+
+    commands: list[float]               # X, Y, Z velocity, m/s (winch: positive pays out)
+    control_angle_rad: tuple[float, float]  # the angle each cart controller saw
+    cooperation: Gains
+    autonomous: Gains
+
+
+def gains(length_m: float, config: Config) -> tuple[Gains, Gains]:
+    """(cooperation, autonomous) gains for the measured length (eq. 21, eq. 26)."""
+    h = config.horizontal
+    L = length_m * h.gain_length_factor
+    coop = cooperation_gains(L, h.zeta, h.cooperation_omega_ratio, h.cooperation_angle_rate_gain)
+    auto = autonomous_gains(L, h.zeta, h.autonomous_omega_ratio)
+    if not h.autonomous_angle_feedback:
+        auto = Gains(auto.k_x, auto.k_v, 0.0, 0.0)
+    return coop, auto
+
+
+def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_ctl, config: Config) -> list[float]:
+    h, mode = config.horizontal, s.mode
+    positions, speeds = cart_positions(inp, s)
+    targets = (inp.pendant.target_x_m, inp.pendant.target_y_m) if inp.pendant else positions
+    cmd = [0.0, 0.0]
+    for i, ax in enumerate(s.carts):
+        ctl, drive = ax.controller, getattr(inp, ax.drive_field)
+        if mode in (FirmwareMode.COOPERATION, FirmwareMode.AUTONOMOUS) and drive is not None:
+            theta = est.theta_rad[i]
+            if mode == FirmwareMode.COOPERATION and h.controller == "fixed_gain":
+                cmd[i] = ctl.step_fixed_gain(baseline_gain(h.baseline_tuned_length_m, h.baseline_zeta),
+                                             theta, positions[i])
+            else:
+                law = AUTONOMOUS if mode == FirmwareMode.AUTONOMOUS else COOPERATION
+                intent = h.assist_gain_mps_per_rad * deadband(theta, ax.control_angle.width)
+                cmd[i] = ctl.step(law, coop, auto, theta_ctl[i], est.theta_dot_radps[i], positions[i],
+                                  speeds[i], targets[i], est.control_length_m, intent)
+        elif mode == FirmwareMode.CONTROLLED_STOP or (mode in ACTIVE_MODES and drive is None):
+            cmd[i] = ramp_to_zero(ax.commanded, config.safety.stop_deceleration_mps2, PERIOD_S)
+            ctl.hold(positions[i], cmd[i])
+        else:
+            ctl.hold(positions[i], 0.0)
+    return cmd
+
+
+def _winch(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config: Config) -> float:
+    w, mode, decel = s.winch, s.mode, config.safety.stop_deceleration_mps2
+    floating = (mode in ACTIVE_MODES and req.float_on and est.mass_valid and inp.load_cell is not None
+                and est.length_ok)
+    if floating and not s.float_active:
+        w.float_ctl.reset(w.commanded)
+    s.float_active = floating
+    if floating:
+        cmd = w.float_ctl.step(est.operator_force_N, est.cable_length_m)
+        if lift_inhibited(s, est) and cmd < 0.0:  # no lifting: at most a ramp out of a lift
+            cmd = max(cmd, ramp_to_zero(w.commanded, decel, PERIOD_S), 0.0)
+            w.float_ctl.reset(cmd)
+        return cmd
+    if mode in ACTIVE_MODES or mode == FirmwareMode.CONTROLLED_STOP:
+        cmd = ramp_to_zero(w.commanded, decel, PERIOD_S)
+        w.float_ctl.reset(cmd)
+        return cmd
+    w.float_ctl.reset(0.0)
+    return 0.0
+
+
+def control(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config: Config) -> Control:
+    """The control phase: the gains for the length, each cart's command, the winch's."""
+    coop, auto = gains(est.control_length_m, config)
+    theta_ctl = tuple(ax.control_angle.step(th) if est.angle_ready else 0.0
+                      for ax, th in zip(s.carts, est.theta_rad))
+    cmd = _carts(s, inp, est, coop, auto, theta_ctl, config)
+    cmd.append(_winch(s, inp, est, req, config))
+    return Control(cmd, theta_ctl, coop, auto)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-G = 9.81
+from ..units import G
 
 
 @dataclass(frozen=True, slots=True)

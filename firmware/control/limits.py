@@ -48,3 +48,18 @@ def ramp_to_zero(v_previous_mps: float, deceleration_mps2: float, dt_s: float) -
     if abs(v_previous_mps) <= dv:
         return 0.0
     return v_previous_mps - math.copysign(dv, v_previous_mps)
+
+
+def limit_commands(axes, commands: list[float], dt_s: float) -> bool:
+    """The limit phase, the last line of defence: nothing non-finite or beyond an
+    axis's speed limit leaves. Records each axis's command and its change per
+    period on the axis; True when a command was not finite (it goes out as 0)."""
+    non_finite = False
+    for ax, v in zip(axes, commands):
+        if not math.isfinite(v):
+            v = 0.0
+            non_finite = True
+        v = min(max(v, -ax.velocity_max_mps), ax.velocity_max_mps)
+        ax.commanded_accel = (v - ax.commanded) / dt_s
+        ax.commanded = v
+    return non_finite

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-G = 9.81
+from ..units import G
 IMPULSES = {"zv": ((0.0, 0.5), (0.5, 0.5)), "zvd": ((0.0, 0.25), (0.5, 0.5), (1.0, 0.25))}
 
 

@@ -1,1 +1,115 @@
-"""Estimators: cable angle, cable length, cart motion, payload acceleration and mass."""
+"""Estimators: cable angle, cable length, cart motion, payload acceleration and mass.
+
+``estimate`` is the cycle's estimation phase: from one period's checked frames
+to an ``Estimates``, advancing every estimator of the state. It decides no
+fault: it reports the health the supervision judges (monitors past their
+limits, values out of their physical range).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from drivers.dbc import PERIOD_S
+
+from ..config import Config
+from ..inputs import CycleInputs
+from .cable_angle import beta1, beta1_rate
+from .vertical import axial_terms, operator_force, payload_acceleration
+
+METHODS = ("accelerometer", "individual", "fusion")
+
+
+@dataclass(slots=True)
+class Estimates:
+    """What the estimators make of one period."""
+
+    # cable length
+    length_ok: bool            # homed and finite
+    cable_length_m: float      # L_c, pivot to attachment (the nominal length until homed)
+    payload_length_m: float    # L_p = L_c + delta_cm
+    control_length_m: float    # L_p within the plausible range: what gains and filters use
+    winch_disagreement: bool   # drum encoder and Hall length apart past their limit
+    # cart and winch accelerations (commanded, corrected by the measured)
+    cart_accel_mps2: tuple[float, float]
+    winch_accel_mps2: float
+    # cable angle
+    angle_ready: bool          # both axes were homed before this period
+    theta_rad: tuple[float, float]
+    theta_dot_radps: tuple[float, float]
+    enc_hall_rad: tuple[float, float]
+    angle_disagreement: bool   # an encoder and its Hall apart past their limit
+    beta1_rad: float
+    # vertical
+    payload_accel_by_method: dict[str, float]
+    payload_accel_mps2: float  # a(L_p) by the configured method
+    tension_N: float           # NaN without a load-cell frame
+    mass_kg: float
+    mass_valid: bool           # the estimate has run long enough to be used
+    loaded: bool               # a valid mass above the unloaded threshold is on the hook
+    operator_force_N: float    # f_H, positive lifting; 0 before there is a mass
+
+
+def _velocity(drive) -> float | None:
+    return drive.velocity_mps if drive is not None else None
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def _length(s, inp: CycleInputs, config: Config) -> tuple[bool, float, float, float, bool]:
+    g = config.geometry
+    winch, length = inp.winch, s.winch.length
+    tripped = False
+    if winch is not None and "WINCH_SENSOR" in inp.fresh:
+        length.step(winch.cable_enc_m, winch.cable_hall_m)
+        tripped = length.homed and s.winch.monitor.step(length.length_m, winch.cable_hall_m)
+    length_ok = length.homed and _finite(length.length_m)
+    L_c = length.length_m if length_ok else s.winch.nominal_length_m
+    L_p = L_c + g.payload_cm_offset_m
+    L_ctl = min(max(L_p, g.cable_length_min_m), g.cable_length_max_m)
+    return length_ok, L_c, L_p, L_ctl, tripped
+
+
+def _vertical(s, inp: CycleInputs, config: Config, thetas, rates, beta: float, cart_acc, winch_acc: float,
+              L_p: float, length_ok: bool) -> tuple[dict, float, float, float, bool, bool, float]:
+    g, v, m_cfg = config.geometry, config.vertical, config.mass
+    beta_dot = beta1_rate(thetas[0], thetas[1], rates[0], rates[1])
+    terms = axial_terms(thetas[0], beta, rates[0], beta_dot, winch_acc, cart_acc[0], cart_acc[1],
+                        g.accel_distance_m)
+    acc = inp.accelerometer
+    a_meas = acc.accel_z_mps2 if acc is not None else terms.e1_length + terms.e2_centripetal \
+        + terms.e3_gravity + terms.e4_cart
+    sigmas = (v.sigma_e1_mps2, v.sigma_e2_mps2, v.sigma_e3_mps2, v.sigma_e4_mps2, v.sigma_e5_mps2)
+    a_est = {m: payload_acceleration(m, terms, a_meas, g.accel_distance_m, L_p, sigmas) for m in METHODS}
+    a_p = a_est[v.method]
+    lc = inp.load_cell
+    tension = lc.tension_N if lc is not None else math.nan
+    # the mass is learned while nobody lifts in float and the cable pulls
+    if lc is not None and not s.float_active and tension > config.safety.slack_tension_N and length_ok \
+            and _finite(a_p) and a_p < -1.0:
+        s.mass.update(tension, a_p)
+    mass_valid = s.mass.updates >= round(m_cfg.settle_time_s / PERIOD_S)
+    mass = s.mass.mass_kg
+    # no force estimate before there is a mass to subtract
+    f_h = operator_force(tension, mass, a_p) if lc is not None and s.mass.updates else 0.0
+    loaded = mass_valid and mass > m_cfg.unloaded_kg
+    return a_est, a_p, tension, mass, mass_valid, loaded, f_h
+
+
+def estimate(s, inp: CycleInputs, config: Config) -> Estimates:
+    """The estimation phase: length, accelerations, angles, payload acceleration, mass, force."""
+    length_ok, L_c, L_p, L_ctl, winch_tripped = _length(s, inp, config)
+    cart_acc = tuple(ax.accel.step(_velocity(getattr(inp, ax.drive_field)), ax.commanded_accel)
+                     for ax in s.carts)
+    winch_acc = s.winch.accel.step(_velocity(inp.drive_z), s.winch.commanded_accel)
+    angle_ready = all(ax.homed for ax in s.carts)  # before this period's homing steps
+    fresh = inp.cable_angle if "CABLE_ANGLE" in inp.fresh else None
+    angles = [ax.estimate_angle(fresh, a, L_ctl) for ax, a in zip(s.carts, cart_acc)]
+    thetas = tuple(a[0] for a in angles)
+    rates = tuple(a[1] for a in angles)
+    beta = beta1(thetas[0], thetas[1])
+    vertical = _vertical(s, inp, config, thetas, rates, beta, cart_acc, winch_acc, L_p, length_ok)
+    return Estimates(length_ok, L_c, L_p, L_ctl, winch_tripped, cart_acc, winch_acc, angle_ready, thetas,
+                     rates, tuple(a[2] for a in angles), any(a[3] for a in angles), beta, *vertical)

@@ -8,8 +8,11 @@ import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
 
-G = 9.81
-DEG = math.pi / 180
+from ..units import DEG, G
+
+__all__ = ["DEG", "G", "AngleKalman", "ControlAngle", "DisagreementMonitor", "EncoderHoming",
+           "MagnitudeRateLimiter",
+           "beta1", "beta1_rate", "deadband", "hall_angle"]
 
 
 def hall_angle(nominal_rad: float, offset_rad: float, gain: float) -> float:
@@ -61,6 +64,44 @@ class MagnitudeRateLimiter:
         else:
             self.magnitude = max(target, self.magnitude - self.fall_per_s * dt_s)
         return math.copysign(self.magnitude, x) if x != 0.0 else 0.0
+
+
+class ControlAngle:
+    """The angle the horizontal controller sees, for one axis.
+
+    eq. 1 and Fig. 3: deadband, then the magnitude rate limiter, robust to an
+    angle offset and to small fast cable vibration. A plain deadband leaves
+    sway smaller than itself undamped (the pendulum has almost no damping of
+    its own), so with ``sway_path`` the angle is used high-passed instead: the
+    controller works on the angle less a zero that follows it slowly while it
+    is inside the deadband and holds while the operator pushes past it. Sway is
+    damped to the end, a constant offset is learned instead of making the cart
+    creep, and the end of a push does not leave a step behind (which made the
+    cart creep back after a release). The result goes through the rate
+    limiter, which passes the pendulum's slow swing and stops the fast vibration.
+    """
+
+    def __init__(self, deadband_rad: float, rise_radps: float, fall_radps: float, sway_path: bool,
+                 highpass_hz: float, dt_s: float):
+        self.width = deadband_rad
+        self.limiter = MagnitudeRateLimiter(rise_radps, fall_radps)
+        self.sway_path = sway_path
+        self.tau_s = 1.0 / (2 * math.pi * highpass_hz)
+        self.dt_s = dt_s
+        #: the zero the controller trusts, learned inside the deadband (None until the first angle)
+        self.zero_rad: float | None = None
+
+    def step(self, theta_rad: float) -> float:
+        dt = self.dt_s
+        if not self.sway_path:
+            return self.limiter.step(deadband(theta_rad, self.width), dt)
+        zero = self.zero_rad
+        if zero is None:  # first angle after homing: an offset is not a step
+            zero = min(max(theta_rad, -self.width), self.width)
+        if abs(theta_rad) <= self.width:
+            zero += (theta_rad - zero) * dt / (self.tau_s + dt)
+        self.zero_rad = zero
+        return self.limiter.step(theta_rad - zero, dt)
 
 
 class EncoderHoming:

@@ -11,7 +11,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-G = 9.81
+from ..units import G
 
 
 @dataclass(frozen=True, slots=True)

@@ -42,10 +42,6 @@ def impulse_measures(tr: Trace) -> dict:
 
 # --- E1 ---------------------------------------------------------------------------------
 
-E1_PAPER = {("adaptive", 2.5): 2.12, ("adaptive", 1.2): 1.59, ("fixed_gain", 2.5): 2.35,
-            ("fixed_gain", 1.2): 3.45}
-
-
 def e1(short: bool = False):
     seconds = 8.0 if short else 10.0
     traces, m = {}, {}

@@ -9,13 +9,12 @@ from typing import Any, Callable
 
 import numpy as np
 
+from drivers.dbc import PERIOD_S
 from firmware import config as fwconfig
+from firmware.units import DEG, G
 from hil_sim import scenario as sc
 from hil_sim.lockstep import Lockstep
 
-DEG = math.pi / 180
-G = 9.81
-PERIOD_S = 0.002
 MASS_KG = 45.0
 CM_OFFSET_M = 0.1  # attachment to centre of mass: L_p = L_c + 0.1
 

@@ -18,6 +18,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from drivers.dbc import PERIOD_S  # noqa: E402
 from drivers.frames import FirmwareMode, ModeRequest  # noqa: E402
 from firmware.cycle import step  # noqa: E402
 from simplant import Harness  # noqa: E402
@@ -37,7 +38,7 @@ def main(argv=None) -> int:
     h.plant.float_request = True
 
     def operator(inp):
-        t = inp.cycle * 0.002
+        t = inp.cycle * PERIOD_S
         push = 2.0 * DEG * math.sin(0.4 * t)
         lift = 20.0 * math.sin(0.25 * t)
         return dataclasses.replace(
@@ -57,7 +58,7 @@ def main(argv=None) -> int:
         t0 = clock()
         state, out = step(state, inputs, cfg)
         times_us.append((clock() - t0) / 1000)
-        plant.step(tuple(c.target_velocity_mps for c in out.commands), cfg.cycle.period_s)
+        plant.step(tuple(c.target_velocity_mps for c in out.commands), PERIOD_S)
         if k % 1000 == 999:
             gc.collect()
     gc.enable()

@@ -9,7 +9,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchlib import write_result  # noqa: E402
 from drivers import netns  # noqa: E402
 from drivers.bus import UDP_MULTICAST_GROUP  # noqa: E402
-from firmware.bench import run_pair  # noqa: E402
+from hil_sim.bench import run_pair  # noqa: E402
 
 DATA = Path(__file__).resolve().parent.parent / "data"
 SCENARIO = DATA / "scenarios" / "bench_realtime.toml"

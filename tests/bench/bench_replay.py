@@ -16,10 +16,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from benchlib import write_result  # noqa: E402
 from drivers.bus import BusConfig, open_bus  # noqa: E402
+from drivers.dbc import PERIOD_S  # noqa: E402
 from drivers.frames import DRIVE_COMMANDS, Sync  # noqa: E402
 from drivers.tracelog import TraceWriter, read_trace  # noqa: E402
 from firmware import config as cfgmod  # noqa: E402
 from firmware import replay  # noqa: E402
+from firmware.blackbox import write_meta  # noqa: E402
+from firmware.cycle import step  # noqa: E402
+from firmware.inputs import inputs_from_receiver  # noqa: E402
 from hil_sim import scenario  # noqa: E402
 from hil_sim.lockstep import Lockstep  # noqa: E402
 
@@ -30,16 +34,15 @@ def record(path: Path, seconds: float) -> int:
     ls = Lockstep(scenario.load(SCENARIO))
     packer, codec = ls.packer, ls.codec
     status = codec.specs["FW_STATUS"].schedule
-    cycles = round(seconds / 0.002)
+    cycles = round(seconds / PERIOD_S)
     with TraceWriter(path) as w:
         for k in range(cycles):
-            t = 1_800_000_000.0 + k * 0.002
+            t = 1_800_000_000.0 + k * PERIOD_S
             w.write(packer.pack("SYNC", Sync()), t)
             frames = ls.sim.period()
             for i, m in enumerate(frames):
                 w.write(m, t + 0.0001 + i * 0.00002)
                 ls.receiver.feed(m)
-            from firmware.cycle import inputs_from_receiver, step
             inputs = inputs_from_receiver(ls.receiver, k)
             ls.receiver.tick()
             ls.state, out = step(ls.state, inputs, ls.config)
@@ -49,7 +52,7 @@ def record(path: Path, seconds: float) -> int:
                 ls.sim.on_frame(m)
             if status.due(k):
                 w.write(packer.pack("FW_STATUS", out.status), t + 0.0006)
-    replay.write_meta(path, ls.config)
+    write_meta(path, ls.config)
     return cycles
 
 
@@ -76,9 +79,9 @@ def main(argv=None) -> int:
             w.write(m)
     with open_bus(BusConfig("virtual", "bench-replay")) as port:
         play = replay.play(str(part), port, speed=1.0, gap_s=0.0, skip_s=None, ids=None, exclude=set(), loops=1)
-    write_result({"trace_seconds": round(cycles * 0.002, 1), "cycles": cmp.cycles,
+    write_result({"trace_seconds": round(cycles * PERIOD_S, 1), "cycles": cmp.cycles,
                   "offline_seconds": round(elapsed, 3), "cycles_per_s": round(cmp.cycles / elapsed),
-                  "realtime_factor": round(cmp.cycles * 0.002 / elapsed, 1),
+                  "realtime_factor": round(cmp.cycles * PERIOD_S / elapsed, 1),
                   "play_frames": play["sent"], "play_timing_p50_us": round(play["timing_p50_us"], 1),
                   "play_timing_p99_us": round(play["timing_p99_us"], 1),
                   "play_timing_max_us": round(play["timing_max_us"], 1)}, args.out)

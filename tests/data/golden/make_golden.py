@@ -21,7 +21,7 @@ sys.path.insert(0, str(ROOT))
 
 from drivers import netns  # noqa: E402
 from drivers.bus import UDP_MULTICAST_GROUP  # noqa: E402
-from firmware.bench import run_pair  # noqa: E402
+from hil_sim.bench import run_pair  # noqa: E402
 
 
 def main() -> int:

@@ -1,6 +1,9 @@
 """The HIL bench: firmware and simulator as two processes on one bus.
 
-    python -m firmware.bench [--scenario demo] [--out build/run] [--bus auto|vcan0|netns|virtual]
+It sits above both programs (it starts and watches them), so it lives here,
+in the simulator's package: the firmware never imports the simulator.
+
+    python -m hil_sim.bench [--scenario demo] [--out build/run] [--bus auto|vcan0|netns|virtual]
 
 What ``make run`` does: picks the best bus the machine has (vcan0 if present,
 else udp_multicast in a private loopback-only namespace when root, else
@@ -22,7 +25,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from drivers import netns
-from drivers.bus import UDP_MULTICAST_GROUP, BusConfig
+from drivers.bus import UDP_MULTICAST_GROUP, BusConfig, open_bus
+from drivers.tracelog import TraceWriter
+from firmware import config as cfgmod
+from firmware.service import FirmwareLoop, LoopHooks, SignalsCsv, status_line
+
+from . import scenario as scmod
+from .runner import TruthWriter
+from .runner import run as sim_run
+from .sim import Simulator
 
 PY = sys.executable
 
@@ -69,7 +80,6 @@ def run_pair(scenario: str, workdir: Path, interface: str, channel: str, *, cloc
     if kill_sim_after_s is None and not sim_dies:
         # the firmware ends (with its controlled stop) just before the simulator does,
         # so the end of a run is not a pile of sensor timeouts
-        from hil_sim import scenario as scmod
         sim_duration = duration_s or scmod.load(scenario).run.duration_s
         fw_cmd += ["--duration", f"{max(0.1, sim_duration - 0.3):.3f}"]
     if clock == "lockstep":
@@ -134,17 +144,6 @@ def run_pair(scenario: str, workdir: Path, interface: str, channel: str, *, cloc
 
 def run_threads_virtual(scenario_name: str, workdir: Path, status_line: bool) -> PairResult:
     """No kernel bus and no root: both programs in this process, two threads."""
-    from drivers.bus import open_bus
-    from drivers.tracelog import TraceWriter
-    from hil_sim import scenario as scmod
-    from hil_sim.__main__ import TruthWriter
-    from hil_sim.__main__ import run as sim_run
-    from hil_sim.sim import Simulator
-
-    from . import config as cfgmod
-    from .__main__ import _status_line
-    from .service import FirmwareLoop, LoopHooks, SignalsCsv
-
     workdir.mkdir(parents=True, exist_ok=True)
     cfg_bus = BusConfig("virtual", "crane-bench")
     sc = scmod.load(scenario_name)
@@ -161,7 +160,7 @@ def run_threads_virtual(scenario_name: str, workdir: Path, status_line: bool) ->
     def on_cycle(cycle, out):
         sig_file.write(cycle, out)
         if status_line and cycle % 50 == 0:
-            sys.stderr.write(_status_line(cycle, out))
+            sys.stderr.write(status_line(cycle, out))
 
     loop = FirmwareLoop(fw_port, cfgmod.load(), hooks=LoopHooks(on_cycle=on_cycle, should_stop=lambda: bool(done)))
     result = loop.run()
@@ -193,7 +192,7 @@ def summarise(result: PairResult) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m firmware.bench", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m hil_sim.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenario", default="demo")
     parser.add_argument("--out", default="build/run")
@@ -213,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
     sys.stderr.write("\n")
     for line in summarise(result):
         print(line)
-    from .plot import plot_run
+    from .plot import plot_run  # matplotlib: the [plot] extra
     png = out / f"{args.scenario}.png"
     plot_run(out / "truth.csv", out / "signals.csv", png, f"{args.scenario} over {result.bus}")
     print(f"plot: {png}")

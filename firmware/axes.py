@@ -1,0 +1,123 @@
+"""One object per axis: everything the firmware keeps for it from one period to the next.
+
+A horizontal axis (X, the bridge, sees the cable angle theta1 in the XZ plane;
+Y, the trolley, sees theta2 in the YZ plane) owns its encoder homing, its
+Kalman filter, its encoder/Hall monitor, the processing of its angle for the
+controller, its cart acceleration fusion, its controller, and what was last
+commanded. The winch (Z) owns the cable length, its monitor, its acceleration
+fusion and the float admittance. Built once from the configuration by
+``cycle.initial_state``.
+"""
+from __future__ import annotations
+
+from drivers.dbc import PERIOD_S
+from drivers.frames import CableAngle
+
+from .config import Config, HallCalibration
+from .control.horizontal import AxisController
+from .control.limits import AxisLimits
+from .control.vertical import FloatAdmittance
+from .estimation.cable_angle import (AngleKalman, ControlAngle, DisagreementMonitor, EncoderHoming,
+                                     hall_angle)
+from .estimation.motion import AccelerationFusion, CableLength
+from .units import DEG
+
+
+def nominal_length_m(config: Config) -> float:
+    """The cable length assumed until the winch has homed it: the middle of the
+    vertical range, where the crane works."""
+    return 0.5 * (config.float.min_length_m + config.float.max_length_m)
+
+
+def homing_cycles(config: Config) -> int:
+    return max(1, round(config.angle_sensor.homing_time_s / PERIOD_S))
+
+
+class CartAxis:
+    """A horizontal axis: its cable angle, its cart, its controller."""
+
+    def __init__(self, name: str, config: Config, calibration: HallCalibration, workspace_m: float):
+        dt = PERIOD_S
+        a, k, p, h, lim = (config.angle_sensor, config.kalman, config.angle_processing, config.horizontal,
+                           config.limits)
+        self.name = name  # "X" or "Y"
+        angle = "theta1" if name == "X" else "theta2"
+        self.encoder_field, self.hall_field = f"{angle}_enc_rad", f"{angle}_hall_rad"
+        self.drive_field = f"drive_{name.lower()}"  # its drive's CycleInputs field
+        self.calibration = calibration
+        self.homing = EncoderHoming(homing_cycles(config), a.homing_max_motion_deg * DEG)
+        self.kalman = AngleKalman(k.model, dt, k.encoder_noise_deg * DEG, k.hall_noise_deg * DEG,
+                                  k.pendulum_accel_noise_radps2, k.kinematic_jerk_noise_radps3,
+                                  nominal_length_m(config))
+        self.monitor = DisagreementMonitor(a.disagreement_limit_deg * DEG, round(a.disagreement_time_s / dt))
+        self.control_angle = ControlAngle(p.deadband_deg * DEG, p.rate_rise_degps * DEG,
+                                          p.rate_fall_degps * DEG, p.sway_path, p.sway_highpass_hz, dt)
+        self.accel = AccelerationFusion(config.cart.accel_blend_hz, dt)
+        self.controller = AxisController(
+            AxisLimits(lim.velocity_max_mps, lim.acceleration_max_mps2, lim.wall_margin_m,
+                       workspace_m - lim.wall_margin_m),
+            dt, h.cart_position_gain_per_s, h.reference_tau_s, h.reference_shaper,
+            config.geometry.cable_length_max_m, h.baseline_lowpass_hz)
+        self.workspace_m = workspace_m
+        self.velocity_max_mps = lim.velocity_max_mps
+        self.commanded = 0.0        # m/s, the last command sent
+        self.commanded_accel = 0.0  # m/s^2, its change over the last period
+        self.drive_off_cycles = 0   # cycles its drive was not in operation enabled while it should be
+
+    @property
+    def homed(self) -> bool:
+        return self.homing.done
+
+    def estimate_angle(self, frame: CableAngle | None, cart_accel_mps2: float,
+                       length_m: float) -> tuple[float, float, float, bool]:
+        """One period of the angle: homing, cross-check and the Kalman filter.
+
+        ``frame`` is this period's fresh angle frame, or None. Returns (angle rad,
+        rate rad/s, encoder less Hall rad, disagreement lasted past its limit)."""
+        encoder = hall = None
+        disagreement, tripped = 0.0, False
+        if frame is not None:
+            raw = getattr(frame, self.encoder_field)
+            cal = self.calibration
+            hall = hall_angle(getattr(frame, self.hall_field), cal.hall_offset_rad, cal.hall_gain)
+            homing = self.homing
+            if not homing.done:
+                homing.add(raw, hall)
+                if homing.done:
+                    self.kalman.initialise(raw + homing.zero_rad)
+            if homing.done:
+                encoder = raw + homing.zero_rad
+                disagreement = encoder - hall
+                tripped = self.monitor.step(encoder, hall)
+        if not self.homing.done:
+            return 0.0, 0.0, disagreement, tripped
+        kf = self.kalman
+        kf.step(encoder, hall, cart_accel_mps2, length_m)
+        return kf.angle_rad, kf.rate_radps, disagreement, tripped
+
+
+class WinchAxis:
+    """The winch: the cable length, its acceleration, float mode."""
+
+    name = "Z"
+    drive_field = "drive_z"
+
+    def __init__(self, config: Config):
+        dt = PERIOD_S
+        w, f, lim = config.winch, config.float, config.limits
+        self.length = CableLength(dt, homing_cycles(config), config.geometry.payload_cm_offset_m)
+        self.monitor = DisagreementMonitor(w.disagreement_limit_m, round(w.disagreement_time_s / dt))
+        self.accel = AccelerationFusion(w.accel_blend_hz, dt)
+        self.float_ctl = FloatAdmittance(f.virtual_mass_kg, f.virtual_damping_Nspm, f.force_deadband_N,
+                                         AxisLimits(lim.winch_velocity_max_mps, lim.winch_acceleration_max_mps2,
+                                                    f.min_length_m, f.max_length_m), dt, f.force_filter_hz)
+        #: the length assumed until the winch has homed it
+        self.nominal_length_m = nominal_length_m(config)
+        self.velocity_max_mps = lim.winch_velocity_max_mps
+        self.commanded = 0.0
+        self.commanded_accel = 0.0
+        self.drive_off_cycles = 0
+
+    @property
+    def homed(self) -> bool:
+        return self.length.homed

@@ -1,0 +1,108 @@
+"""What one SYNC period brings: the sources the firmware listens to and their
+checked frames (the first phase of the cycle, ``sanitise``).
+
+``SOURCES`` is the one table of them: the DBC frame, the field of
+``CycleInputs`` it lands in, its receive timeout and the fault its silence
+raises. The receiver, the supervision, the replay tool and the simulator's
+fault injectors all take the list from here.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import operator
+from dataclasses import dataclass
+
+from drivers.frames import (Accelerometer, CableAngle, DriveStatus, LoadCell, Pendant,
+                            WinchSensor)
+
+from .config import Config
+from .safety import F
+
+
+@dataclass(frozen=True, slots=True)
+class Source:
+    """One frame the firmware listens to."""
+
+    frame: str        # its DBC name
+    field: str        # the CycleInputs field it arrives in
+    timeout_key: str  # the [safety] key with its receive timeout, in cycles
+    fault: int        # the fault its silence raises (safety.Fault)
+
+
+SOURCES = (
+    Source("CABLE_ANGLE", "cable_angle", "sensor_timeout_cycles", F.ANGLE_SENSOR_TIMEOUT),
+    Source("WINCH_SENSOR", "winch", "sensor_timeout_cycles", F.WINCH_SENSOR_TIMEOUT),
+    Source("LOAD_CELL", "load_cell", "sensor_timeout_cycles", F.LOAD_CELL_TIMEOUT),
+    Source("ACCELEROMETER", "accelerometer", "sensor_timeout_cycles", F.ACCELEROMETER_TIMEOUT),
+    Source("DRIVE_X_STATUS", "drive_x", "sensor_timeout_cycles", F.DRIVE_X_TIMEOUT),
+    Source("DRIVE_Y_STATUS", "drive_y", "sensor_timeout_cycles", F.DRIVE_Y_TIMEOUT),
+    Source("DRIVE_Z_STATUS", "drive_z", "sensor_timeout_cycles", F.DRIVE_Z_TIMEOUT),
+    Source("PENDANT", "pendant", "pendant_timeout_cycles", F.PENDANT_TIMEOUT),
+)
+SOURCE_NAMES = tuple(s.frame for s in SOURCES)
+
+
+def source_timeouts(config: Config) -> dict[str, int]:
+    """Receive timeout of every source, in cycles (for drivers.receiver.Receiver)."""
+    return {s.frame: getattr(config.safety, s.timeout_key) for s in SOURCES}
+
+
+@dataclass(frozen=True, slots=True)
+class CycleInputs:
+    """What one SYNC period brought. A frame is None when its source is not valid."""
+
+    cycle: int
+    cable_angle: CableAngle | None = None
+    winch: WinchSensor | None = None
+    load_cell: LoadCell | None = None
+    accelerometer: Accelerometer | None = None
+    drive_x: DriveStatus | None = None
+    drive_y: DriveStatus | None = None
+    drive_z: DriveStatus | None = None
+    pendant: Pendant | None = None
+    #: names of the sources that sent a new good frame this period
+    fresh: frozenset[str] = frozenset()
+    #: sources with a counter or CRC error this period
+    e2e_errors: int = 0
+    #: consecutive loop overruns up to this cycle (from the scheduler)
+    overruns_in_row: int = 0
+    #: the service is shutting down (SIGTERM): controlled stop, then drives disabled
+    shutdown: bool = False
+
+
+def inputs_from_receiver(receiver, cycle: int, overruns_in_row: int = 0,
+                         shutdown: bool = False) -> CycleInputs:
+    """Collect one period's inputs from a drivers.receiver.Receiver (no I/O)."""
+    monitors = receiver.monitors
+    return CycleInputs(
+        cycle, *(receiver.latest(s.frame) for s in SOURCES),
+        fresh=frozenset(s.frame for s in SOURCES if monitors[s.frame].fresh),
+        e2e_errors=sum(1 for s in SOURCES if monitors[s.frame].error_this_cycle),
+        overruns_in_row=overruns_in_row, shutdown=shutdown)
+
+
+_GETTERS: dict[type, operator.attrgetter] = {}
+
+
+def _sane(frame) -> bool:
+    """Every number of a frame is finite (one sum: finite unless something is not)."""
+    getter = _GETTERS.get(type(frame))
+    if getter is None:
+        names = [f.name for f in dataclasses.fields(frame)]
+        assert len(names) >= 2  # attrgetter returns a tuple only for several names
+        getter = _GETTERS[type(frame)] = operator.attrgetter(*names)
+    return math.isfinite(sum(getter(frame)))
+
+
+def sanitise(inp: CycleInputs) -> tuple[CycleInputs, bool]:
+    """Drop any frame carrying a non-finite number; True if one was dropped.
+
+    The drivers never deliver one (their ranges are finite), but the cycle does
+    not rely on its callers for that: a NaN must never reach a filter or a command.
+    """
+    bad = [s for s in SOURCES if (frame := getattr(inp, s.field)) is not None and not _sane(frame)]
+    if not bad:
+        return inp, False
+    return dataclasses.replace(inp, **{s.field: None for s in bad},
+                               fresh=inp.fresh - {s.frame for s in bad}), True

@@ -1,0 +1,120 @@
+"""The mode machine (SPEC 7): start-up, idle, cooperation, autonomous, float alone,
+controlled stop, fault; and what the pendant asks of it.
+
+Mode requests come only from the pendant's frame, need its dead-man and act
+on the press, never while a button is held: after a stop or a reset the crane
+never resumes by itself. Every transition is an event for the log.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from drivers.dbc import PERIOD_S
+from drivers.frames import FirmwareMode, ModeRequest, Pendant
+
+from .config import Config
+from .estimation import Estimates
+from .inputs import SOURCES, CycleInputs
+from .safety import ACTIVE_MODES, INHIBIT_LIFT, STOPPING
+
+
+@dataclass(frozen=True, slots=True)
+class PendantRequest:
+    """What the operator asks this period."""
+
+    deadman: bool
+    mode: int        # a ModeRequest, on its press and with the dead-man only
+    float_on: bool   # held, with the dead-man
+    reset: bool      # the fault-reset button's press
+    stop: bool
+
+
+NOTHING = PendantRequest(False, ModeRequest.NONE, False, False, False)
+
+
+def read_pendant(s, pendant: Pendant | None, shutdown: bool) -> PendantRequest:
+    """The request of the pendant frame (edges against the last one); a shutdown asks for a stop."""
+    if pendant is None:
+        s.previous_request = ModeRequest.NONE
+        req = NOTHING
+    else:
+        reset = bool(pendant.fault_reset) and not s.previous_reset
+        s.previous_reset = bool(pendant.fault_reset)
+        deadman = bool(pendant.deadman)
+        press = pendant.mode_request if pendant.mode_request != s.previous_request else ModeRequest.NONE
+        s.previous_request = pendant.mode_request
+        req = PendantRequest(deadman, press if deadman else ModeRequest.NONE,
+                             bool(pendant.float_request) and deadman, reset, bool(pendant.stop_request))
+    if shutdown:
+        req = PendantRequest(req.deadman, ModeRequest.NONE, False, req.reset, True)
+    return req
+
+
+def stopping(s) -> bool:
+    """A latched fault that stops the crane."""
+    return bool(s.faults & STOPPING)
+
+
+def lift_inhibited(s, est: Estimates) -> bool:
+    """No lifting: overload, or no valid mass to float with."""
+    return bool(s.faults & INHIBIT_LIFT) or not est.mass_valid
+
+
+def cart_positions(inp: CycleInputs, s) -> tuple[list[float], list[float]]:
+    """(positions m, speeds m/s) of the carts from their drives, 0 for a silent one."""
+    drives = [getattr(inp, ax.drive_field) for ax in s.carts]
+    return [d.position_m if d else 0.0 for d in drives], [d.velocity_mps if d else 0.0 for d in drives]
+
+
+def _next_mode(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config: Config) -> FirmwareMode:
+    mode, stop, saf = s.mode, stopping(s), config.safety
+    if mode == FirmwareMode.STARTUP:
+        if stop:
+            return FirmwareMode.FAULT
+        ready = est.angle_ready and s.winch.homed and all(getattr(inp, src.field) is not None for src in SOURCES)
+        return FirmwareMode.IDLE if ready else mode
+    if mode == FirmwareMode.FAULT:
+        return FirmwareMode.IDLE if not stop and req.reset else mode
+    if mode == FirmwareMode.IDLE:
+        if stop:
+            return FirmwareMode.FAULT
+        if inp.shutdown:
+            return mode
+        if req.mode == ModeRequest.COOPERATION:
+            return FirmwareMode.COOPERATION
+        if req.mode == ModeRequest.AUTONOMOUS:
+            return FirmwareMode.AUTONOMOUS
+        return FirmwareMode.FLOAT_ONLY if req.float_on and not lift_inhibited(s, est) else mode
+    if mode in ACTIVE_MODES:
+        if stop or not req.deadman or req.stop or req.mode == ModeRequest.IDLE:
+            s.stop_target = FirmwareMode.FAULT if stop else FirmwareMode.IDLE
+            return FirmwareMode.CONTROLLED_STOP
+        if req.mode == ModeRequest.COOPERATION:
+            return FirmwareMode.COOPERATION
+        if req.mode == ModeRequest.AUTONOMOUS:
+            return FirmwareMode.AUTONOMOUS
+        return mode
+    # controlled stop: to rest, or out of time
+    if stop:
+        s.stop_target = FirmwareMode.FAULT
+    _, speeds = cart_positions(inp, s)
+    dz = inp.drive_z
+    at_rest = all(ax.commanded == 0.0 for ax in s.axes) and all(
+        abs(v) < saf.standstill_mps for v in speeds + [dz.velocity_mps if dz else 0.0])
+    return s.stop_target if at_rest or s.cycles_in_mode > round(saf.stop_timeout_s / PERIOD_S) else mode
+
+
+def update_mode(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config: Config) -> list[str]:
+    """The mode phase: one transition at most; entering an active mode takes over the
+    carts' controllers from where the carts are (bumpless)."""
+    mode = s.mode
+    new = _next_mode(s, inp, est, req, config)
+    if new == mode:
+        s.cycles_in_mode += 1
+        return []
+    if new in ACTIVE_MODES and mode not in ACTIVE_MODES:
+        positions, speeds = cart_positions(inp, s)
+        for ax, x, v in zip(s.carts, positions, speeds):
+            ax.controller.reset(x, v)
+    s.mode, s.cycles_in_mode = new, 0
+    return [f"mode: {mode.name} -> {new.name}"]

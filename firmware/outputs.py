@@ -1,0 +1,78 @@
+"""What one period sends and shows: the cycle's last phase.
+
+The three drive commands (the CiA 402 control word of the mode and the limited
+velocities), the FW_STATUS content, and the internal signals worth plotting.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from drivers.dbc import load_database
+from drivers.frames import (CW_ENABLE_OPERATION, CW_FAULT_RESET, CW_SHUTDOWN, CW_SWITCH_ON, DriveCommand,
+                            FirmwareMode, FirmwareStatus)
+
+from .control import Control
+from .estimation import Estimates
+from .inputs import CycleInputs
+from .modes import PendantRequest, lift_inhibited
+from .safety import ACTIVE_MODES
+
+_STATUS = load_database().get_message_by_name("FW_STATUS")
+#: what FW_STATUS can carry (the DBC's ranges)
+MASS_MAX_KG = _STATUS.get_signal_by_name("mass_est_kg").maximum
+LENGTH_MAX_M = _STATUS.get_signal_by_name("cable_length_m").maximum
+
+
+@dataclass(slots=True)
+class CycleOutputs:
+    commands: tuple[DriveCommand, DriveCommand, DriveCommand]  # X, Y, Z
+    status: FirmwareStatus
+    signals: dict[str, float]
+    #: what happened this cycle, for the log: mode transitions, faults raised or reset
+    events: tuple[str, ...] = ()
+
+
+def control_word(mode: FirmwareMode, shutdown: bool, reset: bool) -> int:
+    """The drives' CiA 402 control word for the mode: enabled while the crane moves
+    (a stop ramp included), switched on in idle, shut down otherwise."""
+    if mode in ACTIVE_MODES or mode == FirmwareMode.CONTROLLED_STOP:
+        return int(CW_ENABLE_OPERATION)
+    if mode == FirmwareMode.IDLE and not shutdown:
+        return int(CW_SWITCH_ON)
+    return int(CW_FAULT_RESET if reset else CW_SHUTDOWN)
+
+
+def status(s, est: Estimates, req: PendantRequest) -> FirmwareStatus:
+    mass = est.mass_kg
+    return FirmwareStatus(
+        mode=int(s.mode), float_active=int(s.float_active), unloaded=int(est.mass_valid and not est.loaded),
+        lift_inhibited=int(lift_inhibited(s, est)), deadman_active=int(req.deadman), fault_bits=int(s.faults),
+        mass_est_kg=min(max(mass, 0.0), MASS_MAX_KG) if math.isfinite(mass) else 0.0,
+        cable_length_m=min(max(est.payload_length_m, 0.0), LENGTH_MAX_M))
+
+
+def signals(s, est: Estimates, ctl: Control) -> dict[str, float]:
+    th, rate, x, y, z = est.theta_rad, est.theta_dot_radps, *s.axes
+    a, gc, ga = est.payload_accel_by_method, ctl.cooperation, ctl.autonomous
+    return dict(
+        theta1_rad=th[0], theta2_rad=th[1], theta1_dot_radps=rate[0], theta2_dot_radps=rate[1],
+        theta1_ctl_rad=ctl.control_angle_rad[0], theta2_ctl_rad=ctl.control_angle_rad[1], beta1_rad=est.beta1_rad,
+        nis1=x.kalman.nis, nis2=y.kalman.nis, enc_hall1_rad=est.enc_hall_rad[0], enc_hall2_rad=est.enc_hall_rad[1],
+        cable_length_m=est.cable_length_m, payload_length_m=est.payload_length_m,
+        k_v=gc.k_v, k_theta=gc.k_theta, k_x_auto=ga.k_x, k_theta_p_auto=ga.k_theta_p,
+        cart_ax_mps2=est.cart_accel_mps2[0], cart_ay_mps2=est.cart_accel_mps2[1],
+        winch_acc_mps2=est.winch_accel_mps2, a_accelerometer_mps2=a["accelerometer"],
+        a_individual_mps2=a["individual"], a_fusion_mps2=a["fusion"], a_payload_mps2=est.payload_accel_mps2,
+        tension_N=est.tension_N, operator_force_N=est.operator_force_N, mass_kg=est.mass_kg,
+        mode=float(int(s.mode)), faults=float(int(s.faults)),
+        ref_x_m=x.controller.reference_m, ref_y_m=y.controller.reference_m,
+        v_cmd_x_mps=x.commanded, v_cmd_y_mps=y.commanded, v_cmd_z_mps=z.commanded)
+
+
+def outputs(s, inp: CycleInputs, est: Estimates, ctl: Control, req: PendantRequest,
+            events: list[str]) -> CycleOutputs:
+    """The outputs phase: commands as applied, status, signals, events."""
+    word = control_word(s.mode, inp.shutdown, req.reset)
+    commands = tuple(DriveCommand(word, ax.commanded) for ax in s.axes)
+    return CycleOutputs(commands, status(s, est, req), signals(s, est, ctl), tuple(events))

@@ -1,0 +1,124 @@
+"""Fault detection: the cycle's supervision phase (SPEC 7).
+
+``supervise`` turns one period's inputs and estimates into the faults active
+now (bits of ``safety.Fault``), then latches them: a fault stays until a reset
+from the pendant, and a reset clears only what is gone. What each fault does
+to the crane is the mode machine's business (``modes``).
+"""
+from __future__ import annotations
+
+import math
+
+from drivers.dbc import PERIOD_S
+from drivers.frames import FirmwareMode, StatusWord
+
+from .config import Config
+from .estimation import Estimates
+from .inputs import SOURCES, CycleInputs
+from .safety import ACTIVE_MODES, F, describe, latch
+from .units import DEG
+
+#: after power-up, sources that have never been heard get this long before their
+#: silence is a fault (the nodes boot at their own pace)
+STARTUP_GRACE_S = 2.0
+#: start-up fails when homing has not succeeded within this many homing times, plus the grace
+HOMING_ATTEMPTS = 4
+
+_DRIVE_FAULT_BIT = int(StatusWord.FAULT)
+_OPERATION_ENABLED_BIT = int(StatusWord.OPERATION_ENABLED)
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def estimator_faults(est: Estimates, inp: CycleInputs, config: Config) -> int:
+    """What the estimates say: disagreeing sensors, limits, implausible physics."""
+    g, m, saf = config.geometry, config.mass, config.safety
+    active = 0
+    if est.winch_disagreement:
+        active |= F.WINCH_DISAGREEMENT
+    if est.length_ok and not g.cable_length_min_m <= est.cable_length_m <= g.cable_length_max_m:
+        active |= F.IMPLAUSIBLE_VALUE
+    if est.angle_disagreement:
+        active |= F.ENCODER_HALL_DISAGREEMENT
+    th = est.theta_rad
+    if est.angle_ready and max(abs(th[0]), abs(th[1])) > config.angle_sensor.angle_limit_deg * DEG:
+        active |= F.CABLE_ANGLE_LIMIT
+    lc = inp.load_cell
+    if est.loaded and lc is not None and est.tension_N < saf.slack_tension_N:
+        active |= F.SLACK_CABLE
+    if est.mass_valid and est.mass_kg > m.rating_kg * (1 + m.overload_margin):
+        active |= F.OVERLOAD
+    if not _finite(*th, *est.theta_dot_radps, est.payload_accel_mps2, *est.cart_accel_mps2,
+                   est.winch_accel_mps2) or (lc is not None and not _finite(est.operator_force_N)):
+        active |= F.IMPLAUSIBLE_VALUE
+    return active
+
+
+def source_faults(s, inp: CycleInputs) -> int:
+    """Silent sources: a source that was valid once, or any after the start-up grace."""
+    grace = s.mode == FirmwareMode.STARTUP and s.cycles_in_mode < round(STARTUP_GRACE_S / PERIOD_S)
+    active = 0
+    for src in SOURCES:
+        if getattr(inp, src.field) is not None:
+            s.was_valid.add(src.frame)
+        elif src.frame in s.was_valid or not grace:
+            active |= src.fault
+    if s.e2e_bucket.step(inp.e2e_errors):
+        active |= F.E2E_ERRORS
+    return active
+
+
+def drive_faults(s, inp: CycleInputs, config: Config) -> int:
+    """A drive in fault, or one that left operation enabled by itself (its watchdog, a
+    quick stop) while the firmware believes it is moving the crane."""
+    enabled_wanted = s.mode in ACTIVE_MODES or s.mode == FirmwareMode.CONTROLLED_STOP
+    active = 0
+    for ax in s.axes:
+        d = getattr(inp, ax.drive_field)
+        if d is None:
+            continue
+        if d.status_word & _DRIVE_FAULT_BIT:
+            active |= F.DRIVE_FAULT
+        off = enabled_wanted and not d.status_word & _OPERATION_ENABLED_BIT
+        ax.drive_off_cycles = ax.drive_off_cycles + 1 if off else 0
+        if ax.drive_off_cycles > config.safety.drive_enable_cycles:
+            active |= F.DRIVE_FAULT
+    return active
+
+
+def motion_faults(s, inp: CycleInputs, est: Estimates, config: Config) -> int:
+    """The loop falling behind, a cart beyond its workspace, homing that never succeeds."""
+    saf = config.safety
+    active = 0
+    if inp.overruns_in_row >= saf.overrun_limit:
+        active |= F.LOOP_OVERRUNS
+    for ax in s.carts:
+        d = getattr(inp, ax.drive_field)
+        if d is not None and not -saf.wall_breach_m <= d.position_m <= ax.workspace_m + saf.wall_breach_m:
+            active |= F.WALL_BREACH
+    homed = est.angle_ready and s.winch.homed
+    limit = round((config.angle_sensor.homing_time_s * HOMING_ATTEMPTS + STARTUP_GRACE_S) / PERIOD_S)
+    if s.mode == FirmwareMode.STARTUP and s.cycles_in_mode > limit and not homed:
+        active |= F.HOMING_FAILED
+    if s.faults & F.HOMING_FAILED and not homed:
+        active |= F.HOMING_FAILED  # its cause lasts until homing succeeds
+    return active
+
+
+def supervise(s, inp: CycleInputs, est: Estimates, insane: bool, reset: bool, config: Config) -> list[str]:
+    """The supervision phase: this period's faults, latched into ``s.faults``; the events."""
+    active = F.IMPLAUSIBLE_VALUE if insane else 0
+    active |= estimator_faults(est, inp, config)
+    active |= source_faults(s, inp)
+    active |= drive_faults(s, inp, config)
+    active |= motion_faults(s, inp, est, config)
+    before = s.faults
+    s.faults = latch(s.faults, active, reset)
+    events = []
+    if s.faults & ~before:
+        events.append(f"fault: {describe(s.faults & ~before)}")
+    if before & ~s.faults:
+        events.append(f"reset: {describe(before & ~s.faults)}")
+    return events

@@ -1,0 +1,8 @@
+"""Physical constants and unit conversions, one of each for the whole product
+(the firmware, and the simulator that must agree with it)."""
+import math
+
+#: gravity, m/s^2
+G = 9.81
+#: one degree in radians (config files speak degrees, the code radians)
+DEG = math.pi / 180
