@@ -11,7 +11,7 @@ setup: $(STAMP)
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --disable-pip-version-check -e '.[test]'
+	$(BIN)/pip install --quiet --disable-pip-version-check -e '.[test,plot]'
 	touch $(STAMP)
 
 # Debian packages for the test buses: user-mode Linux with its CAN modules,
@@ -34,6 +34,7 @@ run: setup sysdeps
 	$(BIN)/python -m hil_sim.bench --scenario demo --out build/run
 
 test: setup sysdeps
+	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
 
 busload: setup

@@ -83,7 +83,7 @@ def _check_socketcan(channel: str) -> None:
         raise BusUnavailable(f"socketcan: no CAN interface {channel!r}{hint}")
 
 
-def open_bus(config: BusConfig) -> "CanPort":
+def open_bus(config: BusConfig) -> CanPort:
     """Open the configured bus, or raise BusUnavailable with a clear message."""
     kwargs: dict = {}
     if config.interface == "udp_multicast":
@@ -149,7 +149,7 @@ class CanPort:
     def close(self) -> None:
         self.bus.shutdown()
 
-    def __enter__(self) -> "CanPort":
+    def __enter__(self) -> CanPort:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -25,7 +25,7 @@ class TraceWriter:
     def close(self) -> None:
         self._logger.stop()
 
-    def __enter__(self) -> "TraceWriter":
+    def __enter__(self) -> TraceWriter:
         return self
 
     def __exit__(self, *exc) -> None:

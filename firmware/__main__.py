@@ -24,7 +24,7 @@ from .safety import describe
 from .service import FirmwareLoop, LoopHooks, SignalsCsv, status_line
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="crane-firmware", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--config", help=f"TOML configuration (default {cfgmod.DEFAULT_PATH})")
@@ -36,7 +36,41 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--signals", help="write the internal signals (every 5th cycle) to this CSV")
     parser.add_argument("--stats-json", help="write the loop statistics to this JSON file at exit")
     parser.add_argument("--quiet", action="store_true", help="no event log on stdout")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def _open_blackbox(config: cfgmod.Config) -> BlackBox | None:
+    """The black box when configured; one line and none when it cannot be opened."""
+    if not config.blackbox.enabled:
+        return None
+    bb = config.blackbox
+    try:
+        blackbox = BlackBox(bb.path, bb.max_bytes, bb.keep_files)
+        write_meta(bb.path, config)
+        return blackbox
+    except OSError as exc:
+        print(f"crane-firmware: black box {bb.path}: {exc.strerror}; running without it", file=sys.stderr)
+        return None
+
+
+def _report(result, args, bus) -> None:
+    """The end of a run: why, the faults, the loop statistics, the receive errors."""
+    if args.status_line:
+        sys.stderr.write("\n")
+    print(f"crane-firmware: {result.reason}; faults: {describe(result.final_faults)}", flush=True)
+    print(f"crane-firmware: {result.stats.line()}", flush=True)
+    if result.receive_errors:
+        print("crane-firmware: receive errors: " + "; ".join(
+            f"{n} " + ", ".join(f"{k} {v}" for k, v in e.items()) for n, e in result.receive_errors.items()),
+            flush=True)
+    if args.stats_json:
+        with open(args.stats_json, "w") as fh:
+            json.dump({**result.stats.summary(), "bus": bus.describe(), "reason": result.reason,
+                       "faults": result.final_faults, "receive_errors": result.receive_errors}, fh, indent=2)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
     try:
         config = cfgmod.load(args.config)
     except cfgmod.ConfigError as exc:
@@ -73,14 +107,7 @@ def main(argv: list[str] | None = None) -> int:
         if not args.quiet:
             print(f"crane-firmware: t {cycle * PERIOD_S:.3f} s: {text}", flush=True)
 
-    blackbox = None
-    if config.blackbox.enabled:
-        bb = config.blackbox
-        try:
-            blackbox = BlackBox(bb.path, bb.max_bytes, bb.keep_files)
-            write_meta(bb.path, config)
-        except OSError as exc:
-            print(f"crane-firmware: black box {bb.path}: {exc.strerror}; running without it", file=sys.stderr)
+    blackbox = _open_blackbox(config)
     recorder = (lambda msg, sent: blackbox.record(msg, time.time())) if blackbox else None
     hooks = LoopHooks(on_cycle=on_cycle, on_event=on_event, should_stop=lambda: bool(stopping),
                       recorder=recorder)
@@ -96,18 +123,7 @@ def main(argv: list[str] | None = None) -> int:
             signals_file.close()
         if blackbox is not None:
             blackbox.close()
-    if args.status_line:
-        sys.stderr.write("\n")
-    print(f"crane-firmware: {result.reason}; faults: {describe(result.final_faults)}", flush=True)
-    print(f"crane-firmware: {result.stats.line()}", flush=True)
-    if result.receive_errors:
-        print("crane-firmware: receive errors: " + "; ".join(
-            f"{n} " + ", ".join(f"{k} {v}" for k, v in e.items()) for n, e in result.receive_errors.items()),
-            flush=True)
-    if args.stats_json:
-        with open(args.stats_json, "w") as fh:
-            json.dump({**result.stats.summary(), "bus": bus.describe(), "reason": result.reason,
-                       "faults": result.final_faults, "receive_errors": result.receive_errors}, fh, indent=2)
+    _report(result, args, bus)
     return 0
 
 

@@ -17,8 +17,7 @@ from .config import Config, HallCalibration
 from .control.horizontal import AxisController
 from .control.limits import AxisLimits
 from .control.vertical import FloatAdmittance
-from .estimation.cable_angle import (AngleKalman, ControlAngle, DisagreementMonitor, EncoderHoming,
-                                     hall_angle)
+from .estimation.cable_angle import AngleKalman, ControlAngle, DisagreementMonitor, EncoderHoming, hall_angle
 from .estimation.motion import AccelerationFusion, CableLength
 from .units import DEG
 

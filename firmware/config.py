@@ -213,7 +213,7 @@ class Config:
     float: FloatConfig = field(default_factory=FloatConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
 
-    def with_(self, **sections: dict[str, Any]) -> "Config":
+    def with_(self, **sections: dict[str, Any]) -> Config:
         """A copy with some fields changed, validated: ``with_(horizontal={"zeta": 0.5})``."""
         merged = as_dict(self)
         for section, values in sections.items():

@@ -13,8 +13,7 @@ import math
 import operator
 from dataclasses import dataclass
 
-from drivers.frames import (Accelerometer, CableAngle, DriveStatus, LoadCell, Pendant,
-                            WinchSensor)
+from drivers.frames import Accelerometer, CableAngle, DriveStatus, LoadCell, Pendant, WinchSensor
 
 from .config import Config
 from .safety import F

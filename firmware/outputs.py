@@ -9,8 +9,15 @@ import math
 from dataclasses import dataclass
 
 from drivers.dbc import load_database
-from drivers.frames import (CW_ENABLE_OPERATION, CW_FAULT_RESET, CW_SHUTDOWN, CW_SWITCH_ON, DriveCommand,
-                            FirmwareMode, FirmwareStatus)
+from drivers.frames import (
+    CW_ENABLE_OPERATION,
+    CW_FAULT_RESET,
+    CW_SHUTDOWN,
+    CW_SWITCH_ON,
+    DriveCommand,
+    FirmwareMode,
+    FirmwareStatus,
+)
 
 from .control import Control
 from .estimation import Estimates

@@ -120,15 +120,7 @@ def offline(trace: str, config: cfgmod.Config, out_trace: str | None, signals_cs
         raise
     if not cycles:
         raise TraceError(f"{trace}: no SYNC in it: not a trace of this crane's bus")
-    recorded, recorded_fp = recorded_config(trace)
-    if recorded is None:
-        report(f"replay: no {meta_path(trace).name} beside the trace: cannot tell which configuration "
-               "recorded it")
-    elif recorded_fp != cfgmod.fingerprint(config):
-        diffs = _config_diff(recorded, cfgmod.as_dict(config))
-        report(f"replay: the trace was recorded with another configuration "
-               f"({recorded_fp} there, {cfgmod.fingerprint(config)} here): "
-               + ("; ".join(diffs[:8]) or "unknown differences"))
+    _report_configuration(trace, config, report)
     if unknown:
         report("replay: unknown identifiers (ignored): " +
                ", ".join(f"0x{i:03X} x{n}" for i, n in sorted(unknown.items())))
@@ -187,6 +179,19 @@ def offline(trace: str, config: cfgmod.Config, out_trace: str | None, signals_cs
         if sig_fh is not None:
             sig_fh.close()
     return cmp, unknown
+
+
+def _report_configuration(trace: str, config: cfgmod.Config, report) -> None:
+    """Say when the trace was recorded with another configuration than this one."""
+    recorded, recorded_fp = recorded_config(trace)
+    if recorded is None:
+        report(f"replay: no {meta_path(trace).name} beside the trace: cannot tell which configuration "
+               "recorded it")
+    elif recorded_fp != cfgmod.fingerprint(config):
+        diffs = _config_diff(recorded, cfgmod.as_dict(config))
+        report(f"replay: the trace was recorded with another configuration "
+               f"({recorded_fp} there, {cfgmod.fingerprint(config)} here): "
+               + ("; ".join(diffs[:8]) or "unknown differences"))
 
 
 def _config_diff(recorded: dict, given: dict, prefix: str = "") -> list[str]:

@@ -28,7 +28,7 @@ from drivers import netns
 from drivers.bus import UDP_MULTICAST_GROUP, BusConfig, open_bus
 from drivers.tracelog import TraceWriter
 from firmware import config as cfgmod
-from firmware.service import FirmwareLoop, LoopHooks, SignalsCsv, status_line
+from firmware.service import FirmwareLoop, LoopHooks, SignalsCsv
 
 from . import scenario as scmod
 from .runner import TruthWriter

@@ -9,8 +9,8 @@ the experiments; the two-process bench puts the same exchange on a real bus.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 from drivers.codec import Codec, Packer
 from drivers.dbc import PERIOD_S

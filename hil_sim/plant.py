@@ -67,7 +67,7 @@ class Plant:
         self.last_impulse_Ns = 0.0
 
     @classmethod
-    def hanging(cls, mass_kg: float, length_m: float, x_m: float, y_m: float, **kw) -> "Plant":
+    def hanging(cls, mass_kg: float, length_m: float, x_m: float, y_m: float, **kw) -> Plant:
         s = PlantState(cx=x_m, cy=y_m, px=x_m, py=y_m, pz=-length_m, length_m=length_m)
         return cls(mass_kg, state=s, **kw)
 

@@ -9,7 +9,6 @@ import math
 import random
 
 from drivers.frames import Accelerometer, CableAngle, DriveStatus, LoadCell, WinchSensor
-
 from firmware.units import G
 
 from .plant import Plant

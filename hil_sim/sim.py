@@ -18,11 +18,10 @@ from drivers.codec import Codec, Packer
 from drivers.dbc import PERIOD_S
 from drivers.frames import DRIVE_COMMANDS, ModeRequest, Pendant
 from drivers.receiver import Receiver
+from firmware.units import G
 
 from .drives import Drive, VelocityLoop, WinchLoop
 from .operator_model import Operator
-from firmware.units import G
-
 from .plant import Plant
 from .scenario import Scenario
 from .sensors import Sensors, drive_status

@@ -13,12 +13,20 @@ import math
 import random
 from dataclasses import dataclass, field
 
-from drivers.frames import (Accelerometer, CableAngle, DriveStatus, LoadCell, ModeRequest,
-                            Pendant, StatusWord, WinchSensor)
 from drivers.dbc import PERIOD_S
+from drivers.frames import (
+    Accelerometer,
+    CableAngle,
+    DriveStatus,
+    LoadCell,
+    ModeRequest,
+    Pendant,
+    StatusWord,
+    WinchSensor,
+)
 from firmware.inputs import SOURCE_NAMES, CycleInputs
-
 from firmware.units import G
+
 COUNT = 2 * math.pi / 4000
 ENABLED = int(StatusWord.READY_TO_SWITCH_ON | StatusWord.SWITCHED_ON | StatusWord.OPERATION_ENABLED
               | StatusWord.VOLTAGE_ENABLED | StatusWord.QUICK_STOP_N)

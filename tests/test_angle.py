@@ -5,8 +5,16 @@ import random
 import numpy as np
 import pytest
 
-from firmware.estimation.cable_angle import (DEG, AngleKalman, DisagreementMonitor, EncoderHoming,
-                                             MagnitudeRateLimiter, beta1, deadband, hall_angle)
+from firmware.estimation.cable_angle import (
+    DEG,
+    AngleKalman,
+    DisagreementMonitor,
+    EncoderHoming,
+    MagnitudeRateLimiter,
+    beta1,
+    deadband,
+    hall_angle,
+)
 
 DB = 1.0
 
@@ -77,11 +85,11 @@ def test_homing_zeroes_the_encoder_from_the_hall_average():
 
 def test_homing_restarts_when_the_cable_moves():
     h = EncoderHoming(cycles=10, max_motion_rad=1 * DEG)
-    for k in range(9):
+    for _ in range(9):
         h.add(0.0, 0.0)
     h.add(3 * DEG, 3 * DEG)  # moved: the average starts again from the next sample
     assert not h.done
-    for k in range(9):
+    for _ in range(9):
         h.add(3 * DEG, 3 * DEG)
     assert not h.done
     h.add(3 * DEG, 3 * DEG)

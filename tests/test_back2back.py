@@ -8,8 +8,8 @@ import subprocess
 import sys
 
 import pytest
-
 from conftest import must_run_on_ci
+
 from drivers import netns, uml
 from drivers.bus import network_interfaces
 from drivers.selftest import run_threads_virtual

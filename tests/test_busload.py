@@ -27,6 +27,6 @@ def test_slow_frames_count_by_their_rate(codec):
 def test_busload_prints_the_figure():
     out = subprocess.run([sys.executable, "-m", "drivers.busload"], capture_output=True,
                          text=True, check=True).stdout
-    line = [l for l in out.splitlines() if l.startswith("bus load:")]
+    line = [line for line in out.splitlines() if line.startswith("bus load:")]
     assert len(line) == 1 and line[0].endswith(" %")
     assert 40 < float(line[0].split()[2]) <= 70

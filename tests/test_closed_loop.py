@@ -3,9 +3,9 @@ import math
 
 import numpy as np
 import pytest
+from simplant import Harness
 
 from drivers.frames import FirmwareMode, ModeRequest
-from simplant import Harness
 
 DEG = math.pi / 180
 DT = 0.002

@@ -1,12 +1,23 @@
 """Table-driven encode/decode round trips for every frame of the DBC."""
 import math
 
+import cantools
 import pytest
 
 from drivers.codec import Packer
-from drivers.frames import (CW_ENABLE_OPERATION, Accelerometer, CableAngle, DriveCommand,
-                            DriveStatus, FirmwareStatus, LoadCell, LoopStats, Pendant, Sync,
-                            WinchSensor)
+from drivers.frames import (
+    CW_ENABLE_OPERATION,
+    Accelerometer,
+    CableAngle,
+    DriveCommand,
+    DriveStatus,
+    FirmwareStatus,
+    LoadCell,
+    LoopStats,
+    Pendant,
+    Sync,
+    WinchSensor,
+)
 
 DEG = math.pi / 180
 
@@ -63,5 +74,6 @@ def test_counter_advances_and_crc_is_filled(codec):
 
 
 def test_encoding_out_of_range_refuses(codec):
-    with pytest.raises(Exception):
+    # cantools' strict encoding names the signal and its limit; nothing goes on the wire
+    with pytest.raises(cantools.database.EncodeError, match="target_velocity_mps.*1.6383"):
         codec.encode("DRIVE_X_CMD", DriveCommand(15, 2.0))

@@ -12,8 +12,8 @@ def test_default_file_loads_and_equals_the_defaults():
 def test_default_file_is_the_commented_defaults():
     assert cfgmod.DEFAULT_PATH.read_text() == cfgmod.defaults_as_toml()
     text = cfgmod.DEFAULT_PATH.read_text()
-    keys = [l for l in text.splitlines() if "=" in l and not l.startswith("#")]
-    comments = [l for l in text.splitlines() if l.startswith("# ") and "allowed" in l]
+    keys = [line for line in text.splitlines() if "=" in line and not line.startswith("#")]
+    comments = [line for line in text.splitlines() if line.startswith("# ") and "allowed" in line]
     assert len(keys) == len(comments) > 60
 
 

@@ -5,7 +5,6 @@ two-sided band around what the full experiment measures, so that a regression
 in control or estimation quality fails here. Seeded lockstep runs: the same
 code gives the same figures.
 """
-import math
 
 import pytest
 

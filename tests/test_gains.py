@@ -2,8 +2,14 @@
 import numpy as np
 import pytest
 
-from firmware.control.gains import (G, autonomous_gains, baseline_gain, closed_loop_poles,
-                                    cooperation_gains, pendulum_omega)
+from firmware.control.gains import (
+    G,
+    autonomous_gains,
+    baseline_gain,
+    closed_loop_poles,
+    cooperation_gains,
+    pendulum_omega,
+)
 
 LENGTHS = np.linspace(0.5, 3.0, 11)
 

@@ -14,8 +14,8 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import must_run_on_ci
+
 from drivers import netns, uml
 from drivers.bus import UDP_MULTICAST_GROUP
 from drivers.codec import Codec
@@ -80,7 +80,7 @@ class Record:
                 self.status.append((msg.timestamp, codec.decode(spec, msg.data)[0]))
 
     def events(self):
-        return [l for l in self.firmware_out.splitlines() if "fault:" in l or "mode:" in l]
+        return [line for line in self.firmware_out.splitlines() if "fault:" in line or "mode:" in line]
 
     def column(self, name, t0=0.0, t1=1e9):
         return [r[name] for r in self.truth if t0 <= r["t_s"] < t1]

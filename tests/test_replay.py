@@ -137,10 +137,10 @@ def test_inspect_summarises_and_finds_the_errors(tmp_path):
     assert stats["crc_errors"] >= 1 and by_name["CABLE_ANGLE"]["bad"] >= 1
     assert by_name["SYNC"]["rate_hz"] == pytest.approx(500, rel=0.1)
     assert 40 < stats["bus_load_pct"] < 75
-    assert any(l.startswith("bus load:") for l in lines)
+    assert any(line.startswith("bus load:") for line in lines)
     decoded = []
     replay.inspect(str(path), decode=True, out=decoded.append)
-    assert any("CableAngle(" in l for l in decoded) and any("BAD crc" in l for l in decoded)
+    assert any("CableAngle(" in line for line in decoded) and any("BAD crc" in line for line in decoded)
 
 
 def test_play_puts_the_trace_on_a_bus_with_filters_speed_and_loops():

@@ -4,10 +4,10 @@ import dataclasses
 import math
 
 import pytest
+from simplant import Harness
 
 from drivers.frames import CW_ENABLE_OPERATION, CW_SHUTDOWN, FirmwareMode, ModeRequest, StatusWord
 from firmware.safety import Fault
-from simplant import Harness
 
 DEG = math.pi / 180
 DT = 0.002

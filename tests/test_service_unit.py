@@ -31,7 +31,7 @@ def test_security_exposure_at_most_2(tmp_path):
 def test_verify_accepts_it(tmp_path):
     proc = subprocess.run(["systemd-analyze", "verify", str(_unit_with_real_binary(tmp_path))],
                           capture_output=True, text=True)
-    complaints = [l for l in (proc.stdout + proc.stderr).splitlines() if "crane-firmware" in l]
+    complaints = [line for line in (proc.stdout + proc.stderr).splitlines() if "crane-firmware" in line]
     assert proc.returncode == 0 and not complaints, proc.stdout + proc.stderr
 
 

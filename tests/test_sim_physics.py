@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from hil_sim.plant import G, Plant
 from hil_sim import scenario
+from hil_sim.plant import G, Plant
 from hil_sim.sim import Simulator
 
 DT = 0.001  # the simulator's RK4 sub-step
@@ -59,7 +59,7 @@ def test_constant_cart_acceleration_gives_the_steady_angle():
     p = swinging(0.0, 1.25, hold=False)
     force = 800.0
     thetas, accs = [], []
-    for k in range(20_000):
+    for _ in range(20_000):
         p.step(DT, force, 0.0, 0.0, (0.0, 0.0, 0.0))
         thetas.append(p.angles()[0])
         accs.append(p.acc.acx)
@@ -82,7 +82,7 @@ def test_cart_step_gives_the_sway_the_linear_model_predicts():
     th, thd = 0.0, 0.0
     sim_theta, lin_theta = [], []
     v_prev = 0.0
-    for k in range(3000):
+    for _ in range(3000):
         drive.command(15, 0.2)
         sim.advance()
         a = (sim.plant.s.vcx - v_prev) / 0.002  # the period's mean cart acceleration

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 from conftest import must_run_on_ci
+
 from drivers import netns
 
 

@@ -4,8 +4,15 @@ import random
 import numpy as np
 import pytest
 
-from firmware.estimation.vertical import (FUSION_CONSTRAINT, G, MassEstimator, axial_terms,
-                                          operator_force, payload_acceleration, reconcile)
+from firmware.estimation.vertical import (
+    FUSION_CONSTRAINT,
+    G,
+    MassEstimator,
+    axial_terms,
+    operator_force,
+    payload_acceleration,
+    reconcile,
+)
 
 SIG = (0.3, 0.05, 0.02, 0.3, 0.15)
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 from ..units import G
+
 IMPULSES = {"zv": ((0.0, 0.5), (0.5, 0.5)), "zvd": ((0.0, 0.25), (0.5, 0.5), (1.0, 0.25))}
 
 

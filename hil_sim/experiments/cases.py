@@ -6,13 +6,27 @@ import math
 
 import numpy as np
 
-from firmware.control.horizontal import AxisController
-from firmware.control.limits import AxisLimits
 from firmware.estimation.cable_angle import MagnitudeRateLimiter
 from firmware.estimation.vertical import MassEstimator
 
-from .common import (DEG, Metric, PERIOD_S, Result, Trace, at_most, config, damping_from_peaks,
-                     figure_only, merge, rms, run, scenario, settle_time, steady_mask, swing_peaks)
+from .common import (
+    DEG,
+    PERIOD_S,
+    Metric,
+    Result,
+    Trace,
+    at_most,
+    config,
+    damping_from_peaks,
+    figure_only,
+    merge,
+    rms,
+    run,
+    scenario,
+    settle_time,
+    steady_mask,
+    swing_peaks,
+)
 
 IMPULSE_START_S = 2.0
 COOPERATION_AT_S = 0.8

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from drivers.dbc import PERIOD_S
 from firmware import config as fwconfig
-from firmware.units import DEG, G
 from hil_sim import scenario as sc
 from hil_sim.lockstep import Lockstep
 

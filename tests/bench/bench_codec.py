@@ -14,11 +14,20 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from drivers.codec import Codec, Packer
-from drivers.frames import (CW_ENABLE_OPERATION, Accelerometer, CableAngle, DriveCommand,
-                            DriveStatus, Sync, WinchSensor, LoadCell)
-from drivers.receiver import Receiver
 from benchlib import summary_us, write_result  # noqa: E402
+
+from drivers.codec import Codec, Packer
+from drivers.frames import (
+    CW_ENABLE_OPERATION,
+    Accelerometer,
+    CableAngle,
+    DriveCommand,
+    DriveStatus,
+    LoadCell,
+    Sync,
+    WinchSensor,
+)
+from drivers.receiver import Receiver
 
 
 def cycle_frames(k: int):

@@ -18,11 +18,12 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from benchlib import summary_us, write_result  # noqa: E402
+from simplant import Harness  # noqa: E402
+
 from drivers.dbc import PERIOD_S  # noqa: E402
 from drivers.frames import FirmwareMode, ModeRequest  # noqa: E402
 from firmware.cycle import step  # noqa: E402
-from simplant import Harness  # noqa: E402
-from benchlib import summary_us, write_result  # noqa: E402
 
 DEG = math.pi / 180
 

@@ -7,8 +7,10 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from benchlib import write_result  # noqa: E402
+
 from drivers import netns  # noqa: E402
 from drivers.bus import UDP_MULTICAST_GROUP  # noqa: E402
+from drivers.dbc import PERIOD_S  # noqa: E402
 from hil_sim.bench import run_pair  # noqa: E402
 
 DATA = Path(__file__).resolve().parent.parent / "data"
@@ -37,8 +39,8 @@ def main(argv=None) -> int:
     if not s:
         print(f"bench-realtime: the firmware left no statistics:\n{r.firmware_out[-2000:]}", file=sys.stderr)
         return 1
-    refused = [l for l in r.firmware_out.splitlines() if "refused" in l]
-    write_result({"bus": r.bus, "sched_fifo_80": not refused, "seconds": round(s["cycles"] * 0.002, 1), "cycles": s["cycles"],
+    refused = [line for line in r.firmware_out.splitlines() if "refused" in line]
+    write_result({"bus": r.bus, "sched_fifo_80": not refused, "seconds": round(s["cycles"] * PERIOD_S, 1), "cycles": s["cycles"],
                   "missed_cycles": s["missed_cycles"], "overruns": s["overruns"],
                   "jitter_p50_us": s["jitter_p50_us"], "jitter_p99_us": s["jitter_p99_us"],
                   "jitter_max_us": s["jitter_max_us"], "latency_p50_us": s["latency_p50_us"],

@@ -15,6 +15,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from benchlib import write_result  # noqa: E402
+
 from drivers.bus import BusConfig, open_bus  # noqa: E402
 from drivers.dbc import PERIOD_S  # noqa: E402
 from drivers.frames import DRIVE_COMMANDS, Sync  # noqa: E402

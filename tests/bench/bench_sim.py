@@ -14,6 +14,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from benchlib import summary_us, write_result  # noqa: E402
+
 from hil_sim import scenario  # noqa: E402
 from hil_sim.lockstep import Lockstep  # noqa: E402
 
