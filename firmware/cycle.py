@@ -56,11 +56,11 @@ class FirmwareState:
     previous_reset: bool = False
     previous_request: int = 0
     was_valid: set[str] = field(default_factory=set)
+    #: X, Y, Z: the order of the drive commands (the carts, then the winch)
+    axes: tuple[CartAxis, CartAxis, WinchAxis] = ()
 
-    @property
-    def axes(self) -> tuple[CartAxis, CartAxis, WinchAxis]:
-        """X, Y, Z: the order of the drive commands."""
-        return (*self.carts, self.winch)
+    def __post_init__(self):
+        self.axes = (*self.carts, self.winch)
 
 
 def initial_state(config: Config) -> FirmwareState:

@@ -7,7 +7,7 @@ never resumes by itself. Every transition is an event for the log.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from drivers.dbc import PERIOD_S
 from drivers.frames import FirmwareMode, ModeRequest, Pendant
@@ -18,8 +18,7 @@ from .inputs import SOURCES, CycleInputs
 from .safety import ACTIVE_MODES, INHIBIT_LIFT, STOPPING
 
 
-@dataclass(frozen=True, slots=True)
-class PendantRequest:
+class PendantRequest(NamedTuple):
     """What the operator asks this period."""
 
     deadman: bool
@@ -60,12 +59,6 @@ def lift_inhibited(s, est: Estimates) -> bool:
     return bool(s.faults & INHIBIT_LIFT) or not est.mass_valid
 
 
-def cart_positions(inp: CycleInputs, s) -> tuple[list[float], list[float]]:
-    """(positions m, speeds m/s) of the carts from their drives, 0 for a silent one."""
-    drives = [getattr(inp, ax.drive_field) for ax in s.carts]
-    return [d.position_m if d else 0.0 for d in drives], [d.velocity_mps if d else 0.0 for d in drives]
-
-
 def _next_mode(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config: Config) -> FirmwareMode:
     mode, stop, saf = s.mode, stopping(s), config.safety
     if mode == FirmwareMode.STARTUP:
@@ -97,10 +90,9 @@ def _next_mode(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config:
     # controlled stop: to rest, or out of time
     if stop:
         s.stop_target = FirmwareMode.FAULT
-    _, speeds = cart_positions(inp, s)
     dz = inp.drive_z
     at_rest = all(ax.commanded == 0.0 for ax in s.axes) and all(
-        abs(v) < saf.standstill_mps for v in speeds + [dz.velocity_mps if dz else 0.0])
+        abs(v) < saf.standstill_mps for v in (*est.cart_velocity_mps, dz.velocity_mps if dz else 0.0))
     return s.stop_target if at_rest or s.cycles_in_mode > round(saf.stop_timeout_s / PERIOD_S) else mode
 
 
@@ -113,8 +105,7 @@ def update_mode(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config
         s.cycles_in_mode += 1
         return []
     if new in ACTIVE_MODES and mode not in ACTIVE_MODES:
-        positions, speeds = cart_positions(inp, s)
-        for ax, x, v in zip(s.carts, positions, speeds):
+        for ax, x, v in zip(s.carts, est.cart_position_m, est.cart_velocity_mps):
             ax.controller.reset(x, v)
     s.mode, s.cycles_in_mode = new, 0
     return [f"mode: {mode.name} -> {new.name}"]

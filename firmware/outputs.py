@@ -62,24 +62,27 @@ def status(s, est: Estimates, req: PendantRequest) -> FirmwareStatus:
 def signals(s, est: Estimates, ctl: Control) -> dict[str, float]:
     th, rate, x, y, z = est.theta_rad, est.theta_dot_radps, *s.axes
     a, gc, ga = est.payload_accel_by_method, ctl.cooperation, ctl.autonomous
-    return dict(
-        theta1_rad=th[0], theta2_rad=th[1], theta1_dot_radps=rate[0], theta2_dot_radps=rate[1],
-        theta1_ctl_rad=ctl.control_angle_rad[0], theta2_ctl_rad=ctl.control_angle_rad[1], beta1_rad=est.beta1_rad,
-        nis1=x.kalman.nis, nis2=y.kalman.nis, enc_hall1_rad=est.enc_hall_rad[0], enc_hall2_rad=est.enc_hall_rad[1],
-        cable_length_m=est.cable_length_m, payload_length_m=est.payload_length_m,
-        k_v=gc.k_v, k_theta=gc.k_theta, k_x_auto=ga.k_x, k_theta_p_auto=ga.k_theta_p,
-        cart_ax_mps2=est.cart_accel_mps2[0], cart_ay_mps2=est.cart_accel_mps2[1],
-        winch_acc_mps2=est.winch_accel_mps2, a_accelerometer_mps2=a["accelerometer"],
-        a_individual_mps2=a["individual"], a_fusion_mps2=a["fusion"], a_payload_mps2=est.payload_accel_mps2,
-        tension_N=est.tension_N, operator_force_N=est.operator_force_N, mass_kg=est.mass_kg,
-        mode=float(int(s.mode)), faults=float(int(s.faults)),
-        ref_x_m=x.controller.reference_m, ref_y_m=y.controller.reference_m,
-        v_cmd_x_mps=x.commanded, v_cmd_y_mps=y.commanded, v_cmd_z_mps=z.commanded)
+    return {
+        "theta1_rad": th[0], "theta2_rad": th[1], "theta1_dot_radps": rate[0], "theta2_dot_radps": rate[1],
+        "theta1_ctl_rad": ctl.control_angle_rad[0], "theta2_ctl_rad": ctl.control_angle_rad[1],
+        "beta1_rad": est.beta1_rad, "nis1": x.kalman.nis, "nis2": y.kalman.nis,
+        "enc_hall1_rad": est.enc_hall_rad[0], "enc_hall2_rad": est.enc_hall_rad[1],
+        "cable_length_m": est.cable_length_m, "payload_length_m": est.payload_length_m,
+        "k_v": gc.k_v, "k_theta": gc.k_theta, "k_x_auto": ga.k_x, "k_theta_p_auto": ga.k_theta_p,
+        "cart_ax_mps2": est.cart_accel_mps2[0], "cart_ay_mps2": est.cart_accel_mps2[1],
+        "winch_acc_mps2": est.winch_accel_mps2, "a_accelerometer_mps2": a["accelerometer"],
+        "a_individual_mps2": a["individual"], "a_fusion_mps2": a["fusion"],
+        "a_payload_mps2": est.payload_accel_mps2, "tension_N": est.tension_N,
+        "operator_force_N": est.operator_force_N, "mass_kg": est.mass_kg,
+        "mode": float(int(s.mode)), "faults": float(int(s.faults)),
+        "ref_x_m": x.controller.reference_m, "ref_y_m": y.controller.reference_m,
+        "v_cmd_x_mps": x.commanded, "v_cmd_y_mps": y.commanded, "v_cmd_z_mps": z.commanded}
 
 
 def outputs(s, inp: CycleInputs, est: Estimates, ctl: Control, req: PendantRequest,
             events: list[str]) -> CycleOutputs:
     """The outputs phase: commands as applied, status, signals, events."""
     word = control_word(s.mode, inp.shutdown, req.reset)
-    commands = tuple(DriveCommand(word, ax.commanded) for ax in s.axes)
+    x, y, z = s.axes
+    commands = (DriveCommand(word, x.commanded), DriveCommand(word, y.commanded), DriveCommand(word, z.commanded))
     return CycleOutputs(commands, status(s, est, req), signals(s, est, ctl), tuple(events))

@@ -7,8 +7,6 @@ to the crane is the mode machine's business (``modes``).
 """
 from __future__ import annotations
 
-import math
-
 from drivers.dbc import PERIOD_S
 from drivers.frames import FirmwareMode, StatusWord
 
@@ -16,7 +14,7 @@ from .config import Config
 from .estimation import Estimates
 from .inputs import SOURCES, CycleInputs
 from .safety import ACTIVE_MODES, F, describe, latch
-from .units import DEG
+from .units import DEG, finite
 
 #: after power-up, sources that have never been heard get this long before their
 #: silence is a fault (the nodes boot at their own pace)
@@ -27,9 +25,6 @@ HOMING_ATTEMPTS = 4
 _DRIVE_FAULT_BIT = int(StatusWord.FAULT)
 _OPERATION_ENABLED_BIT = int(StatusWord.OPERATION_ENABLED)
 
-
-def _finite(*values: float) -> bool:
-    return all(math.isfinite(v) for v in values)
 
 
 def estimator_faults(est: Estimates, inp: CycleInputs, config: Config) -> int:
@@ -50,8 +45,8 @@ def estimator_faults(est: Estimates, inp: CycleInputs, config: Config) -> int:
         active |= F.SLACK_CABLE
     if est.mass_valid and est.mass_kg > m.rating_kg * (1 + m.overload_margin):
         active |= F.OVERLOAD
-    if not _finite(*th, *est.theta_dot_radps, est.payload_accel_mps2, *est.cart_accel_mps2,
-                   est.winch_accel_mps2) or (lc is not None and not _finite(est.operator_force_N)):
+    if not finite(*th, *est.theta_dot_radps, est.payload_accel_mps2, *est.cart_accel_mps2,
+                   est.winch_accel_mps2) or (lc is not None and not finite(est.operator_force_N)):
         active |= F.IMPLAUSIBLE_VALUE
     return active
 

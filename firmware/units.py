@@ -6,3 +6,11 @@ import math
 G = 9.81
 #: one degree in radians (config files speak degrees, the code radians)
 DEG = math.pi / 180
+
+
+def finite(*values: float) -> bool:
+    """Every value is a finite number (a loop: cheaper than all() over a generator)."""
+    for v in values:
+        if not math.isfinite(v):
+            return False
+    return True

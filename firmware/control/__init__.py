@@ -15,7 +15,7 @@ from ..config import Config
 from ..estimation import Estimates
 from ..estimation.cable_angle import deadband
 from ..inputs import CycleInputs
-from ..modes import PendantRequest, cart_positions, lift_inhibited
+from ..modes import PendantRequest, lift_inhibited
 from ..safety import ACTIVE_MODES
 from .gains import Gains, autonomous_gains, baseline_gain, cooperation_gains
 from .horizontal import AUTONOMOUS, COOPERATION
@@ -45,7 +45,7 @@ def gains(length_m: float, config: Config) -> tuple[Gains, Gains]:
 
 def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_ctl, config: Config) -> list[float]:
     h, mode = config.horizontal, s.mode
-    positions, speeds = cart_positions(inp, s)
+    positions, speeds = est.cart_position_m, est.cart_velocity_mps
     targets = (inp.pendant.target_x_m, inp.pendant.target_y_m) if inp.pendant else positions
     cmd = [0.0, 0.0]
     for i, ax in enumerate(s.carts):
@@ -92,8 +92,9 @@ def _winch(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config: Con
 def control(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config: Config) -> Control:
     """The control phase: the gains for the length, each cart's command, the winch's."""
     coop, auto = gains(est.control_length_m, config)
-    theta_ctl = tuple(ax.control_angle.step(th) if est.angle_ready else 0.0
-                      for ax, th in zip(s.carts, est.theta_rad))
+    x, y = s.carts
+    th = est.theta_rad
+    theta_ctl = (x.control_angle.step(th[0]), y.control_angle.step(th[1])) if est.angle_ready else (0.0, 0.0)
     cmd = _carts(s, inp, est, coop, auto, theta_ctl, config)
     cmd.append(_winch(s, inp, est, req, config))
     return Control(cmd, theta_ctl, coop, auto)

@@ -14,6 +14,7 @@ from drivers.dbc import PERIOD_S
 
 from ..config import Config
 from ..inputs import CycleInputs
+from ..units import finite
 from .cable_angle import beta1, beta1_rate
 from .vertical import axial_terms, operator_force, payload_acceleration
 
@@ -30,6 +31,9 @@ class Estimates:
     payload_length_m: float    # L_p = L_c + delta_cm
     control_length_m: float    # L_p within the plausible range: what gains and filters use
     winch_disagreement: bool   # drum encoder and Hall length apart past their limit
+    # the carts as their drives report them (0 for a silent drive)
+    cart_position_m: tuple[float, float]
+    cart_velocity_mps: tuple[float, float]
     # cart and winch accelerations (commanded, corrected by the measured)
     cart_accel_mps2: tuple[float, float]
     winch_accel_mps2: float
@@ -54,9 +58,6 @@ def _velocity(drive) -> float | None:
     return drive.velocity_mps if drive is not None else None
 
 
-def _finite(*values: float) -> bool:
-    return all(math.isfinite(v) for v in values)
-
 
 def _length(s, inp: CycleInputs, config: Config) -> tuple[bool, float, float, float, bool]:
     g = config.geometry
@@ -65,7 +66,7 @@ def _length(s, inp: CycleInputs, config: Config) -> tuple[bool, float, float, fl
     if winch is not None and "WINCH_SENSOR" in inp.fresh:
         length.step(winch.cable_enc_m, winch.cable_hall_m)
         tripped = length.homed and s.winch.monitor.step(length.length_m, winch.cable_hall_m)
-    length_ok = length.homed and _finite(length.length_m)
+    length_ok = length.homed and finite(length.length_m)
     L_c = length.length_m if length_ok else s.winch.nominal_length_m
     L_p = L_c + g.payload_cm_offset_m
     L_ctl = min(max(L_p, g.cable_length_min_m), g.cable_length_max_m)
@@ -88,7 +89,7 @@ def _vertical(s, inp: CycleInputs, config: Config, thetas, rates, beta: float, c
     tension = lc.tension_N if lc is not None else math.nan
     # the mass is learned while nobody lifts in float and the cable pulls
     if lc is not None and not s.float_active and tension > config.safety.slack_tension_N and length_ok \
-            and _finite(a_p) and a_p < -1.0:
+            and finite(a_p) and a_p < -1.0:
         s.mass.update(tension, a_p)
     mass_valid = s.mass.updates >= round(m_cfg.settle_time_s / PERIOD_S)
     mass = s.mass.mass_kg
@@ -101,15 +102,18 @@ def _vertical(s, inp: CycleInputs, config: Config, thetas, rates, beta: float, c
 def estimate(s, inp: CycleInputs, config: Config) -> Estimates:
     """The estimation phase: length, accelerations, angles, payload acceleration, mass, force."""
     length_ok, L_c, L_p, L_ctl, winch_tripped = _length(s, inp, config)
-    cart_acc = tuple(ax.accel.step(_velocity(getattr(inp, ax.drive_field)), ax.commanded_accel)
-                     for ax in s.carts)
+    x, y = s.carts
+    dx, dy = inp.drive_x, inp.drive_y
+    positions = (dx.position_m if dx else 0.0, dy.position_m if dy else 0.0)
+    speeds = (dx.velocity_mps if dx else 0.0, dy.velocity_mps if dy else 0.0)
+    cart_acc = (x.accel.step(_velocity(dx), x.commanded_accel), y.accel.step(_velocity(dy), y.commanded_accel))
     winch_acc = s.winch.accel.step(_velocity(inp.drive_z), s.winch.commanded_accel)
-    angle_ready = all(ax.homed for ax in s.carts)  # before this period's homing steps
+    angle_ready = x.homed and y.homed  # before this period's homing steps
     fresh = inp.cable_angle if "CABLE_ANGLE" in inp.fresh else None
-    angles = [ax.estimate_angle(fresh, a, L_ctl) for ax, a in zip(s.carts, cart_acc)]
-    thetas = tuple(a[0] for a in angles)
-    rates = tuple(a[1] for a in angles)
-    beta = beta1(thetas[0], thetas[1])
+    th1, rate1, enc_hall1, tripped1 = x.estimate_angle(fresh, cart_acc[0], L_ctl)
+    th2, rate2, enc_hall2, tripped2 = y.estimate_angle(fresh, cart_acc[1], L_ctl)
+    thetas, rates = (th1, th2), (rate1, rate2)
+    beta = beta1(th1, th2)
     vertical = _vertical(s, inp, config, thetas, rates, beta, cart_acc, winch_acc, L_p, length_ok)
-    return Estimates(length_ok, L_c, L_p, L_ctl, winch_tripped, cart_acc, winch_acc, angle_ready, thetas,
-                     rates, tuple(a[2] for a in angles), any(a[3] for a in angles), beta, *vertical)
+    return Estimates(length_ok, L_c, L_p, L_ctl, winch_tripped, positions, speeds, cart_acc, winch_acc,
+                     angle_ready, thetas, rates, (enc_hall1, enc_hall2), tripped1 or tripped2, beta, *vertical)

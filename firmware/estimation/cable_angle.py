@@ -153,7 +153,7 @@ class DisagreementMonitor:
 def _inverse_2x2(s: np.ndarray) -> np.ndarray:
     """Closed-form inverse of the 2x2 innovation covariance (numpy's general inverse
     costs more than the rest of the update)."""
-    a, b, c, d = s[0, 0], s[0, 1], s[1, 0], s[1, 1]
+    a, b, c, d = s.ravel().tolist()  # Python floats: the same values, cheaper arithmetic
     det = a * d - b * c
     return np.array([[d / det, -b / det], [-c / det, a / det]])
 

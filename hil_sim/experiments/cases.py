@@ -6,12 +6,12 @@ import math
 
 import numpy as np
 
+from drivers.dbc import PERIOD_S
 from firmware.estimation.cable_angle import MagnitudeRateLimiter
 from firmware.estimation.vertical import MassEstimator
+from firmware.units import DEG
 
 from .common import (
-    DEG,
-    PERIOD_S,
     Metric,
     Result,
     Trace,

@@ -7,8 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
+from firmware.units import DEG
+
 from .cases import METHODS, MOVE_FROM_M, MOVE_TO_M, ZONES
-from .common import DEG, Result
+from .common import Result
 
 RAD2DEG = 1 / DEG
 
