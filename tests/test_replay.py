@@ -4,6 +4,7 @@ import gzip
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import can
@@ -159,15 +160,22 @@ def test_play_puts_the_trace_on_a_bus_with_filters_speed_and_loops():
         orig = r.read_trace
         r.read_trace = lambda _: frames
         try:
+            t0 = time.monotonic()
             res = replay.play(str(with_path), tx, speed=4.0, gap_s=0.0, skip_s=None,
                               ids={0x180, 0x080}, exclude=set(), loops=2)
+            took = time.monotonic() - t0
         finally:
             r.read_trace = orig
         t.join()
     want = [m for m in frames if m.arbitration_id in (0x180, 0x080)]
     assert res["sent"] == 2 * len(want) == len(got)
     assert [m.data for m in got[: len(want)]] == [m.data for m in want]
-    assert res["timing_p99_us"] < 5000  # generous: this is a shared machine
+    # the schedule is kept: at 4x the trace's span, twice, neither faster nor much slower;
+    # the typical frame goes within 2 ms of its time even on a loaded machine (the tail
+    # is the machine's: bench-replay reports it)
+    span = (want[-1].timestamp - want[0].timestamp) / 4.0
+    assert 2 * span <= took < 2 * span + 1.0
+    assert res["timing_p50_us"] < 2000
 
 
 def test_black_box_rotates_within_its_bound(tmp_path):
