@@ -143,8 +143,10 @@ class CanPort:
                 msg = None
             if msg is not None and (self._own_tag is None or msg.channel != self._own_tag):
                 return msg
-            if deadline is not None and time.monotonic() >= deadline:
+            if msg is None and deadline is not None and time.monotonic() >= deadline:
                 return None
+            # our own frame come back (or an early wake-up): read on, without waiting
+            # past the deadline, so a zero timeout still drains what is queued
 
     def close(self) -> None:
         self.bus.shutdown()

@@ -61,7 +61,9 @@ class FirmwareMode(IntEnum):
 
 @dataclass(frozen=True, slots=True)
 class Sync:
-    """CANopen SYNC: no data."""
+    """CANopen SYNC with its counter (1..240, advancing by the periods elapsed)."""
+
+    sync_counter: int = 1
 
 
 @dataclass(frozen=True, slots=True)

@@ -18,9 +18,12 @@ from .e2e import counter_delta
 
 @dataclass(slots=True)
 class SourceHealth:
-    """Error counters of one source; the first five partition its frames."""
+    """Error counters of one source; the first seven partition its frames."""
 
     frames_ok: int = 0
+    #: good frames that came after their period's window had closed: they keep the
+    #: alive counter in step but their data is never used
+    late_frames: int = 0
     length_errors: int = 0
     crc_errors: int = 0
     decode_errors: int = 0
@@ -33,12 +36,13 @@ class SourceHealth:
     timeouts: int = 0
 
     def frames_seen(self) -> int:
-        return (self.frames_ok + self.length_errors + self.crc_errors + self.decode_errors
-                + self.range_errors + self.repeats)
+        return (self.frames_ok + self.late_frames + self.length_errors + self.crc_errors
+                + self.decode_errors + self.range_errors + self.repeats)
 
     def errors(self) -> int:
-        """Everything that should not happen on a healthy bus."""
-        return self.frames_seen() - self.frames_ok + self.counter_jumps
+        """Everything that should not happen on a healthy bus (a late frame is the
+        receiver's timing, not the bus's fault)."""
+        return self.frames_seen() - self.frames_ok - self.late_frames + self.counter_jumps
 
 
 class SourceMonitor:
@@ -52,6 +56,8 @@ class SourceMonitor:
         self.health = SourceHealth()
         self.latest = None
         self.latest_timestamp_s: float | None = None
+        #: when the latest good frame was received (the caller's monotonic clock), for its age
+        self.arrival_s: float | None = None
         self.age_cycles = 0
         #: a good frame arrived since the last tick
         self.fresh = False
@@ -73,8 +79,10 @@ class SourceMonitor:
         setattr(self.health, f"{kind}_errors", getattr(self.health, f"{kind}_errors") + 1)
         self.error_this_cycle = True
 
-    def accept(self, codec: Codec, data: bytes | bytearray, timestamp_s: float | None) -> bool:
-        """Check and take one frame's data; False if it was not used."""
+    def accept(self, codec: Codec, data: bytes | bytearray, timestamp_s: float | None,
+               arrival_s: float | None = None, late: bool = False) -> bool:
+        """Check and take one frame's data; False if it was not used. A ``late`` frame
+        is checked and keeps the alive counter in step, but its data is not taken."""
         try:
             frame, counter = codec.decode(self.spec, data)
         except FrameError as exc:
@@ -91,9 +99,13 @@ class SourceMonitor:
                 self.health.lost_frames += delta - 1
                 self.error_this_cycle = True
         self._counter = counter
+        if late:
+            self.health.late_frames += 1
+            return False
         self.health.frames_ok += 1
         self.latest = frame
         self.latest_timestamp_s = timestamp_s
+        self.arrival_s = arrival_s
         self.age_cycles = 0
         self.fresh = True
         self._valid = True
@@ -131,8 +143,9 @@ class Receiver:
         self._by_id = {m.spec.frame_id: m for m in self.monitors.values()}
         self.counters = BusCounters()
 
-    def feed(self, msg: can.Message) -> str | None:
-        """Take one received frame; returns its name if its data was used."""
+    def feed(self, msg: can.Message, arrival_s: float | None = None, late: bool = False) -> str | None:
+        """Take one received frame; returns its name if its data was used. ``arrival_s``:
+        when it was received; ``late``: after its period's window (checked, not used)."""
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.is_fd:
             self.counters.not_data += 1
             return None
@@ -145,7 +158,7 @@ class Receiver:
                 if len(self.counters.unknown_id_set) < 64:
                     self.counters.unknown_id_set.add(msg.arbitration_id)
             return None
-        return monitor.name if monitor.accept(self.codec, msg.data, msg.timestamp) else None
+        return monitor.name if monitor.accept(self.codec, msg.data, msg.timestamp, arrival_s, late) else None
 
     def tick(self) -> None:
         for monitor in self.monitors.values():

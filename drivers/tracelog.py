@@ -77,10 +77,11 @@ class BlackBox:
         self.keep_files = keep_files
         self._logger = can.SizedRotatingLogger(str(self.path), max_bytes=max_bytes)
 
-    def record(self, msg: can.Message, timestamp_s: float) -> None:
+    def record(self, msg: can.Message, timestamp_s: float, is_rx: bool = True) -> None:
+        """One frame; ``is_rx`` False for a frame this node sent (ASC and BLF keep it)."""
         out = can.Message(timestamp=timestamp_s, arbitration_id=msg.arbitration_id, data=msg.data,
                           is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
-                          is_error_frame=msg.is_error_frame, channel="can0", check=False)
+                          is_error_frame=msg.is_error_frame, is_rx=is_rx, channel="can0", check=False)
         before = self._logger.rollover_count
         self._logger(out)
         if self._logger.rollover_count != before:

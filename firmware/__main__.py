@@ -20,6 +20,7 @@ from drivers.tracelog import BlackBox
 from . import config as cfgmod
 from . import realtime
 from .blackbox import write_meta
+from .outbox import Outbox
 from .safety import describe
 from .service import FirmwareLoop, LoopHooks, SignalsCsv, status_line
 
@@ -51,6 +52,51 @@ def _open_blackbox(config: cfgmod.Config) -> BlackBox | None:
     except OSError as exc:
         print(f"crane-firmware: black box {bb.path}: {exc.strerror}; running without it", file=sys.stderr)
         return None
+
+
+def _print_stats(loop: FirmwareLoop) -> None:
+    print(f"crane-firmware: {loop.stats.line()}", flush=True)
+
+
+def _hooks(args, config: cfgmod.Config, log: Outbox, loop_ref: list, stopping: list) -> tuple[LoopHooks, list[Outbox]]:
+    """The loop's hooks: each only queues its work for a thread (files, printing, the black box)."""
+    svc = config.service
+    stats_every = max(1, round(svc.stats_interval_s / PERIOD_S)) if svc.stats_interval_s else 0
+    outboxes = []
+    signals = None
+    if args.signals:
+        signals = Outbox("signals file")
+        csv_file = SignalsCsv(args.signals)
+        signals.on_close(csv_file.close)
+        outboxes.append(signals)
+    blackbox = _open_blackbox(config)
+    recorder = None
+    if blackbox is not None:
+        box = Outbox("black box", maxsize=65536)
+        box.on_close(blackbox.close)
+        outboxes.append(box)
+        # the time of the frame is taken here, in the loop; the writing and rotating there
+        recorder = lambda msg, sent: box.put(blackbox.record, msg, time.time(), not sent)
+
+    def on_cycle(cycle, out):
+        if signals is not None and cycle % csv_file.every == 0:
+            signals.put(csv_file.write, cycle, out)
+        if args.status_line and cycle % 50 == 0:
+            log.put(_write_status, cycle, out)
+        if stats_every and cycle and cycle % stats_every == 0:
+            log.put(_print_stats, loop_ref[0])
+
+    def on_event(t_s, text):
+        if not args.quiet:
+            log.put(print, f"crane-firmware: t {t_s:.3f} s: {text}")
+
+    hooks = LoopHooks(on_cycle=on_cycle, on_event=on_event, should_stop=lambda: bool(stopping), recorder=recorder)
+    return hooks, outboxes
+
+
+def _write_status(cycle, out) -> None:
+    sys.stderr.write(status_line(cycle, out))
+    sys.stderr.flush()
 
 
 def _report(result, args, bus) -> None:
@@ -87,30 +133,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"crane-firmware: {problem}", file=sys.stderr)
 
     stopping: list[int] = []
+    log = Outbox("log")  # every print of the running loop goes through here
     loop_ref: list[FirmwareLoop] = []
     signal.signal(signal.SIGTERM, lambda *_: stopping.append(1))
     signal.signal(signal.SIGINT, lambda *_: stopping.append(1))
-    signal.signal(signal.SIGUSR1, lambda *_: print(f"crane-firmware: {loop_ref[0].stats.line()}",
-                                                   flush=True) if loop_ref else None)
-    signals_file = SignalsCsv(args.signals) if args.signals else None
-
-    def on_cycle(cycle, out):
-        if signals_file is not None:
-            signals_file.write(cycle, out)
-        if args.status_line and cycle % 50 == 0:
-            sys.stderr.write(status_line(cycle, out))
-            sys.stderr.flush()
-        if svc.stats_interval_s and cycle and cycle % max(1, round(svc.stats_interval_s / PERIOD_S)) == 0:
-            print(f"crane-firmware: {loop.stats.line()}", flush=True)
-
-    def on_event(cycle, text):
-        if not args.quiet:
-            print(f"crane-firmware: t {cycle * PERIOD_S:.3f} s: {text}", flush=True)
-
-    blackbox = _open_blackbox(config)
-    recorder = (lambda msg, sent: blackbox.record(msg, time.time())) if blackbox else None
-    hooks = LoopHooks(on_cycle=on_cycle, on_event=on_event, should_stop=lambda: bool(stopping),
-                      recorder=recorder)
+    # the statistics are read and printed on the log thread, never in the period
+    signal.signal(signal.SIGUSR1, lambda *_: log.put(_print_stats, loop_ref[0]) if loop_ref else None)
+    hooks, outboxes = _hooks(args, config, log, loop_ref, stopping)
     loop = FirmwareLoop(port, config, lockstep=args.lockstep, hooks=hooks)
     loop_ref.append(loop)
     print(f"crane-firmware: running on {bus.describe()}"
@@ -119,10 +148,8 @@ def main(argv: list[str] | None = None) -> int:
         result = loop.run(args.duration)
     finally:
         port.close()
-        if signals_file is not None:
-            signals_file.close()
-        if blackbox is not None:
-            blackbox.close()
+        for box in (*outboxes, log):
+            box.close()
     _report(result, args, bus)
     return 0
 

@@ -159,6 +159,8 @@ class SafetyConfig:
     slack_tension_N: float = num(20.0, 0.0, 500.0, doc="tension below this with a load on the hook is a slack cable")
     drive_enable_cycles: int = num(25, 1, 10000, doc="a drive not in operation enabled this long while it should be is a drive fault")
     overrun_limit: int = num(5, 1, 1000, doc="loop overruns in a row (work past the next deadline) that make a fault")
+    late_wakeup_limit_s: float = num(0.03, 0.004, 1.0, doc="a wake-up this long after its deadline (the process was "
+                                                          "paused) is a loop fault; below the drives' 50 ms watchdog")
     wall_breach_m: float = num(0.02, 0.0, 1.0, doc="beyond the workspace by more than this is a fault")
     stop_deceleration_mps2: float = num(1.5, 0.05, 20.0, doc="controlled stop ramp (within the acceleration limits)")
     standstill_mps: float = num(0.005, 0.0, 0.1, doc="below this every axis counts as stopped")

@@ -22,6 +22,8 @@ One period is a list of phases, each in the module named for it:
 """
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass, field
 
 from drivers.dbc import PERIOD_S
@@ -74,7 +76,12 @@ def initial_state(config: Config) -> FirmwareState:
 
 
 def step(s: FirmwareState, inp: CycleInputs, config: Config) -> tuple[FirmwareState, CycleOutputs]:
-    """One period: the phases of the module docstring, in order."""
+    """One period: the phases of the module docstring, in order. After a late wake-up
+    (``inp.periods`` > 1) the periods that passed without a step run first, on the
+    same frames with nothing fresh, so every filter, integrator and timeout advances
+    by the time that really elapsed; their commands are never sent."""
+    if inp.periods > 1:
+        return _after_a_pause(s, inp, config)
     inp, insane = sanitise(inp)
     est = estimate(s, inp, config)
     req = read_pendant(s, inp.pendant, inp.shutdown)
@@ -84,3 +91,15 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config) -> tuple[FirmwareSt
     if limit_commands(s.axes, ctl.commands, PERIOD_S):
         s.faults |= F.IMPLAUSIBLE_VALUE
     return s, outputs(s, inp, est, ctl, req, events)
+
+
+def _after_a_pause(s: FirmwareState, inp: CycleInputs, config: Config) -> tuple[FirmwareState, CycleOutputs]:
+    # at most as many periods as the late wake-up limit: a longer pause is a fault anyway
+    missed = min(inp.periods, math.ceil(config.safety.late_wakeup_limit_s / PERIOD_S) + 1) - 1
+    quiet = dataclasses.replace(inp, fresh=frozenset(), e2e_errors=0, periods=1)
+    events: list[str] = []
+    for _ in range(missed):
+        s, out = step(s, quiet, config)
+        events.extend(out.events)
+    s, out = step(s, dataclasses.replace(inp, periods=1), config)
+    return s, dataclasses.replace(out, events=(*events, *out.events))

@@ -68,17 +68,20 @@ class CycleInputs:
     overruns_in_row: int = 0
     #: the service is shutting down (SIGTERM): controlled stop, then drives disabled
     shutdown: bool = False
+    #: periods elapsed since the last step (more than 1 after a late wake-up): the
+    #: cycle advances its filters, integrators and timeouts by that much time
+    periods: int = 1
 
 
-def inputs_from_receiver(receiver, cycle: int, overruns_in_row: int = 0,
-                         shutdown: bool = False) -> CycleInputs:
+def inputs_from_receiver(receiver, cycle: int, overruns_in_row: int = 0, shutdown: bool = False,
+                         periods: int = 1) -> CycleInputs:
     """Collect one period's inputs from a drivers.receiver.Receiver (no I/O)."""
     monitors = receiver.monitors
     return CycleInputs(
         cycle, *(receiver.latest(s.frame) for s in SOURCES),
         fresh=frozenset(s.frame for s in SOURCES if monitors[s.frame].fresh),
         e2e_errors=sum(1 for s in SOURCES if monitors[s.frame].error_this_cycle),
-        overruns_in_row=overruns_in_row, shutdown=shutdown)
+        overruns_in_row=overruns_in_row, shutdown=shutdown, periods=periods)
 
 
 _GETTERS: dict[type, operator.attrgetter] = {}

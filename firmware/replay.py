@@ -50,11 +50,29 @@ class Cycle:
     inputs: list = field(default_factory=list)
     recorded: dict = field(default_factory=dict)  # axis -> DriveCommand
     status_sent: bool = False
+    #: frames that came after the last cycle's commands, before this SYNC: the
+    #: windowed loop drained them as late (checked, counted, not used)
+    late: list = field(default_factory=list)
+    #: periods elapsed since the last SYNC (from the SYNC counter)
+    periods: int = 1
+
+
+def _sync_periods(msg: can.Message, previous: int | None) -> tuple[int, int | None]:
+    """(periods since the last SYNC, this SYNC's counter): a SYNC without its counter
+    byte (recordings before the windowed loop) counts one period."""
+    if len(msg.data) < 1:
+        return 1, None
+    counter = msg.data[0]
+    if previous is None:
+        return 1, counter
+    return ((counter - previous) % 240) or 1, counter
 
 
 def split_cycles(frames: list[can.Message], codec: Codec) -> tuple[list[Cycle], dict]:
     """The trace SYNC by SYNC. A frame that came after the firmware's commands of a
-    cycle was read by the live loop at its next collection: it goes to the next cycle."""
+    cycle waited in the live loop's queue until the next SYNC: a loop with SYNC windows
+    (its SYNCs carry a counter) drained it as late, an earlier loop used it in its next
+    collection. Either way it goes to the next cycle, as late or as input."""
     sync_id = codec.specs["SYNC"].frame_id
     cmd_ids = {codec.specs[n].frame_id: n[6] for n in DRIVE_COMMANDS}
     output_ids = {codec.specs[n].frame_id for n in FIRMWARE_OUTPUTS}
@@ -62,6 +80,7 @@ def split_cycles(frames: list[can.Message], codec: Codec) -> tuple[list[Cycle], 
     cycles: list[Cycle] = []
     cur: Cycle | None = None
     late: list = []
+    counter = None
     unknown: dict[int, int] = defaultdict(int)
     for msg in frames:
         if msg.is_error_frame or msg.is_remote_frame:
@@ -69,7 +88,12 @@ def split_cycles(frames: list[can.Message], codec: Codec) -> tuple[list[Cycle], 
         if msg.arbitration_id == sync_id and not msg.is_extended_id:
             if cur is not None:
                 cycles.append(cur)
-            cur = Cycle(msg.timestamp, late, {})
+            periods, counter = _sync_periods(msg, counter)
+            cur = Cycle(msg.timestamp, [], {}, periods=periods)
+            if counter is None:
+                cur.inputs = late
+            else:
+                cur.late = late
             late = []
             continue
         if msg.arbitration_id not in codec.by_id or msg.is_extended_id:
@@ -142,15 +166,20 @@ def offline(trace: str, config: cfgmod.Config, out_trace: str | None, signals_cs
     cmp = Comparison()
     try:
         for k, cyc in enumerate(cycles):
+            for _ in range(cyc.periods - 1):
+                rx.tick()  # as the live loop did for the periods it missed
+            for msg in cyc.late:
+                rx.feed(msg, late=True)
             for msg in cyc.inputs:
                 rx.feed(msg)
-            inputs = inputs_from_receiver(rx, k, shutdown=shutdown_from is not None and k >= shutdown_from)
+            inputs = inputs_from_receiver(rx, k, shutdown=shutdown_from is not None and k >= shutdown_from,
+                                          periods=cyc.periods)
             rx.tick()
             state, out = step(state, inputs, config)
             # quantised as on the wire (the DBC's conversion), so they compare exactly
             wire = [(c.control_word, to_wire(c.target_velocity_mps)) for c in out.commands]
             if writer is not None:
-                writer.write(packer.pack("SYNC", Sync()), cyc.t_sync)
+                writer.write(packer.pack("SYNC", Sync(k % 240 + 1)), cyc.t_sync)
                 for name, c in zip(DRIVE_COMMANDS, out.commands):
                     writer.write(packer.pack(name, c), cyc.t_sync)
             if sig_fh is not None:

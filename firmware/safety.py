@@ -27,7 +27,7 @@ class Fault(IntFlag):
     SLACK_CABLE = 1 << 11
     OVERLOAD = 1 << 12
     DRIVE_FAULT = 1 << 13
-    LOOP_OVERRUNS = 1 << 14
+    LOOP_OVERRUNS = 1 << 14  # loop timing: overruns in a row, or a late wake-up
     WALL_BREACH = 1 << 15
     IMPLAUSIBLE_VALUE = 1 << 16
     HOMING_FAILED = 1 << 17

@@ -1,12 +1,16 @@
 """The firmware on the bus: the 500 Hz loop around ``cycle.step``.
 
 Read, update, write on absolute deadlines of the monotonic clock: at each
-deadline send SYNC, collect the frames the nodes answer with, run ``step``,
-send the three drive commands (and, when due, FW_STATUS and FW_LOOP_STATS).
-Deadlines advance by whole periods (``next += period``) so there is no drift;
-a wake-up later than a whole period skips the missed cycles and counts them.
-In lockstep (tests, benches) there is no sleeping: the next SYNC goes as soon
-as the commands are out, and collecting waits for every node's answer.
+deadline drain what is still queued (late: counted per source, never used),
+send SYNC, collect the frames the nodes answer with inside the window, run
+``step``, send the three drive commands (and, when due, FW_STATUS and
+FW_LOOP_STATS). Deadlines advance by whole periods (``next += period``) so
+there is no drift; a wake-up later than a whole period skips the missed
+periods, counts them, advances the SYNC counter by them and tells ``step``.
+Nothing here does I/O but the bus: the hooks hand printing and files to
+``outbox`` threads. In lockstep (tests, benches) there is no sleeping: the
+next SYNC goes as soon as the commands are out, and collecting waits for
+every node's answer.
 """
 from __future__ import annotations
 
@@ -67,7 +71,7 @@ class LoopHooks:
     """What the caller may watch; all optional."""
 
     on_cycle: object = None   # callable(cycle, outputs) after each cycle
-    on_event: object = None   # callable(cycle, text) for mode transitions and faults
+    on_event: object = None   # callable(time_s since start, text) for mode transitions and faults
     should_stop: object = None  # callable() -> bool: begin the shutdown
     recorder: object = None   # callable(msg, sent: bool) for the black box
 
@@ -102,9 +106,14 @@ class FirmwareLoop:
         # the nodes that answer every SYNC (the pendant has its own, slower schedule)
         self._answering = {s.frame: self.codec.specs[s.frame].frame_id for s in SOURCES
                            if self.codec.specs[s.frame].schedule.divider == 1}
+        self._answering_monitors = [self.receiver.monitors[n] for n in self._answering]
+        self._t_last_answer: float | None = None
+        self._data_age_us = float("nan")
         self._status_spec = self.codec.specs["FW_STATUS"]
         self._stats_spec = self.codec.specs["FW_LOOP_STATS"]
-        self._sync = self.packer.pack("SYNC", Sync())
+        # the CiA 301 SYNC counter runs 1..240 and skips the periods that were missed
+        self._syncs = [self.packer.pack("SYNC", Sync(c)) for c in range(1, 241)]
+        self._sync_index = 239  # the first SYNC carries 1
         self._notifier = SystemdNotifier()
         svc = config.service
         self._spin_s = svc.spin_us * 1e-6
@@ -117,8 +126,8 @@ class FirmwareLoop:
         self._begin(duration_s)
         try:
             while not self._finished:
-                jitter_us = self._wait_for_deadline()
-                inputs = self._read()
+                jitter_us, periods = self._wait_for_deadline()
+                inputs = self._read(periods)
                 out = self._update(inputs)
                 self._write(out, jitter_us)
                 self._housekeeping(out)
@@ -141,14 +150,16 @@ class FirmwareLoop:
         gc.collect()
         gc.freeze()  # what exists now is never scanned again
         gc.disable()  # collections run in the slack after a cycle, never inside one
-        self._deadline = time.monotonic() + PERIOD_S
+        self._t_start = time.monotonic()
+        self._deadline = self._t_start + PERIOD_S
 
-    def _wait_for_deadline(self) -> float:
+    def _wait_for_deadline(self) -> tuple[float, int]:
         """Sleep to just before the deadline, then spin the last stretch (a plain sleep
-        oversleeps by a scheduler tick's worth of jitter); returns the wake-up jitter, us.
-        A wake-up later than a whole period skips the missed cycles and counts them."""
+        oversleeps by a scheduler tick's worth of jitter). Returns (wake-up jitter us,
+        periods elapsed since the last one). A wake-up later than a whole period skips
+        the missed periods and counts them."""
         if self.lockstep:
-            return 0.0
+            return 0.0, 1
         deadline = self._deadline
         now = time.monotonic()
         if deadline - self._spin_s > now:
@@ -157,24 +168,33 @@ class FirmwareLoop:
             pass
         wake = time.monotonic()
         late = wake - deadline
+        missed = 0
         if late >= PERIOD_S:
             missed = int(late // PERIOD_S)
             self.stats.missed_cycles += missed
             self._deadline = deadline = deadline + missed * PERIOD_S
-        return max(0.0, (wake - deadline) * 1e6)
+        return max(0.0, (wake - deadline) * 1e6), 1 + missed
 
-    def _read(self) -> CycleInputs:
-        """SYNC out, the nodes' answers in, this period's inputs."""
+    def _read(self, periods: int) -> CycleInputs:
+        """What is still queued drained (late), SYNC out, the answers of this window in;
+        this period's inputs."""
+        for _ in range(periods - 1):
+            self.receiver.tick()  # the missed periods age the data as time did
+        self._drain()
+        self._sync_index = (self._sync_index + periods) % 240
         self._t_sync = time.monotonic()
-        self._send(self._sync)
+        self._send(self._syncs[self._sync_index])
         self._collect(self._t_sync)
         inputs = inputs_from_receiver(self.receiver, self._cycle, self.stats.overruns_in_row,
-                                      self._shutdown_cycles is not None)
+                                      self._shutdown_cycles is not None, periods)
         self.receiver.tick()
         return inputs
 
     def _update(self, inputs: CycleInputs) -> CycleOutputs:
         t0 = time.monotonic()
+        # the age of the data this step uses: its oldest frame of a node that answers every SYNC
+        arrivals = [m.arrival_s for m in self._answering_monitors if m.valid and m.arrival_s is not None]
+        self._data_age_us = (t0 - min(arrivals)) * 1e6 if arrivals else float("nan")
         self.state, out = step(self.state, inputs, self.config)
         self._compute_us = (time.monotonic() - t0) * 1e6
         return out
@@ -190,14 +210,16 @@ class FirmwareLoop:
         if self._stats_spec.schedule.due(cycle):
             self._send(self.packer.pack("FW_LOOP_STATS", self.stats.frame()))
         overrun = not self.lockstep and time.monotonic() > self._deadline + PERIOD_S
-        self.stats.record(jitter_us, self._compute_us, (t_cmd - self._t_sync) * 1e6, overrun)
+        reaction_us = (t_cmd - self._t_last_answer) * 1e6 if self._t_last_answer else float("nan")
+        self.stats.record(jitter_us, self._compute_us, (t_cmd - self._t_sync) * 1e6, overrun,
+                          reaction_us, self._data_age_us)
 
     def _housekeeping(self, out: CycleOutputs) -> None:
         """Events and hooks, the next deadline, the systemd watchdog, the garbage collector."""
         for e in out.events:
             self._events.append((self._cycle, e))
             if self.hooks.on_event:
-                self.hooks.on_event(self._cycle, e)
+                self.hooks.on_event(time.monotonic() - self._t_start, e)
         if self.hooks.on_cycle:
             self.hooks.on_cycle(self._cycle, out)
         self._out = out
@@ -247,6 +269,7 @@ class FirmwareLoop:
         waiting = {fid for n, fid in self._answering.items()
                    if monitors[n].valid or not monitors[n].health.frames_seen()}
         end = t_sync + self._collect_s
+        self._t_last_answer = None
         while waiting:
             remaining = end - time.monotonic()
             if remaining <= 0:
@@ -254,7 +277,17 @@ class FirmwareLoop:
             msg = self.port.recv(remaining)
             if msg is None:
                 return
+            self._t_last_answer = now = time.monotonic()
             if self.hooks.recorder is not None:
                 self.hooks.recorder(msg, False)
-            self.receiver.feed(msg)
+            self.receiver.feed(msg, now)
             waiting.discard(msg.arbitration_id)
+
+    def _drain(self) -> None:
+        """Everything still queued before SYNC goes out answered an earlier SYNC: late.
+        Checked (the alive counters stay in step), counted per source, never used."""
+        while (msg := self.port.recv(0.0)) is not None:
+            if self.hooks.recorder is not None:
+                self.hooks.recorder(msg, False)
+            self.receiver.feed(msg, late=True)
+            self.stats.late_frames += 1

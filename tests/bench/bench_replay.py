@@ -39,7 +39,7 @@ def record(path: Path, seconds: float) -> int:
     with TraceWriter(path) as w:
         for k in range(cycles):
             t = 1_800_000_000.0 + k * PERIOD_S
-            w.write(packer.pack("SYNC", Sync()), t)
+            w.write(packer.pack("SYNC", Sync(k % 240 + 1)), t)
             frames = ls.sim.period()
             for i, m in enumerate(frames):
                 w.write(m, t + 0.0001 + i * 0.00002)
