@@ -17,7 +17,7 @@ from .config import Config, HallCalibration
 from .control.horizontal import AxisController
 from .control.limits import AxisLimits
 from .control.vertical import FloatAdmittance
-from .estimation.cable_angle import AngleKalman, ControlAngle, DisagreementMonitor, EncoderHoming, hall_angle
+from .estimation.cable_angle import ControlAngle, DisagreementMonitor, EncoderHoming, angle_filter, hall_angle
 from .estimation.motion import AccelerationFusion, CableLength
 from .units import DEG
 
@@ -45,7 +45,7 @@ class CartAxis:
         self.drive_field = f"drive_{name.lower()}"  # its drive's CycleInputs field
         self.calibration = calibration
         self.homing = EncoderHoming(homing_cycles(config), a.homing_max_motion_deg * DEG)
-        self.kalman = AngleKalman(k.model, dt, k.encoder_noise_deg * DEG, k.hall_noise_deg * DEG,
+        self.kalman = angle_filter(k.model, dt, k.encoder_noise_deg * DEG, k.hall_noise_deg * DEG,
                                   k.pendulum_accel_noise_radps2, k.kinematic_jerk_noise_radps3,
                                   nominal_length_m(config))
         self.monitor = DisagreementMonitor(a.disagreement_limit_deg * DEG, round(a.disagreement_time_s / dt))

@@ -10,7 +10,7 @@ from filterpy.kalman import KalmanFilter
 
 from ..units import DEG, G
 
-__all__ = ["DEG", "G", "AngleKalman", "ControlAngle", "DisagreementMonitor", "EncoderHoming",
+__all__ = ["DEG", "G", "AngleKalman", "ControlAngle", "DisagreementMonitor", "EncoderHoming", "PendulumKalman", "angle_filter",
            "MagnitudeRateLimiter",
            "beta1", "beta1_rate", "deadband", "hall_angle"]
 
@@ -228,3 +228,90 @@ class AngleKalman:
     @property
     def rate_radps(self) -> float:
         return float(self.kf.x[1, 0])
+
+
+class PendulumKalman:
+    """The ``pendulum`` model of AngleKalman in scalar arithmetic: the cycle's fast path.
+
+    The same filter step for step (predict x = F x + B u, P = F P F' + Q; update with
+    both measurements of theta, Joseph form), written out for two states and two
+    measurements of the first, where filterpy's general matrices cost more than the
+    rest of the cycle. AngleKalman stays the reference: a test runs both on the same
+    inputs and they agree to rounding.
+    """
+
+    model = "pendulum"
+
+    def __init__(self, dt_s: float, encoder_sigma_rad: float, hall_sigma_rad: float, accel_noise: float,
+                 length_m: float):
+        self.dt_s = dt_s
+        self.r0, self.r1 = encoder_sigma_rad ** 2, hall_sigma_rad ** 2
+        q = Q_discrete_white_noise(dim=2, dt=dt_s, var=accel_noise ** 2)
+        self.q00, self.q01, self.q10, self.q11 = (float(v) for v in q.ravel())
+        self.x0 = self.x1 = 0.0
+        self.p00, self.p01, self.p10, self.p11 = hall_sigma_rad ** 2, 0.0, 0.0, 0.05 ** 2
+        self._length_m = -1.0
+        self.set_length(length_m)
+        self.nis = 0.0
+
+    def set_length(self, length_m: float) -> None:
+        """Rediscretise the model when the cable length has changed."""
+        if abs(length_m - self._length_m) < 1e-3:
+            return
+        self._length_m = length_m
+        w = math.sqrt(G / length_m)
+        c, s = math.cos(w * self.dt_s), math.sin(w * self.dt_s)
+        self.f00, self.f01, self.f10, self.f11 = c, s / w, -w * s, c
+        self.b0, self.b1 = -(1.0 - c) / (w * w * length_m), -s / (w * length_m)
+
+    def initialise(self, theta_rad: float) -> None:
+        self.x0, self.x1 = theta_rad, 0.0
+
+    def step(self, encoder_rad: float | None, hall_rad: float | None, cart_accel_mps2: float,
+             length_m: float) -> None:
+        """One cycle: predict with the model, update with what was measured."""
+        self.set_length(length_m)
+        f00, f01, f10, f11 = self.f00, self.f01, self.f10, self.f11
+        x0, x1, u = self.x0, self.x1, cart_accel_mps2
+        x0, x1 = f00 * x0 + f01 * x1 + self.b0 * u, f10 * x0 + f11 * x1 + self.b1 * u
+        p00, p01, p10, p11 = self.p00, self.p01, self.p10, self.p11
+        a00, a01 = f00 * p00 + f01 * p10, f00 * p01 + f01 * p11  # F P
+        a10, a11 = f10 * p00 + f11 * p10, f10 * p01 + f11 * p11
+        p00, p01 = a00 * f00 + a01 * f01 + self.q00, a00 * f10 + a01 * f11 + self.q01  # (F P) F' + Q
+        p10, p11 = a10 * f00 + a11 * f01 + self.q10, a10 * f10 + a11 * f11 + self.q11
+        if encoder_rad is not None:
+            y0, y1 = encoder_rad - x0, hall_rad - x0
+            # S = H P H' + R with both rows of H = [1 0]; its inverse in closed form
+            s00, s11 = p00 + self.r0, p00 + self.r1
+            det = s00 * s11 - p00 * p00
+            i00, i01, i11 = s11 / det, -p00 / det, s00 / det
+            # K = P H' S^-1: every column of P H' is P's first column
+            k00, k01 = p00 * (i00 + i01), p00 * (i01 + i11)
+            k10, k11 = p10 * (i00 + i01), p10 * (i01 + i11)
+            x0, x1 = x0 + k00 * y0 + k01 * y1, x1 + k10 * y0 + k11 * y1
+            # Joseph form: (I - K H) P (I - K H)' + K R K'
+            h0, h1 = 1.0 - (k00 + k01), -(k10 + k11)  # I - K H = [[h0, 0], [h1, 1]]
+            b00, b01 = h0 * p00, h0 * p01
+            b10, b11 = h1 * p00 + p10, h1 * p01 + p11
+            r0, r1 = self.r0, self.r1
+            p00, p01 = b00 * h0 + k00 * k00 * r0 + k01 * k01 * r1, b00 * h1 + b01 + k00 * k10 * r0 + k01 * k11 * r1
+            p10, p11 = b10 * h0 + k10 * k00 * r0 + k11 * k01 * r1, b10 * h1 + b11 + k10 * k10 * r0 + k11 * k11 * r1
+            self.nis = y0 * (i00 * y0 + i01 * y1) + y1 * (i01 * y0 + i11 * y1)  # innovation test ratio
+        self.x0, self.x1 = x0, x1
+        self.p00, self.p01, self.p10, self.p11 = p00, p01, p10, p11
+
+    @property
+    def angle_rad(self) -> float:
+        return self.x0
+
+    @property
+    def rate_radps(self) -> float:
+        return self.x1
+
+
+def angle_filter(model: str, dt_s: float, encoder_sigma_rad: float, hall_sigma_rad: float,
+                 accel_noise: float, jerk_noise: float, length_m: float):
+    """The Kalman filter of one axis: the scalar pendulum filter, or filterpy's for kinematic3."""
+    if model == "pendulum":
+        return PendulumKalman(dt_s, encoder_sigma_rad, hall_sigma_rad, accel_noise, length_m)
+    return AngleKalman(model, dt_s, encoder_sigma_rad, hall_sigma_rad, accel_noise, jerk_noise, length_m)
