@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 NETNS  ?= crane-bench
 
-.PHONY: experiments setup sysdeps run test busload bench-codec bench-cycle bench-sim bench-realtime bench-replay install-service vcan netns-up netns-down uml-run clean
+.PHONY: runtime-deps experiments setup sysdeps run test busload bench-codec bench-cycle bench-sim bench-realtime bench-replay install-service vcan netns-up netns-down uml-run clean
 
 setup: $(STAMP)
 
@@ -73,6 +73,16 @@ uml-run: setup sysdeps
 clean:
 	rm -rf build .pytest_cache
 
+# What the crane PC runs, without matplotlib: filterpy declares it for its plotting
+# helpers, which the firmware never imports, so filterpy goes in without its
+# declared dependencies and with the one it does use (scipy); the rest as pyproject.toml says.
+VENV_PIP ?= $(BIN)/pip
+runtime-deps:
+	$(VENV_PIP) install --quiet --disable-pip-version-check --no-deps filterpy
+	$(VENV_PIP) install --quiet --disable-pip-version-check scipy $$($(PYTHON) -c "import tomllib; \
+	  print(' '.join(d for d in tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies'] \
+	  if not d.startswith('filterpy')))")
+
 # Deployment on a crane PC (root): the project in $(PREFIX) with its own venv, the
 # configuration in /etc/crane-assist, the systemd unit. can0 must be set up
 # (e.g. a systemd-networkd .network file with [CAN] BitRate=1000000).
@@ -81,7 +91,8 @@ install-service:
 	install -d $(PREFIX) /etc/crane-assist
 	cp -r dbc drivers firmware hil_sim pyproject.toml README.md $(PREFIX)/
 	$(PYTHON) -m venv $(PREFIX)/.venv
-	$(PREFIX)/.venv/bin/pip install --quiet --disable-pip-version-check $(PREFIX)
+	$(MAKE) --no-print-directory runtime-deps VENV_PIP=$(PREFIX)/.venv/bin/pip
+	$(PREFIX)/.venv/bin/pip install --quiet --disable-pip-version-check --no-deps $(PREFIX)
 	[ -f /etc/crane-assist/firmware.toml ] || install -m 0644 firmware/config/default.toml /etc/crane-assist/firmware.toml
 	install -m 0644 firmware/deploy/crane-firmware.service /etc/systemd/system/crane-firmware.service
 	systemd-analyze verify /etc/systemd/system/crane-firmware.service

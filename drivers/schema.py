@@ -82,7 +82,11 @@ def check_value(name: str, f, value: Any) -> tuple[Any, str | None]:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or (is_int and not isinstance(value, int)):
         return None, f"{name} = {value!r}: must be {'an integer' if is_int else 'a number'}"
     lo, hi = meta["lo"], meta["hi"]
-    if not math.isfinite(value) or value < lo or value > hi or (meta["lo_open"] and value == lo) \
+    try:
+        finite = math.isfinite(value)
+    except OverflowError:  # an integer too large for a float
+        finite = False
+    if not finite or value < lo or value > hi or (meta["lo_open"] and value == lo) \
             or (meta["hi_open"] and value == hi):
         return None, f"{name} = {value!r}: must be in {_allowed(meta)}"
     return (int(value) if is_int else float(value)), None

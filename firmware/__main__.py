@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import time
+from pathlib import Path
 
 from drivers.bus import BusUnavailable, add_bus_arguments, bus_from_arguments, open_bus
 from drivers.dbc import PERIOD_S
@@ -25,6 +27,26 @@ from .safety import describe
 from .service import FirmwareLoop, LoopHooks, SignalsCsv, status_line
 
 
+def _seconds(text: str) -> float:
+    value = float(text)
+    if not 0 < value < float("inf"):
+        raise ValueError(text)
+    return value
+
+
+def _unwritable(*paths: str | None) -> str | None:
+    """The first output path whose directory does not exist or cannot be written, with why."""
+    for path in paths:
+        if path is None:
+            continue
+        folder = Path(path).resolve().parent
+        if not folder.is_dir():
+            return f"{path}: no directory {folder}"
+        if not os.access(folder, os.W_OK):
+            return f"{path}: cannot write in {folder}"
+    return None
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="crane-firmware", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -32,7 +54,7 @@ def _parser() -> argparse.ArgumentParser:
     add_bus_arguments(parser)
     parser.add_argument("--lockstep", action="store_true",
                         help="no sleeping: next SYNC as soon as the commands are out (tests, benches)")
-    parser.add_argument("--duration", type=float, help="stop after this many seconds of cycles")
+    parser.add_argument("--duration", type=_seconds, help="stop after this many seconds of cycles")
     parser.add_argument("--status-line", action="store_true", help="a live one-line status on stderr")
     parser.add_argument("--signals", help="write the internal signals (every 5th cycle) to this CSV")
     parser.add_argument("--stats-json", help="write the loop statistics to this JSON file at exit")
@@ -49,8 +71,9 @@ def _open_blackbox(config: cfgmod.Config) -> BlackBox | None:
         blackbox = BlackBox(bb.path, bb.max_bytes, bb.keep_files)
         write_meta(bb.path, config)
         return blackbox
-    except OSError as exc:
-        print(f"crane-firmware: black box {bb.path}: {exc.strerror}; running without it", file=sys.stderr)
+    except (OSError, ValueError) as exc:
+        print(f"crane-firmware: black box {bb.path}: {getattr(exc, 'strerror', None) or exc}; running without it",
+              file=sys.stderr)
         return None
 
 
@@ -110,13 +133,20 @@ def _report(result, args, bus) -> None:
             f"{n} " + ", ".join(f"{k} {v}" for k, v in e.items()) for n, e in result.receive_errors.items()),
             flush=True)
     if args.stats_json:
-        with open(args.stats_json, "w") as fh:
-            json.dump({**result.stats.summary(), "bus": bus.describe(), "reason": result.reason,
-                       "faults": result.final_faults, "receive_errors": result.receive_errors}, fh, indent=2)
+        try:
+            with open(args.stats_json, "w") as fh:
+                json.dump({**result.stats.summary(), "bus": bus.describe(), "reason": result.reason,
+                           "faults": result.final_faults, "receive_errors": result.receive_errors}, fh, indent=2)
+        except OSError as exc:
+            print(f"crane-firmware: cannot write {args.stats_json}: {exc.strerror}", file=sys.stderr)
 
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    problem = _unwritable(args.signals, args.stats_json)
+    if problem:
+        print(f"crane-firmware: {problem}", file=sys.stderr)
+        return 2
     try:
         config = cfgmod.load(args.config)
     except cfgmod.ConfigError as exc:

@@ -35,12 +35,11 @@ def homing_cycles(config: Config) -> int:
 class CartAxis:
     """A horizontal axis: its cable angle, its cart, its controller."""
 
-    def __init__(self, name: str, config: Config, calibration: HallCalibration, workspace_m: float):
+    def __init__(self, name: str, angle: str, config: Config, calibration: HallCalibration, workspace_m: float):
         dt = PERIOD_S
         a, k, p, h, lim = (config.angle_sensor, config.kalman, config.angle_processing, config.horizontal,
                            config.limits)
-        self.name = name  # "X" or "Y"
-        angle = "theta1" if name == "X" else "theta2"
+        self.name = name  # "X" or "Y"; ``angle``: the cable angle it sees, "theta1" or "theta2"
         self.encoder_field, self.hall_field = f"{angle}_enc_rad", f"{angle}_hall_rad"
         self.drive_field = f"drive_{name.lower()}"  # its drive's CycleInputs field
         self.calibration = calibration

@@ -28,9 +28,11 @@ def recorded_config(trace: str | Path) -> tuple[dict | None, str | None]:
     try:
         meta = json.loads(meta_path(trace).read_text())
         recorded = cfgmod.upgrade(meta.get("config", {}))
-    except (OSError, ValueError, AttributeError):
-        return None, None
+        if not isinstance(recorded, dict):
+            return None, None
+    except (OSError, ValueError, AttributeError, TypeError, RecursionError):
+        return None, None  # unreadable, not JSON, or not a configuration: as if absent
     try:
         return recorded, cfgmod.fingerprint(cfgmod.from_dict(recorded))
-    except cfgmod.ConfigError:
-        return recorded, meta.get("config_fingerprint")
+    except (cfgmod.ConfigError, TypeError, RecursionError):
+        return recorded, str(meta.get("config_fingerprint", "invalid"))

@@ -7,6 +7,7 @@ keys are errors, so a typo never silently leaves a default in force.
 """
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 from dataclasses import dataclass, field, fields
@@ -16,6 +17,7 @@ from typing import Any
 from drivers.bus import BusConfig
 from drivers.dbc import PERIOD_S
 from drivers.schema import ConfigError, as_dict, build_sections, choice, flag, num, read_toml, table, text, toml_lines
+from drivers.tracelog import SUFFIXES as TRACE_SUFFIXES
 
 __all__ = ["Config", "ConfigError", "DEFAULT_PATH", "as_dict", "fingerprint", "from_dict", "load", "upgrade"]
 
@@ -219,8 +221,12 @@ class Config:
         """A copy with some fields changed, validated: ``with_(horizontal={"zeta": 0.5})``."""
         merged = as_dict(self)
         for section, values in sections.items():
+            if section in REMOVED_SECTIONS:
+                raise ConfigError([f"[{section}]: no longer exists ({REMOVED_SECTIONS[section]})"])
             if section not in merged:
                 raise ConfigError([f"unknown section [{section}]"])
+            if not isinstance(values, dict):
+                raise ConfigError([f"{section} = {values!r}: must be a mapping of keys"])
             _merge(merged[section], values)
         return from_dict(merged)
 
@@ -256,6 +262,9 @@ def _cross_checks(cfg: Config) -> list[str]:
     if cfg.safety.stop_deceleration_mps2 > cfg.limits.acceleration_max_mps2:
         problems.append(f"safety.stop_deceleration_mps2 = {cfg.safety.stop_deceleration_mps2}: must not "
                         f"exceed limits.acceleration_max_mps2 = {cfg.limits.acceleration_max_mps2}")
+    if not cfg.blackbox.path.endswith(TRACE_SUFFIXES):
+        problems.append(f"blackbox.path = {cfg.blackbox.path!r}: its suffix picks the format, one of "
+                        f"{', '.join(TRACE_SUFFIXES)}")
     if 2 * cfg.limits.wall_margin_m >= min(g.workspace_x_m, g.workspace_y_m):
         problems.append(f"limits.wall_margin_m = {cfg.limits.wall_margin_m}: leaves no workspace")
     return problems
@@ -282,7 +291,7 @@ def upgrade(data: dict[str, Any]) -> dict[str, Any]:
 
     A recording made at another cycle rate than the network's keeps its [cycle]
     section, which this layout rejects: it cannot be taken for this configuration."""
-    out = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
+    out = copy.deepcopy(data)
     if isinstance(out.get("cycle"), dict) and out["cycle"].get("rate_hz") == 1 / PERIOD_S:
         del out["cycle"]
     for (section, key), new in RENAMED.items():
@@ -290,8 +299,8 @@ def upgrade(data: dict[str, Any]) -> dict[str, Any]:
         if not isinstance(values, dict) or key not in values:
             continue
         value = values.pop(key)
-        if new is not None:
-            values.setdefault(new[1], {})[new[2]] = value
+        if new is not None and isinstance(values.setdefault(new[1], {}), dict):
+            values[new[1]].setdefault(new[2], value)
     return out
 
 
@@ -309,8 +318,10 @@ def from_dict(data: dict[str, Any], source: str = "configuration") -> Config:
     if not isinstance(data, dict):
         raise ConfigError([f"must be a mapping of sections, not {type(data).__name__}"], source)
     problems = _old_keys(data)
-    if problems:
-        raise ConfigError(problems, source)
+    if problems:  # name them, and what else is wrong
+        data = {k: v for k, v in data.items() if k not in REMOVED_SECTIONS}
+        data = {k: ({kk: vv for kk, vv in v.items() if (k, kk) not in RENAMED} if isinstance(v, dict) else v)
+                for k, v in data.items()}
     built = build_sections(Config, data, problems)
     if problems:
         raise ConfigError(problems, source)

@@ -50,6 +50,8 @@ class FirmwareState:
     winch: WinchAxis                  # Z
     mass: MassEstimator
     e2e_bucket: LeakyBucket
+    #: the configuration the per-axis objects were built from: ``step`` takes no other
+    built_from: Config = field(default=None, repr=False, compare=False)
     mode: FirmwareMode = FirmwareMode.STARTUP
     stop_target: FirmwareMode = FirmwareMode.IDLE
     faults: int = NO_FAULT  # latched, bits of safety.Fault
@@ -58,6 +60,9 @@ class FirmwareState:
     previous_reset: bool = False
     previous_request: int = 0
     was_valid: set[str] = field(default_factory=set)
+    #: the controller gains and the length they were computed for
+    gains_length_m: float = float("nan")
+    gains: tuple = ()
     #: X, Y, Z: the order of the drive commands (the carts, then the winch)
     axes: tuple[CartAxis, CartAxis, WinchAxis] = ()
 
@@ -69,10 +74,12 @@ def initial_state(config: Config) -> FirmwareState:
     """The state at power-up, every estimator and controller built from ``config``."""
     g, a = config.geometry, config.angle_sensor
     return FirmwareState(
-        carts=(CartAxis("X", config, a.x, g.workspace_x_m), CartAxis("Y", config, a.y, g.workspace_y_m)),
+        carts=(CartAxis("X", "theta1", config, a.x, g.workspace_x_m),
+               CartAxis("Y", "theta2", config, a.y, g.workspace_y_m)),
         winch=WinchAxis(config),
         mass=MassEstimator(config.mass.forgetting_factor, config.mass.initial_variance_kg2),
-        e2e_bucket=LeakyBucket(config.safety.e2e_error_limit, config.safety.e2e_leak_cycles))
+        e2e_bucket=LeakyBucket(config.safety.e2e_error_limit, config.safety.e2e_leak_cycles),
+        built_from=config)
 
 
 def step(s: FirmwareState, inp: CycleInputs, config: Config) -> tuple[FirmwareState, CycleOutputs]:
@@ -80,6 +87,9 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config) -> tuple[FirmwareSt
     (``inp.periods`` > 1) the periods that passed without a step run first, on the
     same frames with nothing fresh, so every filter, integrator and timeout advances
     by the time that really elapsed; their commands are never sent."""
+    if config is not s.built_from:
+        raise ValueError("step: the state was built from another configuration (its filters and "
+                         "limits keep theirs): build the state with initial_state(config)")
     if inp.periods > 1:
         return _after_a_pause(s, inp, config)
     inp, insane = sanitise(inp)

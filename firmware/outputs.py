@@ -35,9 +35,19 @@ LENGTH_MAX_M = _STATUS.get_signal_by_name("cable_length_m").maximum
 class CycleOutputs:
     commands: tuple[DriveCommand, DriveCommand, DriveCommand]  # X, Y, Z
     status: FirmwareStatus
-    signals: dict[str, float]
     #: what happened this cycle, for the log: mode transitions, faults raised or reset
     events: tuple[str, ...] = ()
+    #: what the signals are made of, taken as the period ended (the state moves on)
+    snapshot: tuple = ()
+    _signals: dict | None = None
+
+    @property
+    def signals(self) -> dict[str, float]:
+        """The internal signals worth plotting, built when first asked for (most
+        periods of the live loop nobody asks)."""
+        if self._signals is None:
+            self._signals = _signals(*self.snapshot)
+        return self._signals
 
 
 def control_word(mode: FirmwareMode, shutdown: bool, reset: bool) -> int:
@@ -59,13 +69,20 @@ def status(s, est: Estimates, req: PendantRequest) -> FirmwareStatus:
         cable_length_m=min(max(est.payload_length_m, 0.0), LENGTH_MAX_M))
 
 
-def signals(s, est: Estimates, ctl: Control) -> dict[str, float]:
-    th, rate, x, y, z = est.theta_rad, est.theta_dot_radps, *s.axes
+def _snapshot(s, est: Estimates, ctl: Control) -> tuple:
+    x, y, z = s.axes
+    return (est, ctl, x.kalman.nis, y.kalman.nis, int(s.mode), int(s.faults), x.controller.reference_m,
+            y.controller.reference_m, x.commanded, y.commanded, z.commanded)
+
+
+def _signals(est: Estimates, ctl: Control, nis1: float, nis2: float, mode: int, faults: int, ref_x: float,
+             ref_y: float, v_x: float, v_y: float, v_z: float) -> dict[str, float]:
+    th, rate = est.theta_rad, est.theta_dot_radps
     a, gc, ga = est.payload_accel_by_method, ctl.cooperation, ctl.autonomous
     return {
         "theta1_rad": th[0], "theta2_rad": th[1], "theta1_dot_radps": rate[0], "theta2_dot_radps": rate[1],
         "theta1_ctl_rad": ctl.control_angle_rad[0], "theta2_ctl_rad": ctl.control_angle_rad[1],
-        "beta1_rad": est.beta1_rad, "nis1": x.kalman.nis, "nis2": y.kalman.nis,
+        "beta1_rad": est.beta1_rad, "nis1": nis1, "nis2": nis2,
         "enc_hall1_rad": est.enc_hall_rad[0], "enc_hall2_rad": est.enc_hall_rad[1],
         "cable_length_m": est.cable_length_m, "payload_length_m": est.payload_length_m,
         "k_v": gc.k_v, "k_theta": gc.k_theta, "k_x_auto": ga.k_x, "k_theta_p_auto": ga.k_theta_p,
@@ -74,9 +91,8 @@ def signals(s, est: Estimates, ctl: Control) -> dict[str, float]:
         "a_individual_mps2": a["individual"], "a_fusion_mps2": a["fusion"],
         "a_payload_mps2": est.payload_accel_mps2, "tension_N": est.tension_N,
         "operator_force_N": est.operator_force_N, "mass_kg": est.mass_kg,
-        "mode": float(int(s.mode)), "faults": float(int(s.faults)),
-        "ref_x_m": x.controller.reference_m, "ref_y_m": y.controller.reference_m,
-        "v_cmd_x_mps": x.commanded, "v_cmd_y_mps": y.commanded, "v_cmd_z_mps": z.commanded}
+        "mode": float(mode), "faults": float(faults), "ref_x_m": ref_x, "ref_y_m": ref_y,
+        "v_cmd_x_mps": v_x, "v_cmd_y_mps": v_y, "v_cmd_z_mps": v_z}
 
 
 def outputs(s, inp: CycleInputs, est: Estimates, ctl: Control, req: PendantRequest,
@@ -85,4 +101,4 @@ def outputs(s, inp: CycleInputs, est: Estimates, ctl: Control, req: PendantReque
     word = control_word(s.mode, inp.shutdown, req.reset)
     x, y, z = s.axes
     commands = (DriveCommand(word, x.commanded), DriveCommand(word, y.commanded), DriveCommand(word, z.commanded))
-    return CycleOutputs(commands, status(s, est, req), signals(s, est, ctl), tuple(events))
+    return CycleOutputs(commands, status(s, est, req), tuple(events), _snapshot(s, est, ctl))

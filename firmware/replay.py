@@ -234,6 +234,9 @@ def _config_diff(recorded: dict, given: dict, prefix: str = "") -> list[str]:
             out.extend(_config_diff(r if isinstance(r, dict) else {}, v, f"{prefix}{key}."))
         elif str(r) != str(v):
             out.append(f"{prefix}{key} {r} -> {v}")
+    if isinstance(recorded, dict):  # what the recording had and this layout has not
+        out.extend(f"{prefix}{key} {r} -> (none)" for key, r in recorded.items()
+                   if key not in given and not (not prefix and key in cfgmod.NOT_BEHAVIOUR))
     return out
 
 
@@ -336,7 +339,22 @@ def play(trace: str, port, speed: float, gap_s: float, skip_s: float | None, ids
 
 
 def _ids(text: str | None) -> set[int] | None:
+    """Identifiers in hex, comma separated; argparse turns a ValueError into one line."""
     return None if not text else {int(x, 16) for x in text.split(",") if x}
+
+
+def _positive(text: str) -> float:
+    value = float(text)
+    if not value > 0 or value == float("inf"):
+        raise ValueError(text)
+    return value
+
+
+def _tolerance(text: str) -> float:
+    value = float(text)
+    if not 0 <= value < float("inf"):
+        raise ValueError(text)
+    return value
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -348,23 +366,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--config", help="firmware configuration (default: the shipped one)")
     p.add_argument("--out-trace", help="write the commands computed here as a trace")
     p.add_argument("--signals", help="write the per-cycle internal signals as CSV")
-    p.add_argument("--tolerance", type=float, default=1e-4,
+    p.add_argument("--tolerance", type=_tolerance, default=1e-4,
                    help="largest command difference accepted, m/s (default 1e-4, one LSB)")
     p.add_argument("--json", help="write the comparison as JSON")
     p = sub.add_parser("play", help="put a trace on a live bus with its timing")
     p.add_argument("trace")
     add_bus_arguments(p)
-    p.add_argument("--speed", type=float, default=1.0, help="speed factor (2: twice as fast)")
+    p.add_argument("--speed", type=_positive, default=1.0, help="speed factor (2: twice as fast)")
     p.add_argument("--gap", type=float, default=0.0, help="minimum gap between frames, s")
     p.add_argument("--skip", type=float, help="gaps longer than this (s) shrink to --gap")
-    p.add_argument("--ids", help="only these identifiers (hex, comma separated)")
-    p.add_argument("--exclude-ids", help="never these identifiers (hex, comma separated)")
+    p.add_argument("--ids", type=_ids, help="only these identifiers (hex, comma separated)")
+    p.add_argument("--exclude-ids", type=_ids, help="never these identifiers (hex, comma separated)")
     p.add_argument("--loop", type=int, default=1, help="play it this many times")
     p.add_argument("--json", help="write the send-timing statistics as JSON")
     p = sub.add_parser("inspect", help="decode and summarise a trace")
     p.add_argument("trace")
     p.add_argument("--decode", action="store_true", help="print every decoded frame")
-    p.add_argument("--bitrate", type=int, default=1_000_000)
+    p.add_argument("--bitrate", type=lambda t: int(_positive(t)), default=1_000_000)
     args = parser.parse_args(argv)
     try:
         if args.cmd == "inspect":
@@ -378,8 +396,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"crane-replay: {exc}", file=sys.stderr)
                 return 2
             with port:
-                res = play(args.trace, port, args.speed, args.gap, args.skip, _ids(args.ids),
-                           _ids(args.exclude_ids) or set(), args.loop)
+                res = play(args.trace, port, args.speed, args.gap, args.skip, args.ids,
+                           args.exclude_ids or set(), args.loop)
             print(f"crane-replay: sent {res['sent']} frames, timing error p50 {res['timing_p50_us']:.0f} us, "
                   f"p99 {res['timing_p99_us']:.0f} us")
             if args.json:
@@ -410,6 +428,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     except (TraceError, cfgmod.ConfigError) as exc:
         print(f"crane-replay: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # an output file that cannot be written
+        print(f"crane-replay: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return 2
 
 

@@ -33,13 +33,14 @@ from .loopstats import LoopStatistics
 from .outputs import CycleOutputs
 from .realtime import SystemdNotifier
 from .safety import describe
+from .units import DEG
 
 
 def status_line(cycle: int, out: CycleOutputs) -> str:
     """A live one-line status (mode, angles, commands, mass, operator force, faults)."""
     s, sig = out.status, out.signals
     return (f"\r t {cycle * PERIOD_S:6.2f} s  {FirmwareMode(s.mode).name:<15} "
-            f"angle {sig['theta1_rad'] * 57.2958:+5.2f} {sig['theta2_rad'] * 57.2958:+5.2f} deg  "
+            f"angle {sig['theta1_rad'] / DEG:+5.2f} {sig['theta2_rad'] / DEG:+5.2f} deg  "
             f"v {out.commands[0].target_velocity_mps:+5.2f} {out.commands[1].target_velocity_mps:+5.2f} "
             f"{out.commands[2].target_velocity_mps:+5.2f} m/s  mass {s.mass_est_kg:5.1f} kg  "
             f"f_H {sig['operator_force_N']:+6.1f} N  faults {describe(s.fault_bits)[:30]:<30}")

@@ -35,7 +35,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", help="log every frame sent and every one received but SYNC "
                                          "(suffix picks the format)")
     parser.add_argument("--idle-timeout", type=float, default=10.0,
-                        help="lockstep: give up after this long without a SYNC (default 10 s)")
+                        help="lockstep: give up after this long without a SYNC (default 10 s; the "
+                             "first SYNC is awaited at least 60 s, a bus master may be slow to start)")
     args = parser.parse_args(argv)
     try:
         sc = scenario_mod.load(args.scenario)
@@ -51,8 +52,14 @@ def main(argv: list[str] | None = None) -> int:
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stopping.append(True))
     sim = Simulator(sc)
-    truth = TruthWriter(args.truth)
-    frames = TraceWriter(args.frames) if args.frames else None
+    try:
+        truth = TruthWriter(args.truth)
+        frames = TraceWriter(args.frames) if args.frames else None
+    except (OSError, ValueError) as exc:
+        port.close()
+        print(f"hil_sim: cannot write {args.truth if 'truth' not in locals() else args.frames}: "
+              f"{getattr(exc, 'strerror', None) or exc}", file=sys.stderr)
+        return 2
     print(f"hil_sim: {sc.run.name} on {port.config.describe()}, {args.clock}", flush=True)
     try:
         why = run(sim, port, args.clock, args.duration or sc.run.duration_s, truth, frames,

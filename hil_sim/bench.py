@@ -28,7 +28,9 @@ from drivers import netns
 from drivers.bus import UDP_MULTICAST_GROUP, BusConfig, open_bus
 from drivers.tracelog import TraceWriter
 from firmware import config as cfgmod
+from firmware import service
 from firmware.service import FirmwareLoop, LoopHooks, SignalsCsv
+from firmware.units import DEG
 
 from . import scenario as scmod
 from .runner import TruthWriter
@@ -160,7 +162,7 @@ def run_threads_virtual(scenario_name: str, workdir: Path, status_line: bool) ->
     def on_cycle(cycle, out):
         sig_file.write(cycle, out)
         if status_line and cycle % 50 == 0:
-            sys.stderr.write(status_line(cycle, out))
+            sys.stderr.write(service.status_line(cycle, out))
 
     loop = FirmwareLoop(fw_port, cfgmod.load(), hooks=LoopHooks(on_cycle=on_cycle, should_stop=lambda: bool(done)))
     result = loop.run()
@@ -173,7 +175,7 @@ def run_threads_virtual(scenario_name: str, workdir: Path, status_line: bool) ->
 
 def summarise(result: PairResult) -> list[str]:
     truth = result.truth()
-    deg = 57.29578
+    deg = 1 / DEG
     lines = [f"bus: {result.bus}"]
     if truth:
         lines.append(f"simulated {truth[-1]['t_s']:.1f} s: max cable angle "
@@ -198,6 +200,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="build/run")
     parser.add_argument("--bus", choices=("auto", "vcan0", "netns", "virtual"), default="auto")
     args = parser.parse_args(argv)
+    try:
+        scmod.load(args.scenario)
+    except scmod.ConfigError as exc:
+        print(f"bench: {exc}", file=sys.stderr)
+        return 2
     how, why = netns.best_bus() if args.bus == "auto" else (args.bus, args.bus)
     print(f"bench: {why}", flush=True)
     out = Path(args.out)
@@ -213,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     for line in summarise(result):
         print(line)
     from .plot import plot_run  # matplotlib: the [plot] extra
-    png = out / f"{args.scenario}.png"
+    png = out / f"{Path(args.scenario).stem}.png"
     plot_run(out / "truth.csv", out / "signals.csv", png, f"{args.scenario} over {result.bus}")
     print(f"plot: {png}")
     return 0 if result.firmware_rc in (0, None) else 1

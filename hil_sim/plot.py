@@ -3,8 +3,9 @@ force, estimated mass (from the simulator's truth and the firmware's signals).""
 from __future__ import annotations
 
 import csv
-import math
 from pathlib import Path
+
+from firmware.units import DEG
 
 
 def _columns(path: Path) -> dict[str, list[float]]:
@@ -26,7 +27,7 @@ def plot_run(truth_csv: Path, signals_csv: Path, png: Path, title: str) -> None:
     import matplotlib.pyplot as plt
 
     t, s = _columns(truth_csv), _columns(signals_csv)
-    deg = 180 / math.pi
+    deg = 1 / DEG
     fig, ax = plt.subplots(4, 1, figsize=(10, 10), sharex=True)
     ax[0].plot(t["t_s"], [v * deg for v in t["theta1_rad"]], label="theta1 true")
     ax[0].plot(s["t_s"], [v * deg for v in s["theta1_rad"]], "--", label="theta1 fused")

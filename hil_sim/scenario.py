@@ -182,7 +182,13 @@ class Scenario:
 _LISTS = {"pendant_events": PendantEvent, "operator": OperatorAction, "faults": FaultAction}
 
 
+#: the sources a drift fault can act on (the sensors with an analogue value)
+DRIFT_SOURCES = ("CABLE_ANGLE", "WINCH_SENSOR", "LOAD_CELL", "ACCELEROMETER")
+
+
 def from_dict(data: dict[str, Any], source: str = "scenario") -> Scenario:
+    if not isinstance(data, dict):
+        raise ConfigError([f"must be a mapping of sections, not {type(data).__name__}"], source)
     problems: list[str] = []
     data = dict(data)
     lists = {}
@@ -201,6 +207,8 @@ def from_dict(data: dict[str, Any], source: str = "scenario") -> Scenario:
         frame_kinds = ("drop", "delay", "repeat", "corrupt", "stuck", "drift")
         if f.kind in frame_kinds and f.source not in FRAME_SOURCES:
             problems.append(f"faults[{i}].source = {f.source!r}: a {f.kind} fault needs a frame source")
+        if f.kind == "drift" and f.source in FRAME_SOURCES and f.source not in DRIFT_SOURCES:
+            problems.append(f"faults[{i}].source = {f.source!r}: a drift acts on {', '.join(DRIFT_SOURCES)}")
         if f.kind == "drive_fault" and f.source not in ("X", "Y", "Z"):
             problems.append(f"faults[{i}].source = {f.source!r}: a drive_fault needs X, Y or Z")
     if problems:

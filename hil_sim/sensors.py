@@ -9,7 +9,7 @@ import math
 import random
 
 from drivers.frames import Accelerometer, CableAngle, DriveStatus, LoadCell, WinchSensor
-from firmware.units import G
+from firmware.units import DEG, G
 
 from .plant import Plant
 from .scenario import Scenario
@@ -18,7 +18,7 @@ COUNT_RAD = 2 * math.pi / 4000     # cable angle encoders, 4000 counts/rev
 WINCH_COUNT_M = 0.2 / 4000         # drum encoder: 0.2 m circumference, 4000 counts/rev
 HALL_RANGE_RAD = 0.8
 LOAD_CELL_RATING_N = 889.6         # 200 lbf
-UG = 9.81e-6
+UG = G * 1e-6  # one micro-g, m/s^2
 
 
 def _clamp(v: float, lo: float, hi: float) -> float:
@@ -46,13 +46,13 @@ class Sensors:
         s = self.sc.angle_sensor
         rng = self.rng
         th1, th2 = self.plant.angles()
-        vib = s.vibration_deg * math.pi / 180 * math.sin(2 * math.pi * s.vibration_hz * t_s)
+        vib = s.vibration_deg * DEG * math.sin(2 * math.pi * s.vibration_hz * t_s)
         self.vibration_rad = vib
         th1 += vib
         th2 += 0.7 * vib
         enc1 = round((th1 - self._enc0[0]) / COUNT_RAD) + s.encoder_zero1_counts
         enc2 = round((th2 - self._enc0[1]) / COUNT_RAD) + s.encoder_zero2_counts
-        noise = s.hall_noise_deg * math.pi / 180
+        noise = s.hall_noise_deg * DEG
         k = s.hall_cubic_per_rad2
         hall1 = s.hall_offset1_rad + s.hall_gain1 * th1 * (1 + k * th1 * th1) + rng.gauss(0, noise)
         hall2 = s.hall_offset2_rad + s.hall_gain2 * th2 * (1 + k * th2 * th2) + rng.gauss(0, noise)

@@ -136,3 +136,32 @@ def test_kalman_runs_on_prediction_when_a_frame_is_missing():
     kf.initialise(2 * DEG)
     kf.step(None, None, 0.0, 1.25)
     assert kf.angle_rad == pytest.approx(2 * DEG, rel=1e-3)
+
+
+def test_the_scalar_pendulum_filter_is_filterpys_to_rounding():
+    """The cycle's fast path against the reference: the same inputs, cable lengths that
+    change, periods without a measurement; states, covariances and NIS agree to 1e-9."""
+    from firmware.estimation.cable_angle import PendulumKalman
+
+    rng = random.Random(7)
+    ref = AngleKalman("pendulum", 0.002, 0.026 * DEG, 0.3 * DEG, 1.0, 0.5, 1.25)
+    fast = PendulumKalman(0.002, 0.026 * DEG, 0.3 * DEG, 1.0, 1.25)
+    ref.initialise(0.01)
+    fast.initialise(0.01)
+    length = 1.35
+    for k in range(20_000):
+        if k % 700 == 0:
+            length = rng.uniform(0.8, 2.8)
+        u = rng.gauss(0.0, 0.5)
+        theta = 0.05 * math.sin(0.01 * k)
+        if rng.random() < 0.1:
+            enc = hall = None
+        else:
+            enc, hall = theta + rng.gauss(0, 5e-4), theta + rng.gauss(0, 5e-3)
+        ref.step(enc, hall, u, length)
+        fast.step(enc, hall, u, length)
+        assert fast.angle_rad == pytest.approx(ref.angle_rad, rel=1e-9, abs=1e-15)
+        assert fast.rate_radps == pytest.approx(ref.rate_radps, rel=1e-9, abs=1e-13)
+        assert fast.nis == pytest.approx(ref.nis, rel=1e-7, abs=1e-12)
+    P = np.array([[fast.p00, fast.p01], [fast.p10, fast.p11]])
+    assert np.allclose(P, ref.kf.P, rtol=1e-9, atol=0)

@@ -143,3 +143,17 @@ def test_mass_is_estimated_before_float_and_float_follows_a_lift():
         inp.load_cell, tension_N=inp.load_cell.tension_N + 15.0))
     h.run(int(2 / DT))
     assert h.history[-1][2][2] == pytest.approx(f / b, rel=0.1)  # and lowers when pushed down
+
+
+def test_step_refuses_a_configuration_its_state_was_not_built_from():
+    """The per-axis objects keep the parameters they were built with: a different
+    configuration given to step would be half used. It is refused instead."""
+    from firmware import config as cfgmod
+    from firmware.cycle import initial_state, step
+    from firmware.inputs import CycleInputs
+
+    a = cfgmod.load()
+    state = initial_state(a)
+    step(state, CycleInputs(cycle=0), a)
+    with pytest.raises(ValueError, match="another configuration"):
+        step(state, CycleInputs(cycle=1), a.with_(horizontal={"zeta": 0.5}))

@@ -91,7 +91,10 @@ def _winch(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config: Con
 
 def control(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config: Config) -> Control:
     """The control phase: the gains for the length, each cart's command, the winch's."""
-    coop, auto = gains(est.control_length_m, config)
+    length = est.control_length_m
+    if s.gains_length_m != length:  # recomputed when the length changes, only then
+        s.gains_length_m, s.gains = length, gains(length, config)
+    coop, auto = s.gains
     x, y = s.carts
     th = est.theta_rad
     theta_ctl = (x.control_angle.step(th[0]), y.control_angle.step(th[1])) if est.angle_ready else (0.0, 0.0)
