@@ -32,11 +32,19 @@ def crc8_j1850(data: bytes | bytearray, crc: int = 0xFF) -> int:
     return crc ^ 0xFF
 
 
+def _id_prefix(arbitration_id: int) -> int:
+    crc = _TABLE[0xFF ^ (arbitration_id & 0xFF)]
+    return _TABLE[crc ^ ((arbitration_id >> 8) & 0xFF)]
+
+
+#: the CRC after the two identifier bytes, for every 11-bit identifier
+_PREFIX = tuple(_id_prefix(i) for i in range(2048))
+
+
 def frame_crc(arbitration_id: int, data: bytes | bytearray) -> int:
     """CRC of a protected frame whose byte 0 holds the CRC itself."""
     table = _TABLE
-    crc = table[0xFF ^ (arbitration_id & 0xFF)]
-    crc = table[crc ^ ((arbitration_id >> 8) & 0xFF)]
+    crc = _PREFIX[arbitration_id] if arbitration_id < 2048 else _id_prefix(arbitration_id)
     for byte in data[1:]:
         crc = table[crc ^ byte]
     return crc ^ 0xFF

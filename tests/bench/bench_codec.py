@@ -33,7 +33,7 @@ from drivers.receiver import Receiver
 def cycle_frames(k: int):
     s = math.sin(k * 0.01)
     return [
-        ("SYNC", Sync()),
+        ("SYNC", Sync(k % 240 + 1)),
         ("CABLE_ANGLE", CableAngle(0.02 * s, -0.01 * s, 0.021 * s, -0.011 * s)),
         ("WINCH_SENSOR", WinchSensor(0.1 * s, 1.25 + 0.1 * s)),
         ("LOAD_CELL", LoadCell(441.0 + 5 * s, 0)),
