@@ -59,6 +59,8 @@ class SourceMonitor:
         #: when the latest good frame was received (the caller's monotonic clock), for its age
         self.arrival_s: float | None = None
         self.age_cycles = 0
+        #: cycles since any frame of this source arrived (good, late or bad): is the node there?
+        self.silent_cycles = 0
         #: a good frame arrived since the last tick
         self.fresh = False
         #: an error was seen since the last tick (for the safety logic)
@@ -83,6 +85,7 @@ class SourceMonitor:
                arrival_s: float | None = None, late: bool = False) -> bool:
         """Check and take one frame's data; False if it was not used. A ``late`` frame
         is checked and keeps the alive counter in step, but its data is not taken."""
+        self.silent_cycles = 0
         try:
             frame, counter = codec.decode(self.spec, data)
         except FrameError as exc:
@@ -113,6 +116,7 @@ class SourceMonitor:
 
     def tick(self) -> None:
         """End of one cycle: age the data and decide validity for the next."""
+        self.silent_cycles += 1
         if not self.fresh:
             self.age_cycles += 1
             if self._valid and self.age_cycles > self.timeout_cycles:

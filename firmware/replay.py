@@ -166,8 +166,6 @@ def offline(trace: str, config: cfgmod.Config, out_trace: str | None, signals_cs
     cmp = Comparison()
     try:
         for k, cyc in enumerate(cycles):
-            for _ in range(cyc.periods - 1):
-                rx.tick()  # as the live loop did for the periods it missed
             for msg in cyc.late:
                 rx.feed(msg, late=True)
             for msg in cyc.inputs:

@@ -108,6 +108,9 @@ class FirmwareLoop:
         self._answering = {s.frame: self.codec.specs[s.frame].frame_id for s in SOURCES
                            if self.codec.specs[s.frame].schedule.divider == 1}
         self._answering_monitors = [self.receiver.monitors[n] for n in self._answering]
+        #: (monitor, identifier, schedule divider) of every source
+        self._listened = [(self.receiver.monitors[s.frame], self.codec.specs[s.frame].frame_id,
+                           self.codec.specs[s.frame].schedule.divider) for s in SOURCES]
         self._t_last_answer: float | None = None
         self._data_age_us = float("nan")
         self._status_spec = self.codec.specs["FW_STATUS"]
@@ -179,8 +182,8 @@ class FirmwareLoop:
     def _read(self, periods: int) -> CycleInputs:
         """What is still queued drained (late), SYNC out, the answers of this window in;
         this period's inputs."""
-        for _ in range(periods - 1):
-            self.receiver.tick()  # the missed periods age the data as time did
+        # (the receiver counts the periods the loop listened in: a node cannot answer a
+        # SYNC that was never sent, so a pause of the loop is not the nodes' silence)
         self._drain()
         self._sync_index = (self._sync_index + periods) % 240
         self._t_sync = time.monotonic()
@@ -262,13 +265,14 @@ class FirmwareLoop:
     def _collect(self, t_sync: float) -> None:
         """The frames of this period: until every node answered, or the window closes.
 
-        A node has answered when any frame of it came, good or bad; one whose source
-        is already invalid is not waited for (in lockstep that would cost the whole
-        timeout every period, for nothing).
+        A node has answered when any frame of it came, good or bad. A node on a
+        slower schedule (the pendant, every n-th SYNC) is waited for when its next
+        frame is due, n periods after its last; one that has sent nothing at all for
+        longer than its timeout is not waited for (a dead node would cost the whole
+        window every period, for nothing).
         """
-        monitors = self.receiver.monitors
-        waiting = {fid for n, fid in self._answering.items()
-                   if monitors[n].valid or not monitors[n].health.frames_seen()}
+        waiting = {fid for m, fid, every in self._listened
+                   if m.silent_cycles <= m.timeout_cycles and m.age_cycles >= every - 1}
         end = t_sync + self._collect_s
         self._t_last_answer = None
         while waiting:

@@ -16,6 +16,7 @@ import sys
 from drivers.bus import BusConfig, BusUnavailable, add_bus_arguments, bus_from_arguments, open_bus
 from drivers.schema import ConfigError
 from drivers.tracelog import TraceWriter
+from firmware import realtime
 
 from . import scenario as scenario_mod
 from .runner import TruthWriter, run
@@ -34,6 +35,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--truth", help="write the true state of every period to this CSV")
     parser.add_argument("--frames", help="log every frame sent and every one received but SYNC "
                                          "(suffix picks the format)")
+    parser.add_argument("--realtime-priority", type=int, default=0,
+                        help="run under SCHED_FIFO at this priority (the bench: one below the firmware's)")
     parser.add_argument("--idle-timeout", type=float, default=10.0,
                         help="lockstep: give up after this long without a SYNC (default 10 s; the "
                              "first SYNC is awaited at least 60 s, a bus master may be slow to start)")
@@ -48,6 +51,9 @@ def main(argv: list[str] | None = None) -> int:
     except BusUnavailable as exc:
         print(f"hil_sim: {exc}", file=sys.stderr)
         return 2
+    if args.realtime_priority:
+        for problem in realtime.apply(args.realtime_priority, -1, True):
+            print(f"hil_sim: {problem}", file=sys.stderr)
     stopping = []
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stopping.append(True))

@@ -67,14 +67,18 @@ def run_pair(scenario: str, workdir: Path, interface: str, channel: str, *, cloc
              kill_firmware_after_s: float | None = None, kill_sim_after_s: float | None = None,
              sim_dies: bool = False,
              status_line: bool = False, extra_firmware_s: float = 1.0, after_kill_s: float = 3.0,
-             timeout_s: float = 600) -> PairResult:
-    """Simulator and firmware as two processes; ``prefix`` runs both inside a namespace."""
+             timeout_s: float = 600, sim_priority: int = 0) -> PairResult:
+    """Simulator and firmware as two processes; ``prefix`` runs both inside a namespace.
+    ``sim_priority``: the simulator under SCHED_FIFO at this priority (as deployed, the
+    firmware's own comes from its configuration)."""
     workdir.mkdir(parents=True, exist_ok=True)
     prefix = prefix or []
     bus = ["--interface", interface, "--channel", channel]
     sim_cmd = prefix + [PY, "-m", "hil_sim", "--scenario", scenario, *bus, "--clock", clock,
                         "--truth", str(workdir / "truth.csv"), "--frames", str(workdir / "frames.log"),
                         "--idle-timeout", "2"]
+    if sim_priority:
+        sim_cmd += ["--realtime-priority", str(sim_priority)]
     if duration_s:
         sim_cmd += ["--duration", str(duration_s)]
     fw_cmd = prefix + [PY, "-m", "firmware", *bus, "--signals", str(workdir / "signals.csv"),

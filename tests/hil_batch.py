@@ -46,7 +46,8 @@ def main() -> int:
             options = {**options, "after_kill_s": 8.0}
         t0 = time.monotonic()
         r = run_pair(str(SCENARIOS / f"{scenario}.toml"), out / case, args.interface, args.channel,
-                     clock=args.clock, config=str(CONFIG), **options)
+                     clock=args.clock, config=str(CONFIG), sim_priority=79 if args.clock == "realtime" else 0,
+                     **options)
         summary[case] = {"firmware_rc": r.firmware_rc, "sim_rc": r.sim_rc, "bus": r.bus,
                          "wall_s": round(time.monotonic() - t0, 1), "clock": args.clock}
         print(f"{case}: {summary[case]}", flush=True)

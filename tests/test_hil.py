@@ -19,6 +19,7 @@ from conftest import must_run_on_ci
 from drivers import netns, uml
 from drivers.bus import UDP_MULTICAST_GROUP
 from drivers.codec import Codec
+from drivers.dbc import PERIOD_S
 from drivers.tracelog import read_trace
 from firmware.config import load as load_config
 
@@ -96,9 +97,11 @@ def _commands_within_limits(rec: Record):
         assert cmds, f"no {axis} commands recorded"
         for _, c in cmds:
             assert abs(c.target_velocity_mps) <= v_max + 1e-4
-        for (_, a), (_, b) in zip(cmds, cmds[1:]):
-            # one command per 2 ms cycle; 1e-4 is the wire's resolution
-            assert abs(b.target_velocity_mps - a.target_velocity_mps) <= a_max * 0.002 + 2e-4, axis
+        for (ta, a), (tb, b) in zip(cmds, cmds[1:]):
+            # one command a period; after a late wake-up the periods missed count (the cycle
+            # advanced by the time that passed); 1e-4 is the wire's resolution
+            elapsed = max(PERIOD_S, tb - ta + PERIOD_S / 2)
+            assert abs(b.target_velocity_mps - a.target_velocity_mps) <= a_max * elapsed + 2e-4, axis
 
 
 def _stopped_under_control(rec: Record, fault: str):
