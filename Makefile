@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 NETNS  ?= crane-bench
 
-.PHONY: runtime-deps experiments setup sysdeps run test busload bench-codec bench-cycle bench-sim bench-realtime bench-replay install-service vcan netns-up netns-down uml-run clean
+.PHONY: soak test-loaded runtime-deps experiments setup sysdeps run test busload bench-codec bench-cycle bench-sim bench-realtime bench-replay install-service vcan netns-up netns-down uml-run clean
 
 setup: $(STAMP)
 
@@ -54,6 +54,14 @@ bench-replay: setup
 
 bench-realtime: setup sysdeps
 	$(BIN)/python tests/bench/bench_realtime.py --out build/bench/realtime.json
+
+# Both programs for 10 minutes under SCHED_FIFO, with the host's steal time: build/bench/soak.json
+soak: setup sysdeps
+	$(BIN)/python tests/bench/soak.py --out build/bench/soak.json
+
+# The real-time HIL tests ten times in a row while two busy processes load both cores
+test-loaded: setup sysdeps
+	$(BIN)/python tests/bench/loaded.py --runs 10
 
 # A real vcan0 (needs root and a kernel with vcan; not these CI machines).
 vcan:

@@ -30,6 +30,9 @@ class BusLoad:
     worst_cycle_pct: float
     bits_per_cycle: float
     frames: list[tuple[str, int, int, int]]  # name, bytes, bits, divider
+    #: the physical floor of SYNC-to-last-command latency: the bus time of SYNC, every
+    #: node's answer that can fall in one period and the three commands, back to back
+    floor_us: float = 0.0
 
 
 def compute(codec: Codec, bitrate_bps: int = 1_000_000) -> BusLoad:
@@ -40,7 +43,13 @@ def compute(codec: Codec, bitrate_bps: int = 1_000_000) -> BusLoad:
     period = math.lcm(*(s.schedule.divider for s in codec.specs.values()))
     worst = max(sum(frame_bits_worst(s.length) for s in codec.specs.values()
                     if s.schedule.due(cycle)) for cycle in range(period))
-    return BusLoad(100 * sustained / cycle_bits, 100 * worst / cycle_bits, sustained, frames)
+    database = codec.database
+    firmware_sends = {m.name for m in database.messages if "FIRMWARE" in (m.senders or [])}
+    answers = [s for s in codec.specs.values() if s.name not in firmware_sends]
+    on_the_path = ([codec.specs["SYNC"]] + answers
+                   + [codec.specs[n] for n in ("DRIVE_X_CMD", "DRIVE_Y_CMD", "DRIVE_Z_CMD")])
+    floor_us = sum(frame_bits_worst(s.length) for s in on_the_path) / bitrate_bps * 1e6
+    return BusLoad(100 * sustained / cycle_bits, 100 * worst / cycle_bits, sustained, frames, floor_us)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -56,6 +65,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"bits per cycle (sustained): {load.bits_per_cycle:.1f} of {args.bitrate * PERIOD_S:.0f}")
     print(f"worst cycle: {load.worst_cycle_pct:.1f} %")
     print(f"bus load: {load.sustained_pct:.1f} %")
+    print(f"latency floor: {load.floor_us:.0f} us (SYNC, every answer and the three commands back to back, "
+          f"worst-case stuffing): on a real bus, SYNC-to-command latency = this + the firmware's reaction time")
     return 0
 
 

@@ -92,6 +92,10 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config) -> tuple[FirmwareSt
                          "limits keep theirs): build the state with initial_state(config)")
     if inp.periods > 1:
         return _after_a_pause(s, inp, config)
+    return s, _period(s, inp, config)
+
+
+def _period(s: FirmwareState, inp: CycleInputs, config: Config) -> CycleOutputs:
     inp, insane = sanitise(inp)
     est = estimate(s, inp, config)
     req = read_pendant(s, inp.pendant, inp.shutdown)
@@ -100,7 +104,7 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config) -> tuple[FirmwareSt
     ctl = control(s, inp, est, req, config)
     if limit_commands(s.axes, ctl.commands, PERIOD_S):
         s.faults |= F.IMPLAUSIBLE_VALUE
-    return s, outputs(s, inp, est, ctl, req, events)
+    return outputs(s, inp, est, ctl, req, events)
 
 
 def _after_a_pause(s: FirmwareState, inp: CycleInputs, config: Config) -> tuple[FirmwareState, CycleOutputs]:
@@ -109,7 +113,6 @@ def _after_a_pause(s: FirmwareState, inp: CycleInputs, config: Config) -> tuple[
     quiet = dataclasses.replace(inp, fresh=frozenset(), e2e_errors=0, periods=1)
     events: list[str] = []
     for _ in range(missed):
-        s, out = step(s, quiet, config)
-        events.extend(out.events)
-    s, out = step(s, dataclasses.replace(inp, periods=1), config)
+        events.extend(_period(s, quiet, config).events)
+    out = _period(s, inp, config)  # this period's, which knows how many passed (supervision)
     return s, dataclasses.replace(out, events=(*events, *out.events))

@@ -266,13 +266,13 @@ class FirmwareLoop:
         """The frames of this period: until every node answered, or the window closes.
 
         A node has answered when any frame of it came, good or bad. A node on a
-        slower schedule (the pendant, every n-th SYNC) is waited for when its next
-        frame is due, n periods after its last; one that has sent nothing at all for
+        slower schedule (the pendant, every n-th SYNC) is waited for until its first
+        frame, then when the next is due, n periods after the last; one that has sent nothing at all for
         longer than its timeout is not waited for (a dead node would cost the whole
         window every period, for nothing).
         """
         waiting = {fid for m, fid, every in self._listened
-                   if m.silent_cycles <= m.timeout_cycles and m.age_cycles >= every - 1}
+                   if m.silent_cycles <= m.timeout_cycles and (m.latest is None or m.age_cycles >= every - 1)}
         end = t_sync + self._collect_s
         self._t_last_answer = None
         while waiting:

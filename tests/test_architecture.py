@@ -117,7 +117,7 @@ def _function(path: Path, name: str) -> ast.FunctionDef:
 
 
 def test_the_period_reads_as_a_short_list_of_phases():
-    step = _function(MODULES["firmware.cycle"], "step")
+    step = _function(MODULES["firmware.cycle"], "_period")  # step: a pause first, then one period
     assert step.end_lineno - step.lineno + 1 <= 50
     called = [n.func.id for n in ast.walk(step) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)]
     for phase in ("sanitise", "estimate", "read_pendant", "supervise", "update_mode", "control",

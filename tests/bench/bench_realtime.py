@@ -27,11 +27,11 @@ def main(argv=None) -> int:
     print(f"bench-realtime: {why}", flush=True)
     work = Path(args.work)
     if how == "vcan0":
-        r = run_pair(str(SCENARIO), work, "socketcan", "vcan0", config=str(CONFIG))
+        r = run_pair(str(SCENARIO), work, "socketcan", "vcan0", config=str(CONFIG), sim_priority=79)
     elif how == "netns":
         with netns.namespace("crane-rt") as ns:
             r = run_pair(str(SCENARIO), work, "udp_multicast", UDP_MULTICAST_GROUP, prefix=netns.exec_argv(ns, []),
-                         config=str(CONFIG))
+                         config=str(CONFIG), sim_priority=79)
     else:
         print("bench-realtime: needs two processes on a bus (vcan0, or root for a namespace)", file=sys.stderr)
         return 2
@@ -39,15 +39,23 @@ def main(argv=None) -> int:
     if not s:
         print(f"bench-realtime: the firmware left no statistics:\n{r.firmware_out[-2000:]}", file=sys.stderr)
         return 1
-    refused = [line for line in r.firmware_out.splitlines() if "refused" in line]
-    write_result({"bus": r.bus, "sched_fifo_80": not refused, "seconds": round(s["cycles"] * PERIOD_S, 1), "cycles": s["cycles"],
-                  "missed_cycles": s["missed_cycles"], "overruns": s["overruns"],
-                  "jitter_p50_us": s["jitter_p50_us"], "jitter_p99_us": s["jitter_p99_us"],
-                  "jitter_max_us": s["jitter_max_us"], "latency_p50_us": s["latency_p50_us"],
-                  "latency_p99_us": s["latency_p99_us"], "latency_max_us": s["latency_max_us"],
-                  "compute_p50_us": s["compute_p50_us"], "compute_p99_us": s["compute_p99_us"],
-                  "firmware_faults": s["faults"]}, args.out)
+    write_result(result_keys(r), args.out)
     return 0
+
+
+def result_keys(r) -> dict:
+    """What realtime.json (and soak.json) say of a run."""
+    s = r.stats
+    refused = [line for line in r.firmware_out.splitlines() + r.sim_out.splitlines() if "refused" in line]
+    out = {"bus": r.bus, "sched_fifo": not refused, "firmware_priority": 80, "simulator_priority": 79,
+           "seconds": round(s["cycles"] * PERIOD_S, 1), "cycles": s["cycles"], "missed_cycles": s["missed_cycles"],
+           "overruns": s["overruns"], "late_frames": s.get("late_frames", 0)}
+    for name in ("jitter", "latency", "reaction", "data_age", "compute"):
+        for q in ("p50", "p99", "max"):
+            out[f"{name}_{q}_us"] = s[f"{name}_{q}_us"]
+    out["firmware_faults"] = s["faults"]
+    out["refused"] = refused
+    return out
 
 
 if __name__ == "__main__":

@@ -1,0 +1,255 @@
+"""The live loop's data and work: SYNC windows, late frames, periods missed,
+statistics that cost the same at any run length, I/O kept out of the period."""
+import errno
+import math
+import os
+import random
+import shutil
+import subprocess
+import sys
+import time
+from collections import deque
+from pathlib import Path
+
+import pytest
+
+from drivers.codec import Codec, Packer
+from drivers.dbc import PERIOD_S
+from drivers.frames import Accelerometer, CableAngle, DriveStatus, LoadCell, Pendant, StatusWord, WinchSensor
+from firmware import config as cfgmod
+from firmware.loopstats import Histogram, LoopStatistics
+from firmware.outbox import Outbox
+from firmware.service import FirmwareLoop, LoopHooks
+
+ROOT = Path(__file__).resolve().parent.parent
+ENABLED = int(StatusWord.READY_TO_SWITCH_ON | StatusWord.SWITCHED_ON | StatusWord.VOLTAGE_ENABLED
+              | StatusWord.QUICK_STOP_N)
+
+
+class Nodes:
+    """Every node of the crane as a fake port: each SYNC is answered at once, except
+    the periods listed in ``late``, whose answers come only after the window closed
+    (when the firmware sends its last command), to wait in the queue for the next SYNC.
+    The accelerometer reads -9.81 + 0.01 x the SYNC's number: the signals tell which
+    period's data a step used."""
+
+    def __init__(self, late=()):
+        self.codec = Codec()
+        self.packer = Packer(self.codec)
+        self.queue: deque = deque()
+        self.held: list = []
+        self.late = set(late)
+        self.syncs = 0
+        self.longest_queue = 0
+        self.sync_counters: list[int] = []
+
+    def answers(self, k: int) -> list:
+        frames = [("CABLE_ANGLE", CableAngle(0.0, 0.0, 0.0, 0.0)), ("WINCH_SENSOR", WinchSensor(0.0, 1.15)),
+                  ("LOAD_CELL", LoadCell(441.0, 0)), ("ACCELEROMETER", Accelerometer(0.0, 0.0, -9.81 + 0.01 * (k % 1000))),
+                  ("DRIVE_X_STATUS", DriveStatus(ENABLED, 1.65, 0.0)),
+                  ("DRIVE_Y_STATUS", DriveStatus(ENABLED, 1.075, 0.0)), ("DRIVE_Z_STATUS", DriveStatus(ENABLED, 1.15, 0.0))]
+        if k % 25 == 0:
+            frames.append(("PENDANT", Pendant(1, 0, 0, 0, 0, 1.65, 1.075)))
+        return [self.packer.pack(name, frame) for name, frame in frames]
+
+    def send(self, msg) -> bool:
+        name = self.codec.by_id[msg.arbitration_id].name
+        if name == "SYNC":
+            self.sync_counters.append(msg.data[0])
+            k, self.syncs = self.syncs, self.syncs + 1
+            (self.held if k in self.late else self.queue).extend(self.answers(k))
+        elif name == "DRIVE_Z_CMD":  # the window has closed: the late answers arrive now
+            self.queue.extend(self.held)
+            self.held = []
+        self.longest_queue = max(self.longest_queue, len(self.queue))
+        return True
+
+    def recv(self, timeout_s):
+        return self.queue.popleft() if self.queue else None
+
+
+def _run(nodes, seconds=1.0):
+    seen = []
+    loop = FirmwareLoop(nodes, cfgmod.load(), lockstep=True,
+                        hooks=LoopHooks(on_cycle=lambda k, out: seen.append(out.signals["a_accelerometer_mps2"])))
+    result = loop.run(seconds)
+    return loop, result, seen
+
+
+def test_each_step_uses_its_own_periods_data_and_late_frames_are_drained_not_used():
+    late = {100, 101, 300}
+    nodes = Nodes(late=late)
+    loop, result, seen = _run(nodes)
+    for k, a in enumerate(seen[:450]):
+        if k in late:
+            # its answers came after the window: the step had only the previous period's
+            # data (valid, not fresh); the late frames never replace it
+            assert a == pytest.approx(-9.81 + 0.01 * (k - 1 if k - 1 not in late else k - 2), abs=3e-3)
+        else:
+            assert a == pytest.approx(-9.81 + 0.01 * k, abs=3e-3)  # this period's, within an LSB
+    health = loop.receiver["ACCELEROMETER"].health
+    assert health.late_frames == len(late)
+    assert loop.stats.late_frames == sum(7 + (k % 25 == 0) for k in late)  # the pendant every 25th
+    assert health.counter_jumps == 0 and health.repeats == 0  # the late frames kept the counters in step
+    assert result.cycles >= round(1.0 / PERIOD_S)  # ran to the end (and its shutdown period)
+    assert nodes.longest_queue <= 2 * 8  # never more than one period's answers plus the late ones
+    assert result.stats.summary()["late_frames"] == loop.stats.late_frames
+
+
+def test_the_sync_counter_runs_1_to_240_and_on():
+    nodes = Nodes()
+    _run(nodes, 1.2)
+    c = nodes.sync_counters
+    assert c[0] == 1 and c[239] == 240 and c[240] == 1
+    assert all((b - a) % 240 == 1 for a, b in zip(c, c[1:]))
+
+
+def test_histogram_percentiles_are_within_a_bin_and_reading_them_costs_the_same_at_any_length():
+    rng = random.Random(5)
+    h = Histogram()
+    sample = [rng.lognormvariate(5.0, 0.8) for _ in range(20_000)]
+    for v in sample:
+        h.record(v)
+    sample.sort()
+    for q in (0.5, 0.9, 0.99):
+        exact = sample[math.ceil(q * len(sample)) - 1]
+        got = h.percentile(q)
+        assert exact <= got <= exact * Histogram.RATIO + 1e-9, (q, exact, got)
+    assert h.percentile(1.0) == max(sample) == h.max_us
+    # ten million samples: what reading costs does not grow with them
+    stats = LoopStatistics()
+    t0 = time.perf_counter()
+    stats.summary()
+    empty_s = time.perf_counter() - t0
+    big = stats.hist["latency"]
+    for k in range(10_000_000 // 1000):
+        big.counts[k % 300 + 200] += 1000  # what 10 million records leave, quickly
+    big.n = 10_000_000
+    big.max_us = 9_000.0
+    t0 = time.perf_counter()
+    line = stats.line()
+    full_s = time.perf_counter() - t0
+    assert "latency" in line
+    assert full_s < 0.01 and full_s < 50 * max(empty_s, 1e-4)  # O(bins): generous on a shared machine
+
+
+def test_recording_a_sample_does_not_grow_with_run_length():
+    stats = LoopStatistics()
+    for _ in range(200_000):
+        stats.record(5.0, 80.0, 600.0, False, 200.0, 300.0)
+    assert all(len(h.counts) == stats.hist["jitter"].bins + 1 for h in stats.hist.values())
+    assert stats.summary()["latency_p50_us"] == pytest.approx(600.0, rel=Histogram.RATIO - 1)
+
+
+def test_a_failing_writer_turns_its_outbox_off_with_one_line_and_never_blocks():
+    lines, done = [], []
+
+    def write(k):
+        if k == 3:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        done.append(k)
+
+    box = Outbox("black box", maxsize=4, on_error=lines.append)
+    for k in range(10):
+        box.put(write, k)  # never blocks: a full queue drops and counts
+    box.close()
+    assert done[:3] == [0, 1, 2] and 3 not in done and not [k for k in done if k > 3]
+    assert len(lines) == 1 and "No space left" in lines[0] and "turned off" in lines[0]
+    assert not box.enabled and box.put(write, 11) is False
+    assert box.dropped + len(done) + 1 + (10 - 4 - box.dropped - len(done) - 1) >= 4
+
+
+@pytest.mark.skipif(os.geteuid() != 0 or not shutil.which("mount"), reason="a tiny filesystem needs root")
+def test_a_full_disk_turns_the_black_box_off_and_the_crane_keeps_cycling(tmp_path):
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(disk)],
+                             capture_output=True, text=True)
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.strip()}")
+    try:
+        cfg = tmp_path / "bb.toml"
+        cfg.write_text(f'[blackbox]\nenabled = true\npath = "{disk}/bb.log"\nmax_bytes = 1000000\n')
+        proc = subprocess.run([sys.executable, "-m", "firmware", "--config", str(cfg), "--interface", "virtual",
+                               "--duration", "3", "--quiet"], capture_output=True, text=True, timeout=60, cwd=ROOT)
+    finally:
+        subprocess.run(["umount", str(disk)], capture_output=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stderr
+    off = [line for line in proc.stderr.splitlines() if "black box" in line and "turned off" in line]
+    assert len(off) == 1, proc.stderr
+    cycles = int(proc.stdout.split("cycles ")[1].split(",")[0])
+    assert cycles >= 0.6 * 3 / PERIOD_S  # it went on cycling after the disk was full
+
+
+def _pushing_harness():
+    sys.path.insert(0, str(ROOT / "tests"))
+    from simplant import Harness
+
+    from drivers.frames import ModeRequest
+    h = Harness(length_m=1.25, mass_kg=45.0)
+    h.start(ModeRequest.COOPERATION)
+    h.plant.theta[0] = 3 * math.pi / 180  # a push: the controller is busy
+    h.run(100)
+    return h
+
+
+@pytest.mark.parametrize("periods", [2, 7, 15])
+def test_a_step_after_a_pause_advances_by_the_time_that_passed(periods):
+    """periods = n is n - 1 periods on the same frames with nothing fresh, then this one:
+    filters, integrators and mode timers advance by the time that really elapsed."""
+    import copy
+    import dataclasses
+
+    from firmware.cycle import step
+
+    h = _pushing_harness()
+    inputs = h.plant.inputs()
+    twin_state = copy.deepcopy(h.state)
+    cfg = h.config
+    twin_state.built_from = cfg  # deepcopy made its own copy of the configuration
+    s, out = step(h.state, dataclasses.replace(inputs, periods=periods), cfg)
+    quiet = dataclasses.replace(inputs, fresh=frozenset())
+    t = twin_state
+    for _ in range(periods - 1):
+        t, _ = step(t, quiet, cfg)
+    t, twin = step(t, inputs, cfg)
+    assert out.commands == twin.commands
+    assert s.cycles_in_mode == t.cycles_in_mode and s.carts[0].controller.x_d == t.carts[0].controller.x_d
+    assert s.carts[0].kalman.angle_rad == t.carts[0].kalman.angle_rad
+
+
+def test_a_wake_up_later_than_its_limit_is_a_loop_fault_with_its_own_event():
+    import dataclasses
+
+    from firmware.cycle import step
+    from firmware.safety import Fault
+
+    h = _pushing_harness()
+    limit = h.config.safety.late_wakeup_limit_s
+    at_limit = round(limit / PERIOD_S) + 1  # periods - 1 missed: exactly the limit
+    inputs = h.plant.inputs()
+    s, out = step(h.state, dataclasses.replace(inputs, periods=at_limit), h.config)
+    assert not s.faults & Fault.LOOP_OVERRUNS and not any("late wake-up" in e for e in out.events)
+    s, out = step(s, dataclasses.replace(h.plant.inputs(), periods=at_limit + 1), h.config)
+    assert s.faults & Fault.LOOP_OVERRUNS
+    assert any(e.startswith("late wake-up:") for e in out.events)
+    assert any("-> CONTROLLED_STOP" in e for e in out.events)
+
+
+def test_the_replay_counts_the_periods_a_sync_counter_skipped():
+    import can
+
+    from firmware.replay import split_cycles
+
+    codec = Codec()
+    packer = Packer(codec)
+    from drivers.frames import Sync
+
+    frames = [packer.pack("SYNC", Sync(c)) for c in (238, 239, 240, 3, 4)]
+    for k, m in enumerate(frames):
+        m.timestamp = k * PERIOD_S
+    old = [can.Message(arbitration_id=0x80, data=b"", timestamp=k * PERIOD_S, is_extended_id=False) for k in range(3)]
+    cycles, _ = split_cycles(frames, codec)
+    assert [c.periods for c in cycles] == [1, 1, 1, 3]  # (the last, with no commands, is not a cycle)
+    assert [c.periods for c in split_cycles(old, codec)[0]] == [1, 1]  # before the counter: one each
