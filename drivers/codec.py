@@ -217,7 +217,9 @@ def _compile(spec: FrameSpec) -> tuple:
     frame = f"Frame({', '.join(values)})"
     if spec.protected:
         shift, mask = spec.counter_bits
-        enc += [f"    raw |= (counter & {mask}) << {shift}",
+        enc += [f"    if counter.__class__ is not int or not 0 <= counter <= {mask}:",
+                f"        raise EncodeError(f'\"counter\" = {{counter!r}}: an alive counter 0..{mask} in \"{{name}}\"')",
+                f"    raw |= counter << {shift}",
                 f"    data = bytearray(raw.to_bytes({spec.length}, 'little'))",
                 f"    data[0] = frame_crc({spec.frame_id}, data)", "    return bytes(data)"]
         dec.append(f"    return {frame}, (raw >> {shift}) & {mask}")

@@ -39,7 +39,10 @@ def _unwritable(*paths: str | None) -> str | None:
     for path in paths:
         if path is None:
             continue
-        folder = Path(path).resolve().parent
+        target = Path(path)
+        if target.exists() and not target.is_file():  # a directory, a FIFO nobody reads...
+            return f"{path}: not a regular file"
+        folder = target.resolve().parent
         if not folder.is_dir():
             return f"{path}: no directory {folder}"
         if not os.access(folder, os.W_OK):
@@ -75,6 +78,14 @@ def _open_blackbox(config: cfgmod.Config) -> BlackBox | None:
         print(f"crane-firmware: black box {bb.path}: {getattr(exc, 'strerror', None) or exc}; running without it",
               file=sys.stderr)
         return None
+
+
+def _say(text: str) -> None:
+    """A line on stdout; once nobody reads it any more (``| head``), lines go nowhere."""
+    try:
+        print(text, flush=True)
+    except BrokenPipeError:
+        sys.stdout = open(os.devnull, "w")
 
 
 def _print_stats(loop: FirmwareLoop) -> None:
@@ -123,15 +134,8 @@ def _write_status(cycle, out) -> None:
 
 
 def _report(result, args, bus) -> None:
-    """The end of a run: why, the faults, the loop statistics, the receive errors."""
-    if args.status_line:
-        sys.stderr.write("\n")
-    print(f"crane-firmware: {result.reason}; faults: {describe(result.final_faults)}", flush=True)
-    print(f"crane-firmware: {result.stats.line()}", flush=True)
-    if result.receive_errors:
-        print("crane-firmware: receive errors: " + "; ".join(
-            f"{n} " + ", ".join(f"{k} {v}" for k, v in e.items()) for n, e in result.receive_errors.items()),
-            flush=True)
+    """The end of a run: the statistics file first, then why, the faults, the loop
+    statistics and the receive errors on stdout (which may be a closed pipe by now)."""
     if args.stats_json:
         try:
             with open(args.stats_json, "w") as fh:
@@ -139,6 +143,17 @@ def _report(result, args, bus) -> None:
                            "faults": result.final_faults, "receive_errors": result.receive_errors}, fh, indent=2)
         except OSError as exc:
             print(f"crane-firmware: cannot write {args.stats_json}: {exc.strerror}", file=sys.stderr)
+    _print_report(result, args)
+
+
+def _print_report(result, args) -> None:
+    if args.status_line:
+        sys.stderr.write("\n")
+    _say(f"crane-firmware: {result.reason}; faults: {describe(result.final_faults)}")
+    _say(f"crane-firmware: {result.stats.line()}")
+    if result.receive_errors:
+        _say("crane-firmware: receive errors: " + "; ".join(
+            f"{n} " + ", ".join(f"{k} {v}" for k, v in e.items()) for n, e in result.receive_errors.items()))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -172,8 +187,7 @@ def main(argv: list[str] | None = None) -> int:
     hooks, outboxes = _hooks(args, config, log, loop_ref, stopping)
     loop = FirmwareLoop(port, config, lockstep=args.lockstep, hooks=hooks)
     loop_ref.append(loop)
-    print(f"crane-firmware: running on {bus.describe()}"
-          f"{' (lockstep)' if args.lockstep else ''}, {1 / PERIOD_S:g} Hz", flush=True)
+    _say(f"crane-firmware: running on {bus.describe()}{' (lockstep)' if args.lockstep else ''}, {1 / PERIOD_S:g} Hz")
     try:
         result = loop.run(args.duration)
     finally:

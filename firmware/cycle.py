@@ -90,7 +90,9 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config) -> tuple[FirmwareSt
     if config is not s.built_from:
         raise ValueError("step: the state was built from another configuration (its filters and "
                          "limits keep theirs): build the state with initial_state(config)")
-    if inp.periods > 1:
+    if inp.periods != 1:
+        if inp.periods < 1:
+            raise ValueError(f"step: periods = {inp.periods}: at least one period passes between two steps")
         return _after_a_pause(s, inp, config)
     return s, _period(s, inp, config)
 
@@ -111,8 +113,16 @@ def _after_a_pause(s: FirmwareState, inp: CycleInputs, config: Config) -> tuple[
     # at most as many periods as the late wake-up limit: a longer pause is a fault anyway
     missed = min(inp.periods, math.ceil(config.safety.late_wakeup_limit_s / PERIOD_S) + 1) - 1
     quiet = dataclasses.replace(inp, fresh=frozenset(), e2e_errors=0, periods=1)
+    sent = [ax.commanded for ax in s.axes]  # what the drives have really had all along
     events: list[str] = []
     for _ in range(missed):
         events.extend(_period(s, quiet, config).events)
+    # the commands of the missed periods were never sent: this period's command is limited
+    # from the last one that was (its acceleration, its stop ramp), not from theirs
+    for ax, v in zip(s.axes, sent):
+        ax.commanded, ax.commanded_accel = v, 0.0  # the drive held it: no commanded acceleration
+    for ax, v in zip(s.carts, sent):
+        ax.controller.v_cmd = v
+    s.winch.float_ctl.v_cmd = sent[2]
     out = _period(s, inp, config)  # this period's, which knows how many passed (supervision)
     return s, dataclasses.replace(out, events=(*events, *out.events))

@@ -37,6 +37,8 @@ class Histogram:
             if us != us:
                 return
             i = 0
+        elif us >= self.TOP_US:
+            i = self.bins  # beyond the top (infinite included)
         else:
             i = min(int(math.log(us) * self._scale), self.bins)
         self.counts[i] += 1
@@ -67,6 +69,10 @@ class Window:
 
 
 FIGURES = ("jitter", "compute", "latency", "reaction", "data_age")
+
+
+def _us(v) -> str:
+    return v if isinstance(v, str) else f"{v:.0f}"
 
 
 class LoopStatistics:
@@ -115,6 +121,9 @@ class LoopStatistics:
         out = {"cycles": self.cycles, "overruns": self.overruns, "missed_cycles": self.missed_cycles,
                "late_frames": self.late_frames}
         for name, h in self.hist.items():
+            if not h.n:  # nothing measured (no node answered): not a zero
+                out[f"{name}_p50_us"] = out[f"{name}_p99_us"] = out[f"{name}_max_us"] = None
+                continue
             p50, p99 = h.percentiles(0.5, 0.99)
             out[f"{name}_p50_us"] = round(p50, 1)
             out[f"{name}_p99_us"] = round(p99, 1)
@@ -122,11 +131,11 @@ class LoopStatistics:
         return out
 
     def line(self) -> str:
-        s = self.summary()
+        s = {k: ("n/a" if v is None else v) for k, v in self.summary().items()}
         return (f"cycles {s['cycles']}, missed {s['missed_cycles']}, overruns {s['overruns']}, "
                 f"late frames {s['late_frames']}; p50/p99/max: "
-                f"jitter {s['jitter_p50_us']:.0f}/{s['jitter_p99_us']:.0f}/{s['jitter_max_us']:.0f} us; "
-                f"compute {s['compute_p50_us']:.0f}/{s['compute_p99_us']:.0f}/{s['compute_max_us']:.0f} us; "
-                f"latency {s['latency_p50_us']:.0f}/{s['latency_p99_us']:.0f}/{s['latency_max_us']:.0f} us; "
-                f"reaction {s['reaction_p50_us']:.0f}/{s['reaction_p99_us']:.0f}/{s['reaction_max_us']:.0f} us; "
-                f"data age {s['data_age_p50_us']:.0f}/{s['data_age_p99_us']:.0f}/{s['data_age_max_us']:.0f} us")
+                f"jitter {_us(s['jitter_p50_us'])}/{_us(s['jitter_p99_us'])}/{_us(s['jitter_max_us'])} us; "
+                f"compute {_us(s['compute_p50_us'])}/{_us(s['compute_p99_us'])}/{_us(s['compute_max_us'])} us; "
+                f"latency {_us(s['latency_p50_us'])}/{_us(s['latency_p99_us'])}/{_us(s['latency_max_us'])} us; "
+                f"reaction {_us(s['reaction_p50_us'])}/{_us(s['reaction_p99_us'])}/{_us(s['reaction_max_us'])} us; "
+                f"data age {_us(s['data_age_p50_us'])}/{_us(s['data_age_p99_us'])}/{_us(s['data_age_max_us'])} us")

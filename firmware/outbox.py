@@ -2,8 +2,8 @@
 
 An ``Outbox`` is a bounded queue served by its own thread. The loop only puts
 a job in (never blocking: when the queue is full the job is dropped and
-counted); the thread runs it. A job that fails with an I/O error (a full disk,
-a removed directory) turns the outbox off with one line on stderr, and the
+counted); the thread runs it. A job that fails (an I/O error: a full disk, a
+removed directory; or any other error) turns the outbox off with one line on stderr, and the
 loop never notices: the crane keeps working without that function.
 """
 from __future__ import annotations
@@ -54,12 +54,12 @@ class Outbox:
             job, args = item
             try:
                 job(*args)
-            except (OSError, ValueError) as exc:  # ValueError: a write to a file closed under us
+            except Exception as exc:  # anything: the function turns off, the thread and the loop go on
                 self._fail(exc)
         for closer in self._closers:
             try:
                 closer()
-            except (OSError, ValueError) as exc:
+            except Exception as exc:
                 if self.failed is None:
                     self._fail(exc)
 

@@ -57,19 +57,36 @@ class Cycle:
     periods: int = 1
 
 
-def _sync_periods(msg: can.Message, previous: int | None) -> tuple[int, int | None]:
+#: a counter step beyond this many periods (240 ms, half the counter's range) is taken as
+#: a counter gone wrong (backwards, corrupt), not a pause: one period, and reported
+MAX_SYNC_STEP = 120
+
+
+def _sync_periods(msg: can.Message, previous: int | None, anomalies: dict) -> tuple[int, int | None]:
     """(periods since the last SYNC, this SYNC's counter): a SYNC without its counter
-    byte (recordings before the windowed loop) counts one period."""
+    byte (recordings before the windowed loop) counts one period; a counter outside
+    1..240, repeated, or stepping implausibly far counts one and is reported."""
     if len(msg.data) < 1:
         return 1, None
     counter = msg.data[0]
+    if not 1 <= counter <= 240:
+        anomalies["invalid"] = anomalies.get("invalid", 0) + 1
+        return 1, previous
     if previous is None:
         return 1, counter
-    return ((counter - previous) % 240) or 1, counter
+    step = (counter - previous) % 240
+    if step == 0:
+        anomalies["repeated"] = anomalies.get("repeated", 0) + 1
+        return 1, counter
+    if step > MAX_SYNC_STEP:
+        anomalies["implausible step"] = anomalies.get("implausible step", 0) + 1
+        return 1, counter
+    return step, counter
 
 
-def split_cycles(frames: list[can.Message], codec: Codec) -> tuple[list[Cycle], dict]:
-    """The trace SYNC by SYNC. A frame that came after the firmware's commands of a
+def split_cycles(frames: list[can.Message], codec: Codec) -> tuple[list[Cycle], dict, dict]:
+    """The trace SYNC by SYNC (its cycles, unknown identifiers, SYNC counter anomalies).
+    A frame that came after the firmware's commands of a
     cycle waited in the live loop's queue until the next SYNC: a loop with SYNC windows
     (its SYNCs carry a counter) drained it as late, an earlier loop used it in its next
     collection. Either way it goes to the next cycle, as late or as input."""
@@ -81,6 +98,7 @@ def split_cycles(frames: list[can.Message], codec: Codec) -> tuple[list[Cycle], 
     cur: Cycle | None = None
     late: list = []
     counter = None
+    sync_anomalies: dict[str, int] = {}
     unknown: dict[int, int] = defaultdict(int)
     for msg in frames:
         if msg.is_error_frame or msg.is_remote_frame:
@@ -88,7 +106,7 @@ def split_cycles(frames: list[can.Message], codec: Codec) -> tuple[list[Cycle], 
         if msg.arbitration_id == sync_id and not msg.is_extended_id:
             if cur is not None:
                 cycles.append(cur)
-            periods, counter = _sync_periods(msg, counter)
+            periods, counter = _sync_periods(msg, counter, sync_anomalies)
             cur = Cycle(msg.timestamp, [], {}, periods=periods)
             if counter is None:
                 cur.inputs = late
@@ -114,7 +132,7 @@ def split_cycles(frames: list[can.Message], codec: Codec) -> tuple[list[Cycle], 
             cur.inputs.append(msg)
     if cur is not None and cur.recorded:
         cycles.append(cur)
-    return cycles, dict(unknown)
+    return cycles, dict(unknown), sync_anomalies
 
 
 @dataclass
@@ -137,7 +155,7 @@ def offline(trace: str, config: cfgmod.Config, out_trace: str | None, signals_cs
     gc.disable()
     try:
         frames = read_trace(trace)
-        cycles, unknown = split_cycles(frames, codec)
+        cycles, unknown, sync_anomalies = split_cycles(frames, codec)
     except BaseException:
         if gc_was:
             gc.enable()
@@ -145,6 +163,9 @@ def offline(trace: str, config: cfgmod.Config, out_trace: str | None, signals_cs
     if not cycles:
         raise TraceError(f"{trace}: no SYNC in it: not a trace of this crane's bus")
     _report_configuration(trace, config, report)
+    if sync_anomalies:
+        report("replay: SYNC counter anomalies, each taken as one period: "
+               + ", ".join(f"{n} {kind}" for kind, n in sync_anomalies.items()))
     if unknown:
         report("replay: unknown identifiers (ignored): " +
                ", ".join(f"0x{i:03X} x{n}" for i, n in sorted(unknown.items())))

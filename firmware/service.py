@@ -50,13 +50,16 @@ class SignalsCsv:
     """The cycle's internal signals, every ``every``-th cycle, as CSV (for plots)."""
 
     def __init__(self, path, every: int = 5):
-        self._fh = open(path, "w")
+        self.path = path
+        self._fh = None  # opened by the first write: on the thread that writes, never the loop's
         self.every = every
         self._columns: list[str] = []
 
     def write(self, cycle: int, out: CycleOutputs) -> None:
         if cycle % self.every:
             return
+        if self._fh is None:
+            self._fh = open(self.path, "w")
         if not self._columns:
             self._columns = list(out.signals)
             self._fh.write(",".join(["t_s", *self._columns]) + "\n")
@@ -64,7 +67,8 @@ class SignalsCsv:
         self._fh.write(f"{cycle * PERIOD_S:.3f}," + ",".join(f"{sig[c]:.6g}" for c in self._columns) + "\n")
 
     def close(self) -> None:
-        self._fh.close()
+        if self._fh is not None:
+            self._fh.close()
 
 
 @dataclass
@@ -223,7 +227,9 @@ class FirmwareLoop:
         for e in out.events:
             self._events.append((self._cycle, e))
             if self.hooks.on_event:
-                self.hooks.on_event(time.monotonic() - self._t_start, e)
+                # real time since start; in lockstep, the time the periods stand for
+                t = self._cycle * PERIOD_S if self.lockstep else time.monotonic() - self._t_start
+                self.hooks.on_event(t, e)
         if self.hooks.on_cycle:
             self.hooks.on_cycle(self._cycle, out)
         self._out = out
@@ -267,12 +273,14 @@ class FirmwareLoop:
 
         A node has answered when any frame of it came, good or bad. A node on a
         slower schedule (the pendant, every n-th SYNC) is waited for until its first
-        frame, then when the next is due, n periods after the last; one that has sent nothing at all for
+        frame, then when the next is due, n periods after the last that came (in
+        its window or late); one that has sent nothing at all for
         longer than its timeout is not waited for (a dead node would cost the whole
         window every period, for nothing).
         """
         waiting = {fid for m, fid, every in self._listened
-                   if m.silent_cycles <= m.timeout_cycles and (m.latest is None or m.age_cycles >= every - 1)}
+                   if m.silent_cycles <= m.timeout_cycles
+                   and (every == 1 or m.silent_cycles >= every - 1 or not m.health.frames_seen())}
         end = t_sync + self._collect_s
         self._t_last_answer = None
         while waiting:
@@ -291,8 +299,11 @@ class FirmwareLoop:
     def _drain(self) -> None:
         """Everything still queued before SYNC goes out answered an earlier SYNC: late.
         Checked (the alive counters stay in step), counted per source, never used."""
+        drained = False
         while (msg := self.port.recv(0.0)) is not None:
             if self.hooks.recorder is not None:
                 self.hooks.recorder(msg, False)
             self.receiver.feed(msg, late=True)
-            self.stats.late_frames += 1
+            drained = True
+        if drained:  # the good late frames of the sources (a bad one is counted as what it is)
+            self.stats.late_frames = sum(m.health.late_frames for m in self.receiver.monitors.values())

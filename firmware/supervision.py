@@ -87,7 +87,7 @@ def motion_faults(s, inp: CycleInputs, est: Estimates, config: Config) -> int:
     """The loop falling behind, a cart beyond its workspace, homing that never succeeds."""
     saf = config.safety
     active = 0
-    if inp.overruns_in_row >= saf.overrun_limit or (inp.periods - 1) * PERIOD_S > saf.late_wakeup_limit_s:
+    if inp.overruns_in_row >= saf.overrun_limit or inp.periods * PERIOD_S > saf.late_wakeup_limit_s:
         active |= F.LOOP_OVERRUNS
     for ax in s.carts:
         d = getattr(inp, ax.drive_field)
@@ -112,9 +112,11 @@ def supervise(s, inp: CycleInputs, est: Estimates, insane: bool, reset: bool, co
     before = s.faults
     s.faults = latch(s.faults, active, reset)
     events = []
-    missed_s = (inp.periods - 1) * PERIOD_S
-    if missed_s > config.safety.late_wakeup_limit_s:
-        events.append(f"late wake-up: {inp.periods - 1} periods missed ({missed_s * 1e3:g} ms; "
+    # the time since the last period, in whole periods: any wake-up later than the limit
+    # is caught (and one less than a period below it may be)
+    gap_s = inp.periods * PERIOD_S
+    if gap_s > config.safety.late_wakeup_limit_s:
+        events.append(f"late wake-up: {inp.periods - 1} periods missed ({gap_s * 1e3:g} ms since the last; "
                       f"limit {config.safety.late_wakeup_limit_s * 1e3:g} ms)")
     if s.faults & ~before:
         events.append(f"fault: {describe(s.faults & ~before)}")

@@ -1,4 +1,6 @@
 """Bad input to every program is one line and exit status 2, never a traceback."""
+import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -31,6 +33,7 @@ def _run(*args, cwd=None):
     (["hil_sim.bench", "--scenario", "no-such-scenario"], "cannot read"),
 ])
 def test_bad_arguments_are_one_line_and_exit_2(argv, says):
+    """(each a case a user hit)"""
     proc = _run(*argv)
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert "Traceback" not in proc.stderr and says in proc.stderr
@@ -54,3 +57,19 @@ def test_bad_configuration_files_name_what_is_wrong(tmp_path, text, says):
     assert says in proc.stderr, proc.stderr
     if "renamed" in says:  # an old key does not hide the other problems
         assert "horizontal.zeta = 5.0" in proc.stderr
+
+
+def test_output_paths_that_are_not_files_are_refused_before_the_loop_starts(tmp_path):
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)  # nobody reads it: opening it would block the service for good
+    for path in (fifo, tmp_path):
+        proc = _run("firmware", "--interface", "virtual", "--duration", "1", "--signals", str(path))
+        assert proc.returncode == 2 and "not a regular file" in proc.stderr, proc.stderr
+
+
+def test_a_closed_stdout_does_not_lose_the_statistics(tmp_path):
+    stats = tmp_path / "stats.json"
+    proc = subprocess.run(f"{sys.executable} -m firmware --interface virtual --duration 1 --stats-json {stats} "
+                          "| head -c 0", shell=True, capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert "Traceback" not in proc.stderr, proc.stderr
+    assert json.loads(stats.read_text())["cycles"] > 100

@@ -42,6 +42,8 @@ class Nodes:
         self.syncs = 0
         self.longest_queue = 0
         self.sync_counters: list[int] = []
+        self.windows_waited_out = 0
+        self.pendant_late_from: int | None = None
 
     def answers(self, k: int) -> list:
         frames = [("CABLE_ANGLE", CableAngle(0.0, 0.0, 0.0, 0.0)), ("WINCH_SENSOR", WinchSensor(0.0, 1.15)),
@@ -57,7 +59,10 @@ class Nodes:
         if name == "SYNC":
             self.sync_counters.append(msg.data[0])
             k, self.syncs = self.syncs, self.syncs + 1
-            (self.held if k in self.late else self.queue).extend(self.answers(k))
+            frames = self.answers(k)
+            if self.pendant_late_from is not None and k >= self.pendant_late_from and len(frames) == 8:
+                self.held.append(frames.pop())  # the pendant's answer, after the window
+            (self.held if k in self.late else self.queue).extend(frames)
         elif name == "DRIVE_Z_CMD":  # the window has closed: the late answers arrive now
             self.queue.extend(self.held)
             self.held = []
@@ -65,7 +70,11 @@ class Nodes:
         return True
 
     def recv(self, timeout_s):
-        return self.queue.popleft() if self.queue else None
+        if self.queue:
+            return self.queue.popleft()
+        if timeout_s:  # the window ran out with a node still awaited
+            self.windows_waited_out += 1
+        return None
 
 
 def _run(nodes, seconds=1.0):
@@ -196,27 +205,42 @@ def _pushing_harness():
 
 @pytest.mark.parametrize("periods", [2, 7, 15])
 def test_a_step_after_a_pause_advances_by_the_time_that_passed(periods):
-    """periods = n is n - 1 periods on the same frames with nothing fresh, then this one:
-    filters, integrators and mode timers advance by the time that really elapsed."""
+    """periods = n: n - 1 periods on the same frames with nothing fresh, then this one.
+    Filters, integrators and mode timers advance by the time that really elapsed; the
+    command sent is limited from the last one really sent (the drives never got the
+    missed periods' commands)."""
     import copy
     import dataclasses
 
     from firmware.cycle import step
 
     h = _pushing_harness()
-    inputs = h.plant.inputs()
-    twin_state = copy.deepcopy(h.state)
     cfg = h.config
-    twin_state.built_from = cfg  # deepcopy made its own copy of the configuration
+    inputs = h.plant.inputs()
+    twin = copy.deepcopy(h.state)
+    twin.built_from = cfg  # deepcopy made its own copy of the configuration
+    sent = [ax.commanded for ax in h.state.axes]
+    timer = h.state.cycles_in_mode
+    x_d = h.state.carts[0].controller.x_d
     s, out = step(h.state, dataclasses.replace(inputs, periods=periods), cfg)
+    assert s.cycles_in_mode == timer + periods
+    a_max, dt = cfg.limits.acceleration_max_mps2, PERIOD_S
+    for c, before in zip(out.commands[:2], sent[:2]):
+        assert abs(c.target_velocity_mps - before) <= a_max * dt + 1e-12
+    # the same, by hand: the quiet periods as periods without fresh data run, the last
+    # command sent put back, then this period
     quiet = dataclasses.replace(inputs, fresh=frozenset())
-    t = twin_state
     for _ in range(periods - 1):
-        t, _ = step(t, quiet, cfg)
-    t, twin = step(t, inputs, cfg)
-    assert out.commands == twin.commands
-    assert s.cycles_in_mode == t.cycles_in_mode and s.carts[0].controller.x_d == t.carts[0].controller.x_d
-    assert s.carts[0].kalman.angle_rad == t.carts[0].kalman.angle_rad
+        twin, _ = step(twin, quiet, cfg)
+    for ax, v in zip(twin.axes, sent):
+        ax.commanded, ax.commanded_accel = v, 0.0
+    for ax, v in zip(twin.carts, sent):
+        ax.controller.v_cmd = v
+    twin.winch.float_ctl.v_cmd = sent[2]
+    twin, by_hand = step(twin, dataclasses.replace(inputs, periods=1), cfg)
+    assert out.commands == by_hand.commands
+    assert s.carts[0].kalman.angle_rad == twin.carts[0].kalman.angle_rad
+    assert s.carts[0].controller.x_d == twin.carts[0].controller.x_d != x_d  # the integrators advanced
 
 
 def test_a_wake_up_later_than_its_limit_is_a_loop_fault_with_its_own_event():
@@ -227,7 +251,7 @@ def test_a_wake_up_later_than_its_limit_is_a_loop_fault_with_its_own_event():
 
     h = _pushing_harness()
     limit = h.config.safety.late_wakeup_limit_s
-    at_limit = round(limit / PERIOD_S) + 1  # periods - 1 missed: exactly the limit
+    at_limit = round(limit / PERIOD_S)  # the time since the last period: exactly the limit
     inputs = h.plant.inputs()
     s, out = step(h.state, dataclasses.replace(inputs, periods=at_limit), h.config)
     assert not s.faults & Fault.LOOP_OVERRUNS and not any("late wake-up" in e for e in out.events)
@@ -250,6 +274,48 @@ def test_the_replay_counts_the_periods_a_sync_counter_skipped():
     for k, m in enumerate(frames):
         m.timestamp = k * PERIOD_S
     old = [can.Message(arbitration_id=0x80, data=b"", timestamp=k * PERIOD_S, is_extended_id=False) for k in range(3)]
-    cycles, _ = split_cycles(frames, codec)
+    cycles, _, anomalies = split_cycles(frames, codec)
     assert [c.periods for c in cycles] == [1, 1, 1, 3]  # (the last, with no commands, is not a cycle)
+    assert not anomalies
+    odd = [packer.pack("SYNC", Sync(c)) for c in (10, 8, 8, 9, 10)]  # backwards, repeated
+    cycles, _, anomalies = split_cycles(odd, codec)
+    assert [c.periods for c in cycles] == [1, 1, 1, 1] and anomalies == {"implausible step": 1, "repeated": 1}
     assert [c.periods for c in split_cycles(old, codec)[0]] == [1, 1]  # before the counter: one each
+
+
+@pytest.mark.parametrize("suffix", [".asc", ".blf"])
+def test_the_black_box_keeps_each_frames_direction(tmp_path, suffix):
+    from drivers.frames import Sync
+    from drivers.tracelog import BlackBox, read_trace
+
+    packer = Packer(Codec())
+    box = BlackBox(tmp_path / f"bb{suffix}", max_bytes=1_000_000, keep_files=2)
+    sent = packer.pack("SYNC", Sync(5))
+    got = packer.pack("LOAD_CELL", LoadCell(441.0, 0))
+    box.record(sent, 1.0, is_rx=False)
+    box.record(got, 1.0005, is_rx=True)
+    box.close()
+    back = read_trace(tmp_path / f"bb{suffix}")
+    assert [(m.arbitration_id, m.is_rx) for m in back] == [(sent.arbitration_id, False), (got.arbitration_id, True)]
+
+
+def test_a_pendant_answering_late_costs_the_window_only_when_its_frame_is_due():
+    nodes = Nodes()
+    nodes.pendant_late_from = 100
+    loop, result, _ = _run(nodes, 1.0)
+    # from period 100 on its frames come after the window: waited for once a pendant
+    # period (when due), not every period
+    assert nodes.windows_waited_out <= 30  # (every period from 100 on would be 400)
+    assert loop.receiver["PENDANT"].health.late_frames >= (500 - 100) // 25 - 1
+
+
+def test_an_outbox_job_failing_in_any_way_turns_it_off_with_one_line_and_closes():
+    lines, closed = [], []
+    box = Outbox("signals file", on_error=lines.append)
+    box.on_close(lambda: closed.append(True))
+    box.put(lambda: None)
+    box.put(lambda: {}["missing"])  # a KeyError, not an I/O error
+    box.put(lambda: closed.append("never"))
+    box.close()
+    assert len(lines) == 1 and "KeyError" in lines[0] and not box.enabled
+    assert closed == [True]  # the closers still ran; the job after the failure did not
