@@ -142,6 +142,21 @@ class Comparison:
     first_divergence: dict = field(default_factory=dict)  # signal -> cycle
     max_diff: dict = field(default_factory=lambda: {k: 0.0 for k in COMPARED})
 
+    def add(self, k: int, wire: list, recorded: dict, tolerance: float) -> None:
+        """One cycle: our (control word, velocity) per axis against the recorded commands."""
+        self.cycles += 1
+        if len(recorded) != 3:
+            return
+        self.compared += 1
+        for axis, (word, velocity) in zip("XYZ", wire):
+            theirs = recorded[axis]
+            a = axis.lower()
+            for sig, d in ((f"{a}_mps", abs(velocity - theirs.target_velocity_mps)),
+                           (f"{a}_word", float(word != theirs.control_word))):
+                self.max_diff[sig] = max(self.max_diff[sig], d)
+                if d > tolerance and sig not in self.first_divergence:
+                    self.first_divergence[sig] = k
+
     def diverged(self, tolerance: float) -> bool:
         return any(v > tolerance for v in self.max_diff.values())
 
@@ -208,17 +223,7 @@ def offline(trace: str, config: cfgmod.Config, out_trace: str | None, signals_cs
                 sig_writer.writerow([k, f"{cyc.t_sync - cycles[0].t_sync:.6f}",
                                      *(f"{v:.9g}" for v in out.signals.values()),
                                      FirmwareMode(out.status.mode).name, describe(out.status.fault_bits)])
-            cmp.cycles += 1
-            if len(cyc.recorded) == 3:
-                cmp.compared += 1
-                for axis, (word, velocity) in zip("XYZ", wire):
-                    theirs = cyc.recorded[axis]
-                    a = axis.lower()
-                    for sig, d in ((f"{a}_mps", abs(velocity - theirs.target_velocity_mps)),
-                                   (f"{a}_word", float(word != theirs.control_word))):
-                        cmp.max_diff[sig] = max(cmp.max_diff[sig], d)
-                        if d > tolerance and sig not in cmp.first_divergence:
-                            cmp.first_divergence[sig] = k
+            cmp.add(k, wire, cyc.recorded, tolerance)
     finally:
         if gc_was:
             gc.enable()
