@@ -33,7 +33,7 @@ from firmware.service import FirmwareLoop, LoopHooks, SignalsCsv
 from firmware.units import DEG
 
 from . import scenario as scmod
-from .runner import TruthWriter
+from .runner import FIRST_SYNC, TruthWriter
 from .runner import run as sim_run
 from .sim import Simulator
 
@@ -99,15 +99,15 @@ def run_pair(scenario: str, workdir: Path, interface: str, channel: str, *, cloc
     sim = subprocess.Popen(sim_cmd, stdout=sim_out, stderr=subprocess.STDOUT)
     time.sleep(0.5)  # let the simulator open its bus before the first SYNC
     fw = subprocess.Popen(fw_cmd, stdout=fw_out, stderr=None if status_line else subprocess.STDOUT)
-    # kill times count from the firmware's first cycle (its start-up may take seconds
-    # where system calls are slow, as under user-mode Linux)
+    # kill times count from the simulator's first SYNC, the scenario's t = 0 (start-up may
+    # take seconds where system calls are slow, as under user-mode Linux, or under load)
     start = None
     died_at = None
     launched = time.monotonic()
     try:
         while True:
             if start is None:
-                if "running on" in (workdir / "firmware.out").read_text() or time.monotonic() - launched > 60:
+                if FIRST_SYNC in (workdir / "sim.out").read_text() or time.monotonic() - launched > 60:
                     start = time.monotonic()
                 else:
                     time.sleep(0.02)

@@ -18,6 +18,9 @@ from drivers.tracelog import TraceWriter
 
 from .sim import Simulator
 
+#: what the simulator prints when the bus master's first SYNC came: its t = 0
+FIRST_SYNC = "hil_sim: first SYNC"
+
 
 class TruthWriter:
     """The true state of every period as CSV (nothing when no path)."""
@@ -77,6 +80,8 @@ def run(sim: Simulator, port, clock: str, duration_s: float, truth: TruthWriter,
             last = time.monotonic()
             started = True
             if msg.arbitration_id == sync_id and not msg.is_extended_id:
+                if sim.syncs == 0:
+                    print(FIRST_SYNC, flush=True)  # the scenario's time starts now (benches watch for it)
                 send(sim.period())
                 truth.write(sim.truth())
                 if sim.t_s >= duration_s:
@@ -92,6 +97,7 @@ def run(sim: Simulator, port, clock: str, duration_s: float, truth: TruthWriter,
             continue
         if msg.arbitration_id == sync_id and not msg.is_extended_id:
             send(sim.answer_sync())
+            print(FIRST_SYNC, flush=True)  # the scenario's time starts now (benches watch for it)
             break
         received(msg)
     else:

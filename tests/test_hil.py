@@ -144,7 +144,7 @@ def check_kill_firmware(rec: Record):
     t = rec.column("t_s")
     v = [max(abs(r["vx_mps"]), abs(r["vy_mps"]), abs(r["length_rate_mps"])) for r in rec.truth]
     moving = [tt for tt, vv in zip(t, v) if vv > 0.05]
-    assert moving, "the crane was not moving when the firmware was killed"
+    assert moving, "the crane was not moving when the firmware was killed:\n" + rec.firmware_out[-1500:]
     # the drives' watchdogs (50 ms) then their quick stops bring every axis to rest
     assert max(v[-200:]) < 0.002
     assert rec.truth[-1]["drive_x"] != "operation_enabled"
