@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -197,6 +198,19 @@ def summarise(result: PairResult) -> list[str]:
     return lines
 
 
+def _as_deployed(out: Path) -> dict:
+    """As root, both programs run as on a crane PC: the firmware under SCHED_FIFO 80 with
+    locked memory (what the systemd unit grants), the simulator one priority below; a
+    shared machine's scheduling stalls otherwise stop the demo under control."""
+    if os.geteuid() != 0:
+        return {}
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = out / "firmware.toml"
+    cfg.write_text("# the bench: the product's configuration, run as deployed\n"
+                   "[service]\nrealtime_priority = 80\nlock_memory = true\n")
+    return {"config": str(cfg), "sim_priority": 79}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m hil_sim.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -212,14 +226,15 @@ def main(argv: list[str] | None = None) -> int:
     how, why = netns.best_bus() if args.bus == "auto" else (args.bus, args.bus)
     print(f"bench: {why}", flush=True)
     out = Path(args.out)
+    deployed = _as_deployed(out)
     if how == "virtual":
         result = run_threads_virtual(args.scenario, out, status_line=True)
     elif how == "vcan0":
-        result = run_pair(args.scenario, out, "socketcan", "vcan0", status_line=True)
+        result = run_pair(args.scenario, out, "socketcan", "vcan0", status_line=True, **deployed)
     else:
         with netns.namespace("crane-run") as ns:
             result = run_pair(args.scenario, out, "udp_multicast", UDP_MULTICAST_GROUP,
-                              prefix=netns.exec_argv(ns, []), status_line=True)
+                              prefix=netns.exec_argv(ns, []), status_line=True, **deployed)
     sys.stderr.write("\n")
     for line in summarise(result):
         print(line)
