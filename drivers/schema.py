@@ -153,6 +153,14 @@ def as_dict(obj) -> dict[str, Any]:
             for f in fields(obj)}
 
 
+def positive_number(text: str) -> float:
+    """A command-line number above 0 and finite (argparse turns the ValueError into one line)."""
+    value = float(text)
+    if not 0 < value < math.inf:
+        raise ValueError(text)
+    return value
+
+
 def read_toml(path: str | Path) -> dict[str, Any]:
     """A TOML file as a mapping; anything wrong with it is a one-line ConfigError."""
     try:

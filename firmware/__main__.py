@@ -17,6 +17,7 @@ from pathlib import Path
 
 from drivers.bus import BusUnavailable, add_bus_arguments, bus_from_arguments, open_bus
 from drivers.dbc import PERIOD_S
+from drivers.schema import positive_number
 from drivers.tracelog import BlackBox
 
 from . import config as cfgmod
@@ -25,13 +26,6 @@ from .blackbox import write_meta
 from .outbox import Outbox
 from .safety import describe
 from .service import FirmwareLoop, LoopHooks, SignalsCsv, status_line
-
-
-def _seconds(text: str) -> float:
-    value = float(text)
-    if not 0 < value < float("inf"):
-        raise ValueError(text)
-    return value
 
 
 def _unwritable(*paths: str | None) -> str | None:
@@ -57,7 +51,7 @@ def _parser() -> argparse.ArgumentParser:
     add_bus_arguments(parser)
     parser.add_argument("--lockstep", action="store_true",
                         help="no sleeping: next SYNC as soon as the commands are out (tests, benches)")
-    parser.add_argument("--duration", type=_seconds, help="stop after this many seconds of cycles")
+    parser.add_argument("--duration", type=positive_number, help="stop after this many seconds of cycles")
     parser.add_argument("--status-line", action="store_true", help="a live one-line status on stderr")
     parser.add_argument("--signals", help="write the internal signals (every 5th cycle) to this CSV")
     parser.add_argument("--stats-json", help="write the loop statistics to this JSON file at exit")

@@ -66,6 +66,12 @@ class CartAxis:
     def homed(self) -> bool:
         return self.homing.done
 
+    def resume_from(self, sent_mps: float) -> None:
+        """After a pause: the drive has held ``sent_mps`` all along, so the next command is
+        limited from it (not from the commands of the missed periods, never sent)."""
+        self.commanded, self.commanded_accel = sent_mps, 0.0
+        self.controller.v_cmd = sent_mps
+
     def estimate_angle(self, frame: CableAngle | None, cart_accel_mps2: float,
                        length_m: float) -> tuple[float, float, float, bool]:
         """One period of the angle: homing, cross-check and the Kalman filter.
@@ -119,3 +125,8 @@ class WinchAxis:
     @property
     def homed(self) -> bool:
         return self.length.homed
+
+    def resume_from(self, sent_mps: float) -> None:
+        """After a pause: as CartAxis.resume_from, for the winch and its float admittance."""
+        self.commanded, self.commanded_accel = sent_mps, 0.0
+        self.float_ctl.v_cmd = sent_mps

@@ -120,9 +120,6 @@ def _after_a_pause(s: FirmwareState, inp: CycleInputs, config: Config) -> tuple[
     # the commands of the missed periods were never sent: this period's command is limited
     # from the last one that was (its acceleration, its stop ramp), not from theirs
     for ax, v in zip(s.axes, sent):
-        ax.commanded, ax.commanded_accel = v, 0.0  # the drive held it: no commanded acceleration
-    for ax, v in zip(s.carts, sent):
-        ax.controller.v_cmd = v
-    s.winch.float_ctl.v_cmd = sent[2]
+        ax.resume_from(v)
     out = _period(s, inp, config)  # this period's, which knows how many passed (supervision)
     return s, dataclasses.replace(out, events=(*events, *out.events))

@@ -32,6 +32,7 @@ from drivers.dbc import PERIOD_S
 from drivers.e2e import counter_delta
 from drivers.frames import DRIVE_COMMANDS, FirmwareMode, Sync
 from drivers.receiver import Receiver
+from drivers.schema import positive_number
 from drivers.tracelog import TraceError, TraceWriter, read_trace
 
 from . import config as cfgmod
@@ -367,13 +368,6 @@ def _ids(text: str | None) -> set[int] | None:
     return None if not text else {int(x, 16) for x in text.split(",") if x}
 
 
-def _positive(text: str) -> float:
-    value = float(text)
-    if not value > 0 or value == float("inf"):
-        raise ValueError(text)
-    return value
-
-
 def _tolerance(text: str) -> float:
     value = float(text)
     if not 0 <= value < float("inf"):
@@ -396,7 +390,7 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("play", help="put a trace on a live bus with its timing")
     p.add_argument("trace")
     add_bus_arguments(p)
-    p.add_argument("--speed", type=_positive, default=1.0, help="speed factor (2: twice as fast)")
+    p.add_argument("--speed", type=positive_number, default=1.0, help="speed factor (2: twice as fast)")
     p.add_argument("--gap", type=float, default=0.0, help="minimum gap between frames, s")
     p.add_argument("--skip", type=float, help="gaps longer than this (s) shrink to --gap")
     p.add_argument("--ids", type=_ids, help="only these identifiers (hex, comma separated)")
@@ -406,7 +400,7 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("inspect", help="decode and summarise a trace")
     p.add_argument("trace")
     p.add_argument("--decode", action="store_true", help="print every decoded frame")
-    p.add_argument("--bitrate", type=lambda t: int(_positive(t)), default=1_000_000)
+    p.add_argument("--bitrate", type=lambda t: int(positive_number(t)), default=1_000_000)
     args = parser.parse_args(argv)
     try:
         if args.cmd == "inspect":

@@ -107,14 +107,11 @@ class FirmwareLoop:
         self.state = initial_state(config)
         self.stats = LoopStatistics()
         self.hooks = hooks or LoopHooks()
-        self.period_s = PERIOD_S
-        # the nodes that answer every SYNC (the pendant has its own, slower schedule)
-        self._answering = {s.frame: self.codec.specs[s.frame].frame_id for s in SOURCES
-                           if self.codec.specs[s.frame].schedule.divider == 1}
-        self._answering_monitors = [self.receiver.monitors[n] for n in self._answering]
         #: (monitor, identifier, schedule divider) of every source
         self._listened = [(self.receiver.monitors[s.frame], self.codec.specs[s.frame].frame_id,
                            self.codec.specs[s.frame].schedule.divider) for s in SOURCES]
+        # the nodes that answer every SYNC (the pendant has its own, slower schedule): data age
+        self._answering_monitors = [m for m, _, every in self._listened if every == 1]
         self._t_last_answer: float | None = None
         self._data_age_us = float("nan")
         self._status_spec = self.codec.specs["FW_STATUS"]

@@ -84,10 +84,10 @@ def drive_faults(s, inp: CycleInputs, config: Config) -> int:
 
 
 def motion_faults(s, inp: CycleInputs, est: Estimates, config: Config) -> int:
-    """The loop falling behind, a cart beyond its workspace, homing that never succeeds."""
+    """Overruns in a row, a cart beyond its workspace, homing that never succeeds."""
     saf = config.safety
     active = 0
-    if inp.overruns_in_row >= saf.overrun_limit or inp.periods * PERIOD_S > saf.late_wakeup_limit_s:
+    if inp.overruns_in_row >= saf.overrun_limit:
         active |= F.LOOP_OVERRUNS
     for ax in s.carts:
         d = getattr(inp, ax.drive_field)
@@ -109,13 +109,16 @@ def supervise(s, inp: CycleInputs, est: Estimates, insane: bool, reset: bool, co
     active |= source_faults(s, inp)
     active |= drive_faults(s, inp, config)
     active |= motion_faults(s, inp, est, config)
+    # a late wake-up, judged on the time since the last period in whole periods: any
+    # wake-up later than the limit is caught (and one less than a period below it may be)
+    gap_s = inp.periods * PERIOD_S
+    late = gap_s > config.safety.late_wakeup_limit_s
+    if late:
+        active |= F.LOOP_OVERRUNS
     before = s.faults
     s.faults = latch(s.faults, active, reset)
     events = []
-    # the time since the last period, in whole periods: any wake-up later than the limit
-    # is caught (and one less than a period below it may be)
-    gap_s = inp.periods * PERIOD_S
-    if gap_s > config.safety.late_wakeup_limit_s:
+    if late:
         events.append(f"late wake-up: {inp.periods - 1} periods missed ({gap_s * 1e3:g} ms since the last; "
                       f"limit {config.safety.late_wakeup_limit_s * 1e3:g} ms)")
     if s.faults & ~before:

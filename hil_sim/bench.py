@@ -149,6 +149,18 @@ def run_pair(scenario: str, workdir: Path, interface: str, channel: str, *, cloc
                       json.loads(stats_path.read_text()) if stats_path.exists() else {})
 
 
+def run_pair_on(how: str, scenario: str, workdir: Path, namespace: str = "crane-run", **options) -> PairResult:
+    """run_pair on the bus ``netns.best_bus`` chose: vcan0, or udp_multicast in a private
+    loopback-only namespace (never outside one)."""
+    if how == "vcan0":
+        return run_pair(scenario, workdir, "socketcan", "vcan0", **options)
+    if how == "netns":
+        with netns.namespace(namespace) as ns:
+            return run_pair(scenario, workdir, "udp_multicast", UDP_MULTICAST_GROUP,
+                            prefix=netns.exec_argv(ns, []), **options)
+    raise ValueError(f"two processes on one bus need vcan0 or a namespace, not {how!r}")
+
+
 def run_threads_virtual(scenario_name: str, workdir: Path, status_line: bool) -> PairResult:
     """No kernel bus and no root: both programs in this process, two threads."""
     workdir.mkdir(parents=True, exist_ok=True)
@@ -229,12 +241,8 @@ def main(argv: list[str] | None = None) -> int:
     deployed = _as_deployed(out)
     if how == "virtual":
         result = run_threads_virtual(args.scenario, out, status_line=True)
-    elif how == "vcan0":
-        result = run_pair(args.scenario, out, "socketcan", "vcan0", status_line=True, **deployed)
     else:
-        with netns.namespace("crane-run") as ns:
-            result = run_pair(args.scenario, out, "udp_multicast", UDP_MULTICAST_GROUP,
-                              prefix=netns.exec_argv(ns, []), status_line=True, **deployed)
+        result = run_pair_on(how, args.scenario, out, status_line=True, **deployed)
     sys.stderr.write("\n")
     for line in summarise(result):
         print(line)

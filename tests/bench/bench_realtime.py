@@ -9,9 +9,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchlib import write_result  # noqa: E402
 
 from drivers import netns  # noqa: E402
-from drivers.bus import UDP_MULTICAST_GROUP  # noqa: E402
 from drivers.dbc import PERIOD_S  # noqa: E402
-from hil_sim.bench import run_pair  # noqa: E402
+from hil_sim.bench import run_pair_on  # noqa: E402
 
 DATA = Path(__file__).resolve().parent.parent / "data"
 SCENARIO = DATA / "scenarios" / "bench_realtime.toml"
@@ -26,15 +25,10 @@ def main(argv=None) -> int:
     how, why = netns.best_bus()
     print(f"bench-realtime: {why}", flush=True)
     work = Path(args.work)
-    if how == "vcan0":
-        r = run_pair(str(SCENARIO), work, "socketcan", "vcan0", config=str(CONFIG), sim_priority=79)
-    elif how == "netns":
-        with netns.namespace("crane-rt") as ns:
-            r = run_pair(str(SCENARIO), work, "udp_multicast", UDP_MULTICAST_GROUP, prefix=netns.exec_argv(ns, []),
-                         config=str(CONFIG), sim_priority=79)
-    else:
+    if how == "virtual":
         print("bench-realtime: needs two processes on a bus (vcan0, or root for a namespace)", file=sys.stderr)
         return 2
+    r = run_pair_on(how, str(SCENARIO), work, "crane-rt", config=str(CONFIG), sim_priority=79)
     s = r.stats
     if not s:
         print(f"bench-realtime: the firmware left no statistics:\n{r.firmware_out[-2000:]}", file=sys.stderr)

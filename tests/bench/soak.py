@@ -13,8 +13,7 @@ from bench_realtime import CONFIG, SCENARIO, result_keys  # noqa: E402
 from benchlib import write_result  # noqa: E402
 
 from drivers import netns  # noqa: E402
-from drivers.bus import UDP_MULTICAST_GROUP  # noqa: E402
-from hil_sim.bench import run_pair  # noqa: E402
+from hil_sim.bench import run_pair_on  # noqa: E402
 
 
 def cpu_times() -> dict[str, int]:
@@ -54,16 +53,11 @@ def main(argv=None) -> int:
     work = Path(args.work)
     scenario = soak_scenario(args.seconds, work / "soak.toml")
     before = cpu_times()
-    if how == "vcan0":
-        r = run_pair(str(scenario), work, "socketcan", "vcan0", config=str(CONFIG), sim_priority=79,
-                     timeout_s=args.seconds + 120)
-    elif how == "netns":
-        with netns.namespace("crane-soak") as ns:
-            r = run_pair(str(scenario), work, "udp_multicast", UDP_MULTICAST_GROUP, prefix=netns.exec_argv(ns, []),
-                         config=str(CONFIG), sim_priority=79, timeout_s=args.seconds + 120)
-    else:
+    if how == "virtual":
         print("soak: needs two processes on a bus (vcan0, or root for a namespace)", file=sys.stderr)
         return 2
+    r = run_pair_on(how, str(scenario), work, "crane-soak", config=str(CONFIG), sim_priority=79,
+                    timeout_s=args.seconds + 120)
     after = cpu_times()
     if not r.stats:
         print(f"soak: the firmware left no statistics:\n{r.firmware_out[-2000:]}", file=sys.stderr)
