@@ -5,6 +5,14 @@ value ranges are good. Each source counts its errors and goes invalid when no
 good frame came for more than its timeout, counted in cycles (SYNC periods).
 Nothing here raises on bad input: every frame fed in lands in exactly one
 counter, so a test can account for all of them.
+
+The alive counter is checked as AUTOSAR E2E profile 1 does: a repeat is
+dropped, a step of up to ``max_counter_step`` is taken (frames were lost), a
+larger step is a wrong sequence: the frame is dropped and the source
+resynchronises on it, taking data again only after ``resync_frames`` frames in
+order. So a frame older than its predecessor (a step of 16 - k) never replaces
+newer data. Frames with identifiers the owner sends itself (``own_ids``) come
+from another node: they are counted, and reported to the safety logic.
 """
 from __future__ import annotations
 
@@ -18,7 +26,7 @@ from .e2e import counter_delta
 
 @dataclass(slots=True)
 class SourceHealth:
-    """Error counters of one source; the first seven partition its frames."""
+    """Error counters of one source; the first nine partition its frames."""
 
     frames_ok: int = 0
     #: good frames that came after their period's window had closed: they keep the
@@ -29,6 +37,10 @@ class SourceHealth:
     decode_errors: int = 0
     range_errors: int = 0
     repeats: int = 0
+    #: steps beyond the largest allowed (data dropped, the source resynchronises)
+    wrong_sequence: int = 0
+    #: good frames in order while resynchronising after a wrong sequence (not used)
+    resync_frames: int = 0
     #: counter jumps seen and the frames they imply were lost (diagnostic)
     counter_jumps: int = 0
     lost_frames: int = 0
@@ -37,22 +49,31 @@ class SourceHealth:
 
     def frames_seen(self) -> int:
         return (self.frames_ok + self.late_frames + self.length_errors + self.crc_errors
-                + self.decode_errors + self.range_errors + self.repeats)
+                + self.decode_errors + self.range_errors + self.repeats + self.wrong_sequence
+                + self.resync_frames)
 
     def errors(self) -> int:
         """Everything that should not happen on a healthy bus (a late frame is the
         receiver's timing, not the bus's fault)."""
-        return self.frames_seen() - self.frames_ok - self.late_frames + self.counter_jumps
+        return (self.frames_seen() - self.frames_ok - self.late_frames - self.resync_frames
+                + self.counter_jumps)
 
 
 class SourceMonitor:
     """The latest good frame of one source, its age in cycles and its health."""
 
-    def __init__(self, spec: FrameSpec, timeout_cycles: int):
+    def __init__(self, spec: FrameSpec, timeout_cycles: int, max_counter_step: int = 15,
+                 resync_frames: int = 0):
         if timeout_cycles < 1:
             raise ValueError(f"{spec.name}: timeout_cycles must be at least 1")
+        if not 1 <= max_counter_step <= 15:
+            raise ValueError(f"{spec.name}: max_counter_step must be 1 to 15")
         self.spec = spec
         self.timeout_cycles = timeout_cycles
+        self.max_counter_step = max_counter_step
+        self.resync_needed = resync_frames
+        #: frames in order still needed before data is taken again (after a wrong sequence)
+        self.resync_left = 0
         self.health = SourceHealth()
         self.latest = None
         self.latest_timestamp_s: float | None = None
@@ -97,10 +118,23 @@ class SourceMonitor:
                 self.health.repeats += 1
                 self.error_this_cycle = True
                 return False
+            if delta > self.max_counter_step:
+                # wrong sequence: an old frame, or too many lost to trust the order
+                self._counter = counter
+                self.resync_left = self.resync_needed
+                self.health.wrong_sequence += 1
+                self.error_this_cycle = True
+                return False
             if delta > 1:
                 self.health.counter_jumps += 1
                 self.health.lost_frames += delta - 1
                 self.error_this_cycle = True
+            if self.resync_left:
+                # in order again? (a step restarts the count)
+                self.resync_left = self.resync_needed if delta > 1 else self.resync_left - 1
+                self._counter = counter
+                self.health.resync_frames += 1
+                return False
         self._counter = counter
         if late:
             self.health.late_frames += 1
@@ -132,6 +166,9 @@ class BusCounters:
 
     unknown_ids: int = 0
     not_monitored: int = 0
+    #: frames with an identifier the owner sends itself: another node sends them
+    foreign_own: int = 0
+    foreign_own_ids: set[int] = field(default_factory=set)
     #: error frames, remote frames, extended or CAN FD frames: never data
     not_data: int = 0
     unknown_id_set: set[int] = field(default_factory=set)
@@ -140,12 +177,17 @@ class BusCounters:
 class Receiver:
     """Dispatches received frames to the monitors of the sources it watches."""
 
-    def __init__(self, codec: Codec, timeouts_cycles: dict[str, int]):
+    def __init__(self, codec: Codec, timeouts_cycles: dict[str, int], max_counter_step: int = 15,
+                 resync_frames: int = 0, own_ids: frozenset[int] = frozenset()):
         self.codec = codec
         self.monitors: dict[str, SourceMonitor] = {
-            name: SourceMonitor(codec.specs[name], t) for name, t in timeouts_cycles.items()}
+            name: SourceMonitor(codec.specs[name], t, max_counter_step, resync_frames)
+            for name, t in timeouts_cycles.items()}
         self._by_id = {m.spec.frame_id: m for m in self.monitors.values()}
+        self.own_ids = own_ids
         self.counters = BusCounters()
+        #: frames with the owner's identifiers since the last tick
+        self.foreign_this_cycle = 0
 
     def feed(self, msg: can.Message, arrival_s: float | None = None, late: bool = False) -> str | None:
         """Take one received frame; returns its name if its data was used. ``arrival_s``:
@@ -155,7 +197,11 @@ class Receiver:
             return None
         monitor = self._by_id.get(msg.arbitration_id)
         if monitor is None:
-            if msg.arbitration_id in self.codec.by_id:
+            if msg.arbitration_id in self.own_ids:
+                self.counters.foreign_own += 1
+                self.counters.foreign_own_ids.add(msg.arbitration_id)
+                self.foreign_this_cycle += 1
+            elif msg.arbitration_id in self.codec.by_id:
                 self.counters.not_monitored += 1
             else:
                 self.counters.unknown_ids += 1
@@ -167,6 +213,7 @@ class Receiver:
     def tick(self) -> None:
         for monitor in self.monitors.values():
             monitor.tick()
+        self.foreign_this_cycle = 0
 
     def latest(self, name: str):
         """The last good frame of ``name`` if it is valid, else None."""

@@ -51,13 +51,16 @@ class CartAxis:
         self.control_angle = ControlAngle(p.deadband_deg * DEG, p.rate_rise_degps * DEG,
                                           p.rate_fall_degps * DEG, p.sway_path, p.sway_highpass_hz, dt)
         self.accel = AccelerationFusion(config.cart.accel_blend_hz, dt)
+        self.limits = AxisLimits(lim.velocity_max_mps, lim.acceleration_max_mps2, lim.wall_margin_m,
+                                 workspace_m - lim.wall_margin_m, config.safety.stop_deceleration_mps2,
+                                 lim.reaction_time_s)
         self.controller = AxisController(
-            AxisLimits(lim.velocity_max_mps, lim.acceleration_max_mps2, lim.wall_margin_m,
-                       workspace_m - lim.wall_margin_m),
+            self.limits,
             dt, h.cart_position_gain_per_s, h.reference_tau_s, h.reference_shaper,
             config.geometry.cable_length_max_m, h.baseline_lowpass_hz)
         self.workspace_m = workspace_m
         self.velocity_max_mps = lim.velocity_max_mps
+        self.acceleration_max_mps2 = lim.acceleration_max_mps2
         self.commanded = 0.0        # m/s, the last command sent
         self.commanded_accel = 0.0  # m/s^2, its change over the last period
         self.drive_off_cycles = 0   # cycles its drive was not in operation enabled while it should be
@@ -71,6 +74,15 @@ class CartAxis:
         limited from it (not from the commands of the missed periods, never sent)."""
         self.commanded, self.commanded_accel = sent_mps, 0.0
         self.controller.v_cmd = sent_mps
+
+    def follow(self, sent_mps: float) -> None:
+        """The limit phase sent ``sent_mps`` instead of the controller's command."""
+        self.controller.v_cmd = sent_mps
+
+    def rehome(self) -> None:
+        """Forget the encoder's zero (after a fault reset): it is homed again from the Hall."""
+        self.homing.reset()
+        self.monitor.count = 0
 
     def estimate_angle(self, frame: CableAngle | None, cart_accel_mps2: float,
                        length_m: float) -> tuple[float, float, float, bool]:
@@ -112,12 +124,14 @@ class WinchAxis:
         self.length = CableLength(dt, homing_cycles(config), config.geometry.payload_cm_offset_m)
         self.monitor = DisagreementMonitor(w.disagreement_limit_m, round(w.disagreement_time_s / dt))
         self.accel = AccelerationFusion(w.accel_blend_hz, dt)
+        self.limits = AxisLimits(lim.winch_velocity_max_mps, lim.winch_acceleration_max_mps2, f.min_length_m,
+                                 f.max_length_m, config.safety.stop_deceleration_mps2, lim.reaction_time_s)
         self.float_ctl = FloatAdmittance(f.virtual_mass_kg, f.virtual_damping_Nspm, f.force_deadband_N,
-                                         AxisLimits(lim.winch_velocity_max_mps, lim.winch_acceleration_max_mps2,
-                                                    f.min_length_m, f.max_length_m), dt, f.force_filter_hz)
+                                         self.limits, dt, f.force_filter_hz)
         #: the length assumed until the winch has homed it
         self.nominal_length_m = nominal_length_m(config)
         self.velocity_max_mps = lim.winch_velocity_max_mps
+        self.acceleration_max_mps2 = lim.winch_acceleration_max_mps2
         self.commanded = 0.0
         self.commanded_accel = 0.0
         self.drive_off_cycles = 0
@@ -130,3 +144,13 @@ class WinchAxis:
         """After a pause: as CartAxis.resume_from, for the winch and its float admittance."""
         self.commanded, self.commanded_accel = sent_mps, 0.0
         self.float_ctl.v_cmd = sent_mps
+
+    def rehome(self) -> None:
+        """Forget the drum encoder's reference (after a fault reset)."""
+        self.length.reset()
+        self.monitor.count = 0
+
+    def follow(self, sent_mps: float) -> None:
+        """The limit phase sent ``sent_mps`` instead of the float admittance's command."""
+        self.float_ctl.v_cmd = sent_mps
+        self.float_ctl.v_up = -sent_mps

@@ -107,6 +107,8 @@ class LimitsConfig:
     wall_margin_m: float = num(0.05, 0.0, 1.0, doc="virtual walls stand this far inside the workspace")
     winch_velocity_max_mps: float = num(0.6, 0.01, 1.6)
     winch_acceleration_max_mps2: float = num(2.0, 0.05, 20.0)
+    reaction_time_s: float = num(0.03, 0.0, 1.0, doc="an axis runs on this long at its speed after a command "
+                                 "(drive velocity-loop lag, feedback delay): the wall curves leave room for it")
 
 
 @dataclass(frozen=True)
@@ -140,6 +142,17 @@ class MassConfig:
     rating_kg: float = num(45.0, 1.0, 1000.0, doc="payload rating")
     overload_margin: float = num(0.1, 0.0, 1.0, doc="overload above rating x (1 + margin)")
     settle_time_s: float = num(0.5, 0.0, 10.0, doc="estimate must run this long before float is allowed")
+    quiet_angle_deg: float = num(1.0, 0.05, 10.0, doc="the mass is learned only with the cable this close to "
+                                 "vertical (no hand pushing the load)")
+    quiet_rate_degps: float = num(3.0, 0.1, 100.0, doc="... and swinging slower than this")
+    quiet_force_N: float = num(8.0, 0.5, 200.0, doc="... and, once there is a mass, its force estimate below this "
+                               "(a hand on the load is not mass)")
+    relearn_time_s: float = num(3.0, 0.1, 60.0, doc="a quiet load whose tension stays off the mass this long is a "
+                                "new payload: the mass is estimated again")
+    payload_change_N: float = num(40.0, 5.0, 1000.0, doc="in float: a force estimate beyond this for "
+                                  "payload_change_time_s, or a step of it within 20 ms, is a payload change, not "
+                                  "a person (who needs B_v v_max to lift at full speed)")
+    payload_change_time_s: float = num(0.3, 0.002, 10.0, doc="see payload_change_N")
 
 
 @dataclass(frozen=True)
@@ -158,6 +171,13 @@ class SafetyConfig:
     pendant_timeout_cycles: int = num(75, 1, 10000, doc="three pendant periods at 20 Hz")
     e2e_error_limit: int = num(5, 1, 1000, doc="leaky bucket of counter/CRC errors: fault when it reaches this")
     e2e_leak_cycles: int = num(100, 1, 100000, doc="good cycles that drain one error")
+    e2e_slow_error_limit: int = num(10, 1, 100000, doc="second, slow bucket: persistent low-rate errors trip it")
+    e2e_slow_leak_cycles: int = num(1000, 1, 10000000, doc="good cycles that drain one error of the slow "
+                                    "bucket: rates above one error per this many cycles trip it")
+    max_counter_step: int = num(3, 1, 15, doc="largest alive-counter step taken (AUTOSAR E2E P1 "
+                                "MaxDeltaCounter): up to this minus one frames lost; a larger step is a wrong "
+                                "sequence")
+    resync_frames: int = num(2, 0, 15, doc="frames in order needed after a wrong sequence before data is taken again")
     slack_tension_N: float = num(20.0, 0.0, 500.0, doc="tension below this with a load on the hook is a slack cable")
     drive_enable_cycles: int = num(25, 1, 10000, doc="a drive not in operation enabled this long while it should be is a drive fault")
     overrun_limit: int = num(5, 1, 1000, doc="loop overruns in a row (work past the next deadline) that make a fault")
@@ -167,6 +187,33 @@ class SafetyConfig:
     stop_deceleration_mps2: float = num(1.5, 0.05, 20.0, doc="controlled stop ramp (within the acceleration limits)")
     standstill_mps: float = num(0.005, 0.0, 0.1, doc="below this every axis counts as stopped")
     stop_timeout_s: float = num(3.0, 0.1, 60.0, doc="a controlled stop that takes longer disables the drives anyway")
+
+
+@dataclass(frozen=True)
+class PlausibilityConfig:
+    """Checks that a value is physically possible, beyond its range and its counter."""
+
+    frozen_time_s: float = num(0.1, 0.004, 10.0, doc="a noisy signal (Hall angle or length, tension, "
+                               "acceleration) repeating the same code this long with a live counter is frozen")
+    nis_limit: float = num(30.0, 2.0, 1e6, doc="mean Kalman innovation ratio (2 dof, expected 2) beyond this is "
+                           "implausible (a Hall offset step, lost encoder counts)")
+    nis_window_s: float = num(0.1, 0.004, 10.0, doc="averaging time of the innovation ratio")
+    position_error_m: float = num(0.01, 0.0005, 1.0, doc="a drive's position against its integrated velocity "
+                                  "(a leaky sum over position_window_s)")
+    position_window_s: float = num(0.2, 0.004, 10.0, doc="see position_error_m")
+    follow_error_mps: float = num(0.1, 0.005, 2.0, doc="a drive's velocity against its command (through the "
+                                  "drive's lag) beyond this for follow_time_s: the drive does not follow")
+    follow_time_s: float = num(0.1, 0.004, 10.0, doc="see follow_error_mps")
+    drive_lag_s: float = num(0.012, 0.0, 1.0, doc="first-order lag of the drives' velocity loops, for the "
+                             "following check")
+    tension_residual_N: float = num(120.0, 5.0, 5000.0, doc="tension against m (g - a) beyond this for "
+                                    "residual_time_s (more than a person's force)")
+    accel_residual_mps2: float = num(2.0, 0.05, 100.0, doc="the accelerometer against the model's payload "
+                                     "acceleration beyond this for residual_time_s")
+    residual_time_s: float = num(0.3, 0.004, 10.0, doc="see tension_residual_N, accel_residual_mps2, "
+                                 "winch_drive_disagreement_m")
+    winch_drive_disagreement_m: float = num(0.05, 0.001, 2.0, doc="the winch drive's position against the "
+                                            "cable length it wound since homing")
 
 
 @dataclass(frozen=True)
@@ -216,6 +263,7 @@ class Config:
     mass: MassConfig = field(default_factory=MassConfig)
     float: FloatConfig = field(default_factory=FloatConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
+    plausibility: PlausibilityConfig = field(default_factory=PlausibilityConfig)
 
     def with_(self, **sections: dict[str, Any]) -> Config:
         """A copy with some fields changed, validated: ``with_(horizontal={"zeta": 0.5})``."""

@@ -34,11 +34,12 @@ from .config import Config
 from .control import control
 from .control.limits import limit_commands
 from .estimation import estimate
-from .estimation.vertical import MassEstimator
+from .estimation.vertical import MassEstimator, MassWatch
 from .inputs import CycleInputs, sanitise
 from .modes import read_pendant, update_mode
 from .outputs import CycleOutputs, outputs
-from .safety import NO_FAULT, F, LeakyBucket
+from .plausibility import Plausibility
+from .safety import NO_FAULT, F, LeakyBucket, drives_enabled
 from .supervision import supervise
 
 
@@ -49,7 +50,11 @@ class FirmwareState:
     carts: tuple[CartAxis, CartAxis]  # X (bridge, theta1), Y (trolley, theta2)
     winch: WinchAxis                  # Z
     mass: MassEstimator
+    mass_watch: MassWatch
     e2e_bucket: LeakyBucket
+    #: persistent low-rate errors, which the fast bucket forgets
+    e2e_slow_bucket: LeakyBucket
+    plausibility: Plausibility
     #: the configuration the per-axis objects were built from: ``step`` takes no other
     built_from: Config = field(default=None, repr=False, compare=False)
     mode: FirmwareMode = FirmwareMode.STARTUP
@@ -78,7 +83,12 @@ def initial_state(config: Config) -> FirmwareState:
                CartAxis("Y", "theta2", config, a.y, g.workspace_y_m)),
         winch=WinchAxis(config),
         mass=MassEstimator(config.mass.forgetting_factor, config.mass.initial_variance_kg2),
+        mass_watch=MassWatch(round(config.mass.relearn_time_s / PERIOD_S), config.mass.quiet_force_N, PERIOD_S,
+                             config.mass.payload_change_N, round(config.mass.payload_change_time_s / PERIOD_S)),
         e2e_bucket=LeakyBucket(config.safety.e2e_error_limit, config.safety.e2e_leak_cycles),
+        e2e_slow_bucket=LeakyBucket(config.safety.e2e_slow_error_limit, config.safety.e2e_slow_leak_cycles,
+                                    cap=config.safety.e2e_slow_error_limit),
+        plausibility=Plausibility(config),
         built_from=config)
 
 
@@ -104,7 +114,7 @@ def _period(s: FirmwareState, inp: CycleInputs, config: Config) -> CycleOutputs:
     events = supervise(s, inp, est, insane, req.reset, config)
     events += update_mode(s, inp, est, req, config)
     ctl = control(s, inp, est, req, config)
-    if limit_commands(s.axes, ctl.commands, PERIOD_S):
+    if limit_commands(s.axes, ctl.commands, PERIOD_S, drives_enabled(s.mode)):
         s.faults |= F.IMPLAUSIBLE_VALUE
     return outputs(s, inp, est, ctl, req, events)
 

@@ -13,7 +13,9 @@ import math
 import operator
 from dataclasses import dataclass
 
+from drivers.codec import Codec
 from drivers.frames import Accelerometer, CableAngle, DriveStatus, LoadCell, Pendant, WinchSensor
+from drivers.receiver import Receiver
 
 from .config import Config
 from .safety import F
@@ -42,9 +44,21 @@ SOURCES = (
 SOURCE_NAMES = tuple(s.frame for s in SOURCES)
 
 
+#: the frames the firmware sends itself: received, they come from another node
+OWN_FRAMES = ("SYNC", "DRIVE_X_CMD", "DRIVE_Y_CMD", "DRIVE_Z_CMD", "FW_STATUS", "FW_LOOP_STATS")
+
+
 def source_timeouts(config: Config) -> dict[str, int]:
     """Receive timeout of every source, in cycles (for drivers.receiver.Receiver)."""
     return {s.frame: getattr(config.safety, s.timeout_key) for s in SOURCES}
+
+
+def receiver(codec: Codec, config: Config) -> Receiver:
+    """The firmware's receiver: its sources with their timeouts, the E2E counter
+    rules of the configuration, and its own identifiers watched for."""
+    saf = config.safety
+    return Receiver(codec, source_timeouts(config), saf.max_counter_step, saf.resync_frames,
+                    frozenset(codec.specs[name].frame_id for name in OWN_FRAMES))
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,6 +78,8 @@ class CycleInputs:
     fresh: frozenset[str] = frozenset()
     #: sources with a counter or CRC error this period
     e2e_errors: int = 0
+    #: frames with the firmware's own identifiers received this period (another sender)
+    foreign_frames: int = 0
     #: consecutive loop overruns up to this cycle (from the scheduler)
     overruns_in_row: int = 0
     #: the service is shutting down (SIGTERM): controlled stop, then drives disabled
@@ -81,7 +97,7 @@ def inputs_from_receiver(receiver, cycle: int, overruns_in_row: int = 0, shutdow
         cycle, *(receiver.latest(s.frame) for s in SOURCES),
         fresh=frozenset(s.frame for s in SOURCES if monitors[s.frame].fresh),
         e2e_errors=sum(1 for s in SOURCES if monitors[s.frame].error_this_cycle),
-        overruns_in_row=overruns_in_row, shutdown=shutdown, periods=periods)
+        foreign_frames=receiver.foreign_this_cycle, overruns_in_row=overruns_in_row, shutdown=shutdown, periods=periods)
 
 
 _GETTERS: dict[type, operator.attrgetter] = {}

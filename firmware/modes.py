@@ -49,6 +49,11 @@ def read_pendant(s, pendant: Pendant | None, shutdown: bool) -> PendantRequest:
     return req
 
 
+def homed(s) -> bool:
+    """Both angle encoders and the cable length are homed: nothing moves before."""
+    return all(ax.homed for ax in s.axes)
+
+
 def stopping(s) -> bool:
     """A latched fault that stops the crane."""
     return bool(s.faults & STOPPING)
@@ -64,14 +69,15 @@ def _next_mode(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config:
     if mode == FirmwareMode.STARTUP:
         if stop:
             return FirmwareMode.FAULT
-        ready = est.angle_ready and s.winch.homed and all(getattr(inp, src.field) is not None for src in SOURCES)
+        ready = homed(s) and all(getattr(inp, src.field) is not None for src in SOURCES)
         return FirmwareMode.IDLE if ready else mode
     if mode == FirmwareMode.FAULT:
-        return FirmwareMode.IDLE if not stop and req.reset else mode
+        # a reset homes the angle and the cable length again before anything can move
+        return FirmwareMode.STARTUP if not stop and req.reset else mode
     if mode == FirmwareMode.IDLE:
         if stop:
             return FirmwareMode.FAULT
-        if inp.shutdown:
+        if inp.shutdown or not homed(s):
             return mode
         if req.mode == ModeRequest.COOPERATION:
             return FirmwareMode.COOPERATION
@@ -107,5 +113,9 @@ def update_mode(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config
     if new in ACTIVE_MODES and mode not in ACTIVE_MODES:
         for ax, x, v in zip(s.carts, est.cart_position_m, est.cart_velocity_mps):
             ax.controller.reset(x, v)
+    if new == FirmwareMode.STARTUP:
+        for ax in s.axes:
+            ax.rehome()
+        s.plausibility.reset()
     s.mode, s.cycles_in_mode = new, 0
     return [f"mode: {mode.name} -> {new.name}"]

@@ -23,7 +23,7 @@ from .control import Control
 from .estimation import Estimates
 from .inputs import CycleInputs
 from .modes import PendantRequest, lift_inhibited
-from .safety import ACTIVE_MODES
+from .safety import drives_enabled
 
 _STATUS = load_database().get_message_by_name("FW_STATUS")
 #: what FW_STATUS can carry (the DBC's ranges)
@@ -53,7 +53,7 @@ class CycleOutputs:
 def control_word(mode: FirmwareMode, shutdown: bool, reset: bool) -> int:
     """The drives' CiA 402 control word for the mode: enabled while the crane moves
     (a stop ramp included), switched on in idle, shut down otherwise."""
-    if mode in ACTIVE_MODES or mode == FirmwareMode.CONTROLLED_STOP:
+    if drives_enabled(mode):
         return int(CW_ENABLE_OPERATION)
     if mode == FirmwareMode.IDLE and not shutdown:
         return int(CW_SWITCH_ON)

@@ -31,14 +31,14 @@ from drivers.codec import Codec, FrameError, Packer
 from drivers.dbc import PERIOD_S
 from drivers.e2e import counter_delta
 from drivers.frames import DRIVE_COMMANDS, FirmwareMode, Sync
-from drivers.receiver import Receiver
 from drivers.schema import positive_number
 from drivers.tracelog import TraceError, TraceWriter, read_trace
 
 from . import config as cfgmod
 from .blackbox import meta_path, recorded_config
 from .cycle import initial_state, step
-from .inputs import inputs_from_receiver, source_timeouts
+from .inputs import inputs_from_receiver
+from .inputs import receiver as make_receiver
 from .safety import describe
 
 FIRMWARE_OUTPUTS = ("DRIVE_X_CMD", "DRIVE_Y_CMD", "DRIVE_Z_CMD", "FW_STATUS", "FW_LOOP_STATS")
@@ -190,7 +190,7 @@ def offline(trace: str, config: cfgmod.Config, out_trace: str | None, signals_cs
     status_schedule = codec.specs["FW_STATUS"].schedule
     shutdown_from = next((k for k, c in enumerate(cycles) if c.status_sent and not status_schedule.due(k)),
                          None)
-    rx = Receiver(codec, source_timeouts(config))
+    rx = make_receiver(codec, config)
     state = initial_state(config)
     packer = Packer(codec)
     conv = codec.specs["DRIVE_X_CMD"].message.get_signal_by_name("target_velocity_mps").conversion

@@ -24,11 +24,11 @@ from drivers.bus import CanPort
 from drivers.codec import Codec, Packer
 from drivers.dbc import PERIOD_S
 from drivers.frames import CW_ENABLE_OPERATION, DRIVE_COMMANDS, FirmwareMode, Sync
-from drivers.receiver import Receiver
 
 from .config import Config
 from .cycle import initial_state, step
-from .inputs import SOURCES, CycleInputs, inputs_from_receiver, source_timeouts
+from .inputs import SOURCES, CycleInputs, inputs_from_receiver
+from .inputs import receiver as make_receiver
 from .loopstats import LoopStatistics
 from .outputs import CycleOutputs
 from .realtime import SystemdNotifier
@@ -103,7 +103,7 @@ class FirmwareLoop:
         self.lockstep = lockstep
         self.codec = codec or Codec()
         self.packer = Packer(self.codec)
-        self.receiver = Receiver(self.codec, source_timeouts(config))
+        self.receiver = make_receiver(self.codec, config)
         self.state = initial_state(config)
         self.stats = LoopStatistics()
         self.hooks = hooks or LoopHooks()

@@ -13,8 +13,8 @@ from drivers.frames import FirmwareMode, StatusWord
 from .config import Config
 from .estimation import Estimates
 from .inputs import SOURCES, CycleInputs
-from .safety import ACTIVE_MODES, F, describe, latch
-from .units import DEG, finite
+from .safety import ACTIVE_MODES, F, describe, drives_enabled, latch
+from .units import DEG, G, finite
 
 #: after power-up, sources that have never been heard get this long before their
 #: silence is a fault (the nodes boot at their own pace)
@@ -23,11 +23,12 @@ STARTUP_GRACE_S = 2.0
 HOMING_ATTEMPTS = 4
 
 _DRIVE_FAULT_BIT = int(StatusWord.FAULT)
+_NAMED_BY_PLAUSIBILITY = F.IMPLAUSIBLE_PHYSICS | F.DRIVE_NOT_FOLLOWING | F.WINCH_DISAGREEMENT
 _OPERATION_ENABLED_BIT = int(StatusWord.OPERATION_ENABLED)
 
 
 
-def estimator_faults(est: Estimates, inp: CycleInputs, config: Config) -> int:
+def estimator_faults(s, est: Estimates, inp: CycleInputs, config: Config) -> int:
     """What the estimates say: disagreeing sensors, limits, implausible physics."""
     g, m, saf = config.geometry, config.mass, config.safety
     active = 0
@@ -41,9 +42,17 @@ def estimator_faults(est: Estimates, inp: CycleInputs, config: Config) -> int:
     if est.angle_ready and max(abs(th[0]), abs(th[1])) > config.angle_sensor.angle_limit_deg * DEG:
         active |= F.CABLE_ANGLE_LIMIT
     lc = inp.load_cell
-    if est.loaded and lc is not None and est.tension_N < saf.slack_tension_N:
+    # (armed from the first mass estimate: a load is on the hook before the estimate has settled)
+    if s.mass.updates and est.mass_kg > m.unloaded_kg and lc is not None and est.tension_N < saf.slack_tension_N:
         active |= F.SLACK_CABLE
-    if est.mass_valid and est.mass_kg > m.rating_kg * (1 + m.overload_margin):
+    limit_kg = m.rating_kg * (1 + m.overload_margin)
+    if est.mass_valid and est.mass_kg > limit_kg:
+        active |= F.OVERLOAD
+    # always on: the cell's overrange bit, a tension no lift within the limits can
+    # give, and outside float what hangs now (float has its payload-change watch)
+    if lc is not None and (lc.overrange or lc.tension_N > limit_kg * (G + config.limits.winch_acceleration_max_mps2)):
+        active |= F.OVERLOAD
+    if est.loaded and not s.float_active and est.mass_instant_kg > limit_kg:
         active |= F.OVERLOAD
     if not finite(*th, *est.theta_dot_radps, est.payload_accel_mps2, *est.cart_accel_mps2,
                    est.winch_accel_mps2) or (lc is not None and not finite(est.operator_force_N)):
@@ -60,8 +69,11 @@ def source_faults(s, inp: CycleInputs) -> int:
             s.was_valid.add(src.frame)
         elif src.frame in s.was_valid or not grace:
             active |= src.fault
-    if s.e2e_bucket.step(inp.e2e_errors):
+    # (both buckets see every period: the slow one trips on persistent low rates)
+    if s.e2e_bucket.step(inp.e2e_errors) | s.e2e_slow_bucket.step(inp.e2e_errors):
         active |= F.E2E_ERRORS
+    if inp.foreign_frames:
+        active |= F.FOREIGN_SENDER
     return active
 
 
@@ -102,13 +114,29 @@ def motion_faults(s, inp: CycleInputs, est: Estimates, config: Config) -> int:
     return active
 
 
+def payload_faults(s, est: Estimates) -> tuple[int, list[str]]:
+    """A payload change in float holds lifting until the mass is estimated again."""
+    w, events = s.mass_watch, []
+    if w.float_change(s.float_active, est.operator_force_N):
+        w.hold = True
+        s.mass.reset()
+        events.append(f"payload change in float ({est.operator_force_N:+.0f} N): lifting held, "
+                      "the mass is estimated again")
+    if est.mass_relearned:
+        events.append(f"payload changed ({est.mass_instant_kg:.1f} kg hang now): the mass is estimated again")
+    return (F.PAYLOAD_CHANGE if w.hold else 0), events
+
+
 def supervise(s, inp: CycleInputs, est: Estimates, insane: bool, reset: bool, config: Config) -> list[str]:
     """The supervision phase: this period's faults, latched into ``s.faults``; the events."""
     active = F.IMPLAUSIBLE_VALUE if insane else 0
-    active |= estimator_faults(est, inp, config)
+    active |= estimator_faults(s, est, inp, config)
     active |= source_faults(s, inp)
     active |= drive_faults(s, inp, config)
     active |= motion_faults(s, inp, est, config)
+    active |= s.plausibility.check(s, inp, est, drives_enabled(s.mode))
+    payload, events = payload_faults(s, est)
+    active |= payload
     # a late wake-up, judged on the time since the last period in whole periods: any
     # wake-up later than the limit is caught (and one less than a period below it may be)
     gap_s = inp.periods * PERIOD_S
@@ -117,12 +145,15 @@ def supervise(s, inp: CycleInputs, est: Estimates, insane: bool, reset: bool, co
         active |= F.LOOP_OVERRUNS
     before = s.faults
     s.faults = latch(s.faults, active, reset)
-    events = []
     if late:
         events.append(f"late wake-up: {inp.periods - 1} periods missed ({gap_s * 1e3:g} ms since the last; "
                       f"limit {config.safety.late_wakeup_limit_s * 1e3:g} ms)")
     if s.faults & ~before:
-        events.append(f"fault: {describe(s.faults & ~before)}")
+        why = s.plausibility.reasons if s.faults & ~before & _NAMED_BY_PLAUSIBILITY else []
+        events.append(f"fault: {describe(s.faults & ~before)}" + (f" ({'; '.join(why)})" if why else ""))
+    if inp.foreign_frames and s.faults & ~before & F.FOREIGN_SENDER:
+        events.append("another node sends frames with the firmware's own identifiers: "
+                      "a forger or a second firmware on the bus")
     if before & ~s.faults:
         events.append(f"reset: {describe(before & ~s.faults)}")
     return events

@@ -15,10 +15,10 @@ from dataclasses import dataclass, field
 from drivers.codec import Codec, Packer
 from drivers.dbc import PERIOD_S
 from drivers.frames import DRIVE_COMMANDS, FirmwareStatus
-from drivers.receiver import Receiver
 from firmware.config import Config
 from firmware.cycle import initial_state, step
-from firmware.inputs import inputs_from_receiver, source_timeouts
+from firmware.inputs import inputs_from_receiver
+from firmware.inputs import receiver as make_receiver
 from firmware.outputs import CycleOutputs
 
 from .scenario import Scenario
@@ -54,7 +54,7 @@ class Lockstep:
         self.sim = Simulator(scenario, self.codec)
         self.config = config or Config()
         self.state = initial_state(self.config)
-        self.receiver = Receiver(self.codec, source_timeouts(self.config))
+        self.receiver = make_receiver(self.codec, self.config)
         self.packer = Packer(self.codec)
         self.cycle = 0
         self.outputs: CycleOutputs | None = None

@@ -50,11 +50,22 @@ class SimplePlant:
     fault_reset: bool = False
     stop_request: bool = False
     target: tuple = (1.65, 1.075)
+    #: the operator's horizontal force on the payload, N per axis
+    force_N: list = field(default_factory=lambda: [0.0, 0.0])
     cycle: int = 0
 
     def __post_init__(self):
         self.rng = random.Random(self.seed)
         self._enc0 = [self.theta[i] for i in range(2)]
+        self._length0 = self.length_m
+        self.winch_v = 0.0  # cable paid out, m/s (the winch drive follows its command with the same lag)
+
+    def push(self, amplitude_rad: tuple[float, float]) -> None:
+        """A hit on the payload: a step of its swing rate that makes a swing of
+        ``amplitude_rad`` per axis (an impulse; the angle itself cannot jump)."""
+        w = math.sqrt(G / self.length_m)
+        for i in range(2):
+            self.theta_dot[i] += w * amplitude_rad[i]
 
     def step(self, v_cmd: tuple[float, float, float], dt: float = PERIOD_S, substeps: int = 4) -> None:
         h = dt / substeps
@@ -63,9 +74,11 @@ class SimplePlant:
                 acc = (v_cmd[i] - self.v[i]) / self.drive_tau_s
                 self.v[i] += acc * h
                 self.x[i] += self.v[i] * h
-                th_dd = -(G * self.theta[i] + acc) / self.length_m
+                th_dd = -(G * self.theta[i] + acc) / self.length_m + self.force_N[i] / (self.mass_kg * self.length_m)
                 self.theta_dot[i] += th_dd * h
                 self.theta[i] += self.theta_dot[i] * h
+            self.winch_v += (v_cmd[2] - self.winch_v) / self.drive_tau_s * h
+            self.length_m += self.winch_v * h
         self.cycle += 1
 
     def inputs(self) -> CycleInputs:
@@ -75,15 +88,17 @@ class SimplePlant:
         ca = CableAngle(enc[0] * COUNT, enc[1] * COUNT,
                         self.theta[0] + rng.gauss(0, self.hall_noise_rad),
                         self.theta[1] + rng.gauss(0, self.hall_noise_rad))
-        winch = WinchSensor(0.0, round(self.length_m - 0.1, 3))
+        # every analogue sensor has its noise (a frozen one is a fault)
+        winch = WinchSensor(round((self.length_m - self._length0) / 5e-5) * 5e-5,
+                            round(self.length_m - 0.1 + rng.gauss(0, 0.003), 3))
         tension = self.mass_kg * G
         return CycleInputs(
             cycle=self.cycle, cable_angle=ca, winch=winch,
             load_cell=LoadCell(tension + rng.gauss(0, 0.3), 0),
-            accelerometer=Accelerometer(0.0, 0.0, -G + rng.gauss(0, 0.05)),
+            accelerometer=Accelerometer(rng.gauss(0, 0.05), rng.gauss(0, 0.05), -G + rng.gauss(0, 0.05)),
             drive_x=DriveStatus(ENABLED, self.x[0], self.v[0]),
             drive_y=DriveStatus(ENABLED, self.x[1], self.v[1]),
-            drive_z=DriveStatus(ENABLED, self.length_m - 0.1, 0.0),
+            drive_z=DriveStatus(ENABLED, self.length_m - 0.1, self.winch_v),
             pendant=Pendant(int(self.deadman), int(self.mode_request), int(self.float_request),
                             int(self.fault_reset), int(self.stop_request), *self.target),
             fresh=frozenset(SOURCE_NAMES))
@@ -117,6 +132,21 @@ class Harness:
             if until is not None and until(self):
                 return True
         return until is None
+
+    def displace(self, angles_rad: tuple[float, float], seconds: float = 0.4) -> None:
+        """A hand takes the payload out to ``angles_rad`` (a smooth move over
+        ``seconds``) and lets go: the angle never jumps, so the filters see a
+        physical motion."""
+        p = self.plant
+        start = list(p.theta)
+        n = max(1, round(seconds / PERIOD_S))
+        for k in range(1, n + 1):
+            u = k / n
+            blend, rate = u * u * (3 - 2 * u), 6 * u * (1 - u) / seconds
+            for i in range(2):
+                p.theta[i] = start[i] + (angles_rad[i] - start[i]) * blend
+                p.theta_dot[i] = (angles_rad[i] - start[i]) * rate
+            self.run(1)
 
     @property
     def mode(self):

@@ -25,7 +25,7 @@ def settle_time(history, start, plant_angles, limit=0.25 * DEG):
 def test_initial_angle_returns_below_a_quarter_degree(length, lo, hi):
     h = Harness(length_m=length)
     h.start(ModeRequest.COOPERATION)
-    h.plant.theta[0], h.plant.theta[1] = 3 * DEG, -2 * DEG
+    h.displace((3 * DEG, -2 * DEG))
     angles = []
     for _ in range(int(6 / DT)):
         h.run(1)
@@ -43,7 +43,7 @@ def test_without_the_sway_path_a_plain_deadband_leaves_sway_undamped():
     cfg = Config().with_(angle_processing={"sway_path": False})
     h = Harness(config=cfg, length_m=1.25)
     h.start(ModeRequest.COOPERATION)
-    h.plant.theta[0] = 3 * DEG
+    h.displace((3 * DEG, 0.0))
     h.run(int(8 / DT))
     tail = [abs(s["theta1_rad"]) for _, _, _, s in h.history[-1000:]]
     assert max(tail) > 0.4 * DEG  # still swinging inside the 1 deg deadband
@@ -63,13 +63,11 @@ def test_no_creep_with_an_angle_offset_nobody_touching():
 
 
 def test_cooperation_follows_a_push():
-    """A steady angle (the operator pushing) moves the cart that way, within limits."""
+    """A steady push (a force that holds the cable 2.5 deg out) moves the cart that
+    way, within limits."""
     h = Harness(length_m=1.25)
     h.start(ModeRequest.COOPERATION)
-    import dataclasses
-    h.tamper = lambda inp: dataclasses.replace(inp, cable_angle=dataclasses.replace(
-        inp.cable_angle, theta1_enc_rad=inp.cable_angle.theta1_enc_rad + 2.5 * DEG,
-        theta1_hall_rad=inp.cable_angle.theta1_hall_rad + 2.5 * DEG))
+    h.plant.force_N[0] = h.plant.mass_kg * 9.81 * math.tan(2.5 * DEG)
     h.run(int(1.5 / DT))
     v = h.history[-1][2][0]
     assert 0.05 < v <= h.config.limits.velocity_max_mps
@@ -97,7 +95,7 @@ def test_autonomous_move_reaches_the_target_without_overshoot():
 def test_switching_modes_is_bumpless():
     h = Harness(length_m=1.25)
     h.start(ModeRequest.COOPERATION)
-    h.plant.theta[0] = 3 * DEG
+    h.displace((3 * DEG, 0.0))
     h.run(200)
     h.plant.target = (h.plant.x[0] + 0.3, 1.075)
     h.plant.mode_request = ModeRequest.AUTONOMOUS
@@ -133,7 +131,7 @@ def test_mass_is_estimated_before_float_and_float_follows_a_lift():
     # the operator lifts with 15 N: the load cell reads less
     h.tamper = lambda inp: dataclasses.replace(inp, load_cell=dataclasses.replace(
         inp.load_cell, tension_N=inp.load_cell.tension_N - 15.0))
-    h.run(int(2 / DT))
+    h.run(int(1 / DT))  # (0.24 m up: still clear of the top of the float range)
     assert h.state.float_active
     v = h.history[-1][2][2]
     b = h.config.float.virtual_damping_Nspm

@@ -7,26 +7,23 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from firmware.config import Config
-from firmware.control.limits import AxisLimits, limit_velocity, ramp_to_zero
+from firmware.control.limits import limit_velocity, ramp_to_zero, stop_step
+from firmware.cycle import initial_state
 
 DT = 0.002
 _c = Config()
-AXES = {
-    "x": AxisLimits(_c.limits.velocity_max_mps, _c.limits.acceleration_max_mps2,
-                    _c.limits.wall_margin_m, _c.geometry.workspace_x_m - _c.limits.wall_margin_m),
-    "y": AxisLimits(_c.limits.velocity_max_mps, _c.limits.acceleration_max_mps2,
-                    _c.limits.wall_margin_m, _c.geometry.workspace_y_m - _c.limits.wall_margin_m),
-    "winch": AxisLimits(_c.limits.winch_velocity_max_mps, _c.limits.winch_acceleration_max_mps2,
-                        _c.float.min_length_m, _c.float.max_length_m),
-}
+_state = initial_state(_c)
+#: the limits as the firmware builds them: braking at the stop deceleration, after the reaction time
+AXES = {"x": _state.carts[0].limits, "y": _state.carts[1].limits, "winch": _state.winch.limits}
 
 speeds = st.floats(-5.0, 5.0, allow_nan=False)
 requests = st.one_of(speeds, st.sampled_from([math.nan, math.inf, -math.inf, 1e9, -1e9]))
 
 
 def _stoppable(v, pos, lim):
-    """Distance to stop at a_max does not reach past the wall ahead."""
-    stop = v * v / (2 * lim.a_max_mps2)
+    """A stop at the braking deceleration, begun after the reaction time, ends
+    before the wall ahead."""
+    stop = v * v / (2 * lim.brake_mps2) + abs(v) * (lim.reaction_s + DT / 2)
     if v > 0:
         return pos + stop <= max(lim.upper_m, pos) + 1e-9
     if v < 0:
@@ -34,21 +31,57 @@ def _stoppable(v, pos, lim):
     return True
 
 
+def test_the_wall_curve_brakes_as_the_stop_does():
+    """The curve assumes the controlled stop's deceleration (not the larger
+    acceleration limit) and the configured reaction time."""
+    for lim in AXES.values():
+        assert lim.brake_mps2 == min(_c.safety.stop_deceleration_mps2, lim.a_max_mps2)
+        assert lim.reaction_s == _c.limits.reaction_time_s
+    lim = AXES["x"]
+    d = 0.3
+    v = lim.stopping_speed(d, DT)
+    assert _stoppable(v, lim.upper_m - d, lim)
+    assert not _stoppable(v * 1.01, lim.upper_m - d, lim)
+
+
 @pytest.mark.parametrize("axis", AXES)
 @settings(max_examples=400, deadline=None)
 @given(request=requests, previous=speeds, frac=st.floats(-0.2, 1.2))
 def test_no_command_beyond_a_limit(axis, request, previous, frac):
+    """From any command the firmware could have sent (within the speed limit and
+    the wall curve), the next is within every limit."""
     lim = AXES[axis]
     pos = lim.lower_m + frac * (lim.upper_m - lim.lower_m)
+    lo, hi = lim.wall_speed(pos, DT)
+    previous = min(max(previous, lo), hi)
     v = limit_velocity(request, previous, pos, lim, DT)
     assert math.isfinite(v)
     assert abs(v) <= lim.v_max_mps + 1e-12
+    assert abs(v - previous) <= lim.a_max_mps2 * DT + 1e-12
     assert _stoppable(v, pos, lim)
     # outside a wall, nothing goes further out
     if pos >= lim.upper_m:
         assert v <= 0.0
     if pos <= lim.lower_m:
         assert v >= 0.0
+
+
+@pytest.mark.parametrize("axis", AXES)
+@settings(max_examples=300, deadline=None)
+@given(request=requests, previous=speeds, frac=st.floats(-0.2, 1.2))
+def test_from_beyond_the_limits_back_at_the_acceleration_limit(axis, request, previous, frac):
+    """From a speed beyond the wall curve (a position that jumped), the command
+    brakes at the acceleration limit, never jumps; the speed limit always holds."""
+    lim = AXES[axis]
+    pos = lim.lower_m + frac * (lim.upper_m - lim.lower_m)
+    v = limit_velocity(request, previous, pos, lim, DT)
+    assert abs(v) <= lim.v_max_mps + 1e-12
+    if abs(previous) <= lim.v_max_mps:
+        assert abs(v - previous) <= lim.a_max_mps2 * DT + 1e-12
+    lo, hi = lim.wall_speed(pos, DT)
+    if previous > hi and abs(previous) <= lim.v_max_mps:
+        assert v == pytest.approx(max(previous - lim.a_max_mps2 * DT, min(max(request if math.isfinite(request)
+                                                                             else 0.0, lo), hi)))
 
 
 @pytest.mark.parametrize("axis", AXES)
@@ -85,3 +118,30 @@ def test_stop_ramp(v0):
         assert abs(nv - v) <= 1.5 * DT + 1e-12 and abs(nv) <= abs(v) and nv * v >= 0
         v, steps = nv, steps + 1
     assert steps == math.ceil(abs(v0) / (1.5 * DT) - 1e-9)
+
+
+@pytest.mark.parametrize("axis", AXES)
+@pytest.mark.parametrize("v0", [0.3, 0.6, 0.9, 1.0])
+def test_a_stop_near_a_wall_ends_before_it(axis, v0):
+    """Flat out towards the wall, then a controlled stop (the dead-man released)
+    at any moment: with a drive that lags by its reaction time, the axis comes to
+    rest before the wall, and no step of the ramp exceeds the acceleration limit."""
+    lim = AXES[axis]
+    v0 = min(v0, lim.v_max_mps)
+    tau = lim.reaction_s / 2  # a first-order drive lag well inside the reaction time
+    for release_at in range(0, 4000, 37):
+        pos, v, actual = (lim.lower_m + lim.upper_m) / 2, 0.0, 0.0
+        for k in range(8000):
+            if k < release_at:
+                nv = limit_velocity(v0, v, pos, lim, DT)
+            else:
+                nv = stop_step(v, _c.safety.stop_deceleration_mps2, pos, lim, DT)
+            assert abs(nv - v) <= lim.a_max_mps2 * DT + 1e-12
+            v = nv
+            actual += (v - actual) * DT / tau
+            pos += actual * DT
+            if k > release_at and v == 0.0 and abs(actual) < 1e-5:
+                break
+        # (creeping up to the wall, a lagging drive overshoots the curve's last
+        # millimetre by microns: the curve is a position loop there)
+        assert pos <= lim.upper_m + 1e-4, (release_at, pos)

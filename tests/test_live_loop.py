@@ -198,7 +198,7 @@ def _pushing_harness():
     from drivers.frames import ModeRequest
     h = Harness(length_m=1.25, mass_kg=45.0)
     h.start(ModeRequest.COOPERATION)
-    h.plant.theta[0] = 3 * math.pi / 180  # a push: the controller is busy
+    h.displace((3 * math.pi / 180, 0.0))  # a push: the controller is busy
     h.run(100)
     return h
 

@@ -56,18 +56,22 @@ STOP_CASES = {
 def moving_harness():
     h = Harness(length_m=1.25)
     h.start(ModeRequest.COOPERATION)
-    h.plant.theta[0], h.plant.theta[1] = 4 * DEG, -3 * DEG  # the operator pushes
+    h.displace((4 * DEG, -3 * DEG))  # the operator pushes
     h.run(250)
     cmd = h.history[-1][2]
     assert abs(cmd[0]) > 0.01 and abs(cmd[1]) > 0.01, cmd  # really moving
     return h
 
 
-def pulse_reset(h):
+def pulse_reset(h, rehome=True):
+    """Press and release the fault-reset button; then (``rehome``) wait for the
+    homing a reset starts."""
     h.plant.fault_reset = True
     h.run(30)
     h.plant.fault_reset = False
     h.run(30)
+    if rehome and h.mode == FirmwareMode.STARTUP:
+        h.run(round(h.config.angle_sensor.homing_time_s / DT) + 20)
 
 
 def _check_controlled_stop(h, start, limit):
@@ -90,7 +94,9 @@ def test_stop_fault_gives_controlled_stop_then_drives_disabled(fault):
     assert FirmwareMode.CONTROLLED_STOP in modes
     assert h.mode == FirmwareMode.FAULT
     assert h.outputs.commands[0].control_word == int(CW_SHUTDOWN)
-    _check_controlled_stop(h, start, h.config.safety.stop_deceleration_mps2)
+    # (beyond the wall, the stop brakes harder: the wall curve, up to the acceleration limit)
+    _check_controlled_stop(h, start, h.config.limits.acceleration_max_mps2 if fault == "WALL_BREACH"
+                           else h.config.safety.stop_deceleration_mps2)
     # reset while the cause is still there: nothing clears
     pulse_reset(h)
     assert h.mode == FirmwareMode.FAULT and h.state.faults & bit
@@ -98,8 +104,12 @@ def test_stop_fault_gives_controlled_stop_then_drives_disabled(fault):
     h.tamper = None
     h.plant.mode_request = ModeRequest.NONE
     h.run(1500)  # let leaky counters drain and sources come back
-    pulse_reset(h)
+    pulse_reset(h, rehome=False)
     assert not h.state.faults & bit, Fault(h.state.faults)
+    # the reset homes the angle and the cable length again, drives disabled meanwhile
+    assert h.mode == FirmwareMode.STARTUP and not h.state.winch.homed
+    assert h.outputs.commands[0].control_word == int(CW_SHUTDOWN)
+    h.run(round(h.config.angle_sensor.homing_time_s / DT) + 20)
     assert h.mode == FirmwareMode.IDLE
 
 
@@ -191,7 +201,8 @@ def test_transitions_and_faults_are_reported_as_events():
     for _ in range(1000):
         h.run(1)
         events += h.outputs.events
-    assert "fault: wall_breach" in events and "mode: IDLE -> FAULT" in events
+    # (the jump of the position is also implausible against the drive's velocity)
+    assert any(e.startswith("fault: wall_breach") for e in events) and "mode: IDLE -> FAULT" in events
 
 
 def test_shutdown_stops_under_control_then_disables_the_drives():

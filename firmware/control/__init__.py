@@ -19,7 +19,7 @@ from ..modes import PendantRequest, lift_inhibited
 from ..safety import ACTIVE_MODES
 from .gains import Gains, autonomous_gains, baseline_gain, cooperation_gains
 from .horizontal import AUTONOMOUS, COOPERATION
-from .limits import ramp_to_zero
+from .limits import ramp_to_zero, stop_step
 
 
 @dataclass(slots=True)
@@ -46,7 +46,9 @@ def gains(length_m: float, config: Config) -> tuple[Gains, Gains]:
 def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_ctl, config: Config) -> list[float]:
     h, mode = config.horizontal, s.mode
     positions, speeds = est.cart_position_m, est.cart_velocity_mps
-    targets = (inp.pendant.target_x_m, inp.pendant.target_y_m) if inp.pendant else positions
+    # autonomous targets inside the walls, whatever the pendant sends
+    targets = ((inp.pendant.target_x_m, inp.pendant.target_y_m) if inp.pendant else positions)
+    targets = tuple(ax.limits.clamp_target(t) for ax, t in zip(s.carts, targets))
     cmd = [0.0, 0.0]
     for i, ax in enumerate(s.carts):
         ctl, drive = ax.controller, getattr(inp, ax.drive_field)
@@ -61,7 +63,10 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                 cmd[i] = ctl.step(law, coop, auto, theta_ctl[i], est.theta_dot_radps[i], positions[i],
                                   speeds[i], targets[i], est.control_length_m, intent)
         elif mode == FirmwareMode.CONTROLLED_STOP or (mode in ACTIVE_MODES and drive is None):
-            cmd[i] = ramp_to_zero(ax.commanded, config.safety.stop_deceleration_mps2, PERIOD_S)
+            decel = config.safety.stop_deceleration_mps2
+            # (a silent drive's position is unknown: its ramp alone)
+            cmd[i] = stop_step(ax.commanded, decel, positions[i], ax.limits, PERIOD_S) if drive is not None \
+                else ramp_to_zero(ax.commanded, decel, PERIOD_S)
             ctl.hold(positions[i], cmd[i])
         else:
             ctl.hold(positions[i], 0.0)
@@ -70,19 +75,23 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
 
 def _winch(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config: Config) -> float:
     w, mode, decel = s.winch, s.mode, config.safety.stop_deceleration_mps2
+    watch = s.mass_watch
+    if watch.hold and est.mass_valid and not req.float_on:
+        watch.hold = False  # weighed again, and float released: a new press floats again
     floating = (mode in ACTIVE_MODES and req.float_on and est.mass_valid and inp.load_cell is not None
-                and est.length_ok)
+                and est.length_ok and not watch.hold)
     if floating and not s.float_active:
         w.float_ctl.reset(w.commanded)
     s.float_active = floating
     if floating:
         cmd = w.float_ctl.step(est.operator_force_N, est.cable_length_m)
         if lift_inhibited(s, est) and cmd < 0.0:  # no lifting: at most a ramp out of a lift
-            cmd = max(cmd, ramp_to_zero(w.commanded, decel, PERIOD_S), 0.0)
-            w.float_ctl.reset(cmd)
+            cmd = max(cmd, stop_step(w.commanded, decel, est.cable_length_m, w.limits, PERIOD_S))
+            w.follow(cmd)
         return cmd
     if mode in ACTIVE_MODES or mode == FirmwareMode.CONTROLLED_STOP:
-        cmd = ramp_to_zero(w.commanded, decel, PERIOD_S)
+        cmd = stop_step(w.commanded, decel, est.cable_length_m, w.limits, PERIOD_S) if est.length_ok \
+            else ramp_to_zero(w.commanded, decel, PERIOD_S)
         w.float_ctl.reset(cmd)
         return cmd
     w.float_ctl.reset(0.0)

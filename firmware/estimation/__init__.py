@@ -14,7 +14,7 @@ from drivers.dbc import PERIOD_S
 
 from ..config import Config
 from ..inputs import CycleInputs
-from ..units import finite
+from ..units import DEG, finite
 from .cable_angle import beta1, beta1_rate
 from .vertical import axial_terms, operator_force, payload_acceleration
 
@@ -52,6 +52,8 @@ class Estimates:
     mass_valid: bool           # the estimate has run long enough to be used
     loaded: bool               # a valid mass above the unloaded threshold is on the hook
     operator_force_N: float    # f_H, positive lifting; 0 before there is a mass
+    mass_instant_kg: float     # T / (-a), low-passed: what hangs now (NaN before a load-cell frame)
+    mass_relearned: bool       # the payload was found changed this period: the mass is estimated again
 
 
 def _velocity(drive) -> float | None:
@@ -87,16 +89,21 @@ def _vertical(s, inp: CycleInputs, config: Config, thetas, rates, beta: float, c
     a_p = a_est[v.method]
     lc = inp.load_cell
     tension = lc.tension_N if lc is not None else math.nan
-    # the mass is learned while nobody lifts in float and the cable pulls
-    if lc is not None and not s.float_active and tension > config.safety.slack_tension_N and length_ok \
-            and finite(a_p) and a_p < -1.0:
-        s.mass.update(tension, a_p)
-    mass_valid = s.mass.updates >= round(m_cfg.settle_time_s / PERIOD_S)
+    settle = round(m_cfg.settle_time_s / PERIOD_S)
+    # the mass is learned while the load is quiet: nobody pushes it, nothing moves it
+    quiet_angle, quiet_rate = m_cfg.quiet_angle_deg * DEG, m_cfg.quiet_rate_degps * DEG
+    quiet = (lc is not None and not s.float_active and tension > config.safety.slack_tension_N and length_ok
+             and finite(a_p) and a_p < -1.0 and s.winch.commanded == 0.0 and s.carts[0].homed
+             and s.carts[1].homed and abs(thetas[0]) < quiet_angle and abs(thetas[1]) < quiet_angle
+             and abs(rates[0]) < quiet_rate and abs(rates[1]) < quiet_rate)
+    relearned = s.mass_watch.learn(s.mass, quiet, s.mass.updates >= settle, tension, a_p)
+    instant = s.mass_watch.instant(tension, a_p) if lc is not None and finite(a_p) else math.nan
+    mass_valid = s.mass.updates >= settle
     mass = s.mass.mass_kg
     # no force estimate before there is a mass to subtract
     f_h = operator_force(tension, mass, a_p) if lc is not None and s.mass.updates else 0.0
     loaded = mass_valid and mass > m_cfg.unloaded_kg
-    return a_est, a_p, tension, mass, mass_valid, loaded, f_h
+    return a_est, a_p, tension, mass, mass_valid, loaded, f_h, instant, relearned
 
 
 def estimate(s, inp: CycleInputs, config: Config) -> Estimates:

@@ -47,11 +47,15 @@ class CableLength:
         self.dt_s = dt_s
         self.homing_cycles = homing_cycles
         self.cm_offset_m = cm_offset_m
+        self._track = dt_s / self.TRACK_TIME_S
+        self.reset()
+
+    def reset(self) -> None:
+        """Unhomed, as at power-up: the next frames reference the encoder again."""
         self._sum = 0.0
         self._n = 0
         self.offset_m: float | None = None
         self.length_m = math.nan  # L_c
-        self._track = dt_s / self.TRACK_TIME_S
 
     @property
     def homed(self) -> bool:

@@ -94,3 +94,79 @@ class MassEstimator:
         self.variance_kg2 = (p - gain * phi * p) / self.forgetting
         self.updates += 1
         return self.mass_kg
+
+
+class MassWatch:
+    """When the mass may be learned, and when the payload changed (SPEC 14.1).
+
+    The RLS learns only while the load is quiet: the cable near vertical and
+    still, the winch at rest, float off, and (once there is a mass) the force
+    estimate near zero, so a hand on the load is never learned as mass. A quiet
+    load whose tension stays off the mass for ``relearn_time_s`` has a new
+    payload: the estimate starts again. The low-passed instant mass T / (-a)
+    is what the overload check sees outside float.
+    """
+
+    INSTANT_LOWPASS_HZ = 1.0
+
+    #: a payload change in float is also a step of the force estimate within this many periods
+    STEP_CYCLES = 10
+
+    def __init__(self, relearn_cycles: int, quiet_force_N: float, dt_s: float,
+                 change_N: float = math.inf, change_cycles: int = 1):
+        self.relearn_cycles = max(1, relearn_cycles)
+        self.quiet_force_N = quiet_force_N
+        self.change_N = change_N
+        self.change_cycles = max(1, change_cycles)
+        self._beyond = 0
+        self._ring = [0.0] * self.STEP_CYCLES
+        self._at = 0
+        self._filled = 0
+        self.off_cycles = 0
+        self.alpha = 1.0 - math.exp(-2 * math.pi * self.INSTANT_LOWPASS_HZ * dt_s)
+        self.instant_kg = math.nan
+        #: lifting held after a payload change in float, until the mass is estimated again
+        self.hold = False
+
+    def instant(self, tension_N: float, payload_accel_mps2: float) -> float:
+        m = tension_N / -payload_accel_mps2 if payload_accel_mps2 < -1.0 else math.nan
+        if m != m:
+            return self.instant_kg
+        self.instant_kg = m if self.instant_kg != self.instant_kg else \
+            self.instant_kg + self.alpha * (m - self.instant_kg)
+        return self.instant_kg
+
+    def learn(self, rls: MassEstimator, quiet: bool, settled: bool, tension_N: float,
+              payload_accel_mps2: float) -> bool:
+        """One period of learning; True when the payload was found changed (relearn)."""
+        relearn = False
+        if quiet and settled:
+            off = abs(operator_force(tension_N, rls.mass_kg, payload_accel_mps2)) > self.quiet_force_N
+            self.off_cycles = self.off_cycles + 1 if off else 0
+            if self.off_cycles >= self.relearn_cycles:
+                rls.reset()
+                self.off_cycles = 0
+                relearn = True
+            elif off:
+                return False
+        elif not quiet:
+            self.off_cycles = 0
+        if quiet:
+            rls.update(tension_N, payload_accel_mps2)
+        return relearn
+
+    def float_change(self, floating: bool, force_N: float) -> bool:
+        """In float: is the force estimate a payload change rather than a person? A
+        force beyond ``change_N`` for ``change_cycles``, or a step of ``change_N``
+        within STEP_CYCLES periods (a person needs at most B_v v_max to lift at
+        full speed, and builds his force up)."""
+        if not floating:
+            self._beyond = self._filled = 0
+            return False
+        ring, k = self._ring, self._at
+        step = self._filled >= len(ring) and abs(force_N - ring[k]) > self.change_N
+        ring[k] = force_N
+        self._at = (k + 1) % len(ring)
+        self._filled += 1
+        self._beyond = self._beyond + 1 if abs(force_N) > self.change_N else 0
+        return step or self._beyond >= self.change_cycles

@@ -1,0 +1,208 @@
+"""Plausibility: is what the sources say physically possible? (SPEC 7, 14.3)
+
+A frame can pass its CRC, counter and range checks and still be wrong: a node
+that repeats its last reading with a live counter, a drive whose position
+stopped while it reports a speed, a drive that does not follow its command, a
+Hall sensor that slipped, a load cell that drifted. Each check here compares a
+value with what physics or a redundant signal says it must be, with a
+threshold and a time from the ``[plausibility]`` configuration, and names what
+tripped (for the event log). ``Plausibility.check`` runs in the supervision
+phase every period; its state is fixed-size (no history grows with run time).
+
+    frozen        a noisy signal (Hall angles and length, tension, the three
+                  accelerations) repeating the same code: its ADC noise floor
+                  makes that impossible for a live sensor
+    innovation    the angle Kalman filter's innovation ratio (NIS), averaged,
+                  against its chi-square expectation
+    position      a drive's position against its own integrated velocity
+    following     a drive's velocity against the command it was sent (through
+                  its lag), while it is in operation
+    winch         the winch drive's travel against the cable the winch sensor
+                  measured (redundant length)
+    tension       the load cell against m (g - a): more than a person's force
+    accelerometer the accelerometer against the model's payload acceleration
+"""
+from __future__ import annotations
+
+import math
+
+from drivers.dbc import PERIOD_S
+from drivers.frames import StatusWord
+
+from .config import Config
+from .estimation import Estimates
+from .inputs import CycleInputs
+from .safety import F, Persist
+
+_OPERATION_ENABLED_BIT = int(StatusWord.OPERATION_ENABLED)
+
+
+def _cycles(seconds: float) -> int:
+    return max(1, round(seconds / PERIOD_S))
+
+
+class Frozen:
+    """Identical codes from a noisy signal, frame after frame (fresh frames only)."""
+
+    __slots__ = ("same", "last")
+
+    def __init__(self, cycles: int):
+        self.same = Persist(cycles)
+        self.last = math.nan
+
+    def step(self, value: float) -> bool:
+        tripped = self.same.step(value == self.last)
+        self.last = value
+        return tripped
+
+
+class DriveCheck:
+    """One drive: position against integrated velocity, velocity against command."""
+
+    def __init__(self, p, window_cycles: int, follow_cycles: int):
+        self.position_error_m = p.position_error_m
+        self.follow_error_mps = p.follow_error_mps
+        self.leak = 1.0 / window_cycles
+        self.lag_alpha = 1.0 if p.drive_lag_s <= 0 else 1.0 - math.exp(-PERIOD_S / p.drive_lag_s)
+        self.follow = Persist(follow_cycles)
+        self.reset()
+
+    def reset(self) -> None:
+        self.last_position = math.nan
+        self.last_velocity = 0.0
+        self.periods = 0
+        self.position_sum = 0.0
+        self.expected_mps = 0.0
+        self.follow.count = 0
+
+    def step_position(self, position_m: float, velocity_mps: float) -> bool:
+        """A fresh status: does the position moved match the velocity reported?"""
+        self.periods += 1
+        if self.last_position == self.last_position:  # not NaN: there is one before
+            travelled = position_m - self.last_position
+            integrated = 0.5 * (velocity_mps + self.last_velocity) * PERIOD_S * self.periods
+            self.position_sum = self.position_sum * (1.0 - self.leak) + (travelled - integrated)
+        self.last_position, self.last_velocity, self.periods = position_m, velocity_mps, 0
+        return abs(self.position_sum) > self.position_error_m
+
+    def step_follow(self, commanded_mps: float, velocity_mps: float, in_operation: bool) -> bool:
+        """Each period: the velocity against the last command through the drive's lag."""
+        if not in_operation:
+            self.expected_mps = velocity_mps
+            self.follow.count = 0
+            return False
+        self.expected_mps += self.lag_alpha * (commanded_mps - self.expected_mps)
+        return self.follow.step(abs(velocity_mps - self.expected_mps) > self.follow_error_mps)
+
+
+class Plausibility:
+    """Every plausibility check of the firmware, with its state."""
+
+    def __init__(self, config: Config):
+        p = config.plausibility
+        frozen = _cycles(p.frozen_time_s)
+        self.config = p
+        self.frozen = {name: Frozen(frozen) for name in (
+            "theta1 Hall", "theta2 Hall", "cable Hall length", "tension",
+            "acceleration x", "acceleration y", "acceleration z")}
+        self.nis_alpha = min(1.0, PERIOD_S / p.nis_window_s)
+        self.nis_mean = [0.0, 0.0]
+        self.drives = {axis: DriveCheck(p, _cycles(p.position_window_s), _cycles(p.follow_time_s))
+                       for axis in "XYZ"}
+        residual = _cycles(p.residual_time_s)
+        self.tension = Persist(residual)
+        self.accelerometer = Persist(residual)
+        self.winch = Persist(residual)
+        self.winch_reference_m = math.nan
+        #: what tripped last (for the event that names the fault)
+        self.reasons: list[str] = []
+
+    def reset(self) -> None:
+        """After a fault reset: the redundant references are taken again."""
+        for d in self.drives.values():
+            d.reset()
+        self.winch_reference_m = math.nan
+        self.nis_mean = [0.0, 0.0]
+
+    def _frozen(self, inp: CycleInputs) -> list[str]:
+        fz, fresh, out = self.frozen, inp.fresh, []
+        checks = []
+        if "CABLE_ANGLE" in fresh:
+            a = inp.cable_angle
+            checks += [("theta1 Hall", a.theta1_hall_rad), ("theta2 Hall", a.theta2_hall_rad)]
+        if "WINCH_SENSOR" in fresh:
+            checks.append(("cable Hall length", inp.winch.cable_hall_m))
+        if "LOAD_CELL" in fresh:
+            checks.append(("tension", inp.load_cell.tension_N))
+        if "ACCELEROMETER" in fresh:
+            a = inp.accelerometer
+            checks += [("acceleration x", a.accel_x_mps2), ("acceleration y", a.accel_y_mps2),
+                       ("acceleration z", a.accel_z_mps2)]
+        for name, value in checks:
+            if fz[name].step(value):
+                out.append(f"{name} frozen")
+        return out
+
+    def _innovation(self, s, inp: CycleInputs, est: Estimates) -> list[str]:
+        if "CABLE_ANGLE" not in inp.fresh or not est.angle_ready:
+            return []
+        out = []
+        for i, ax in enumerate(s.carts):
+            m = self.nis_mean[i] = self.nis_mean[i] + self.nis_alpha * (ax.kalman.nis - self.nis_mean[i])
+            if m > self.config.nis_limit:
+                out.append(f"theta{i + 1} innovation ratio {m:.0f}")
+        return out
+
+    def _drives(self, s, inp: CycleInputs, enabled: bool) -> tuple[list[str], list[str]]:
+        physics, following = [], []
+        for ax in s.axes:
+            d, check = getattr(inp, ax.drive_field), self.drives[ax.name]
+            if d is None:
+                continue
+            if ax.drive_field.upper() + "_STATUS" in inp.fresh and check.step_position(d.position_m, d.velocity_mps):
+                physics.append(f"drive {ax.name} position against its velocity")
+            in_operation = enabled and bool(d.status_word & _OPERATION_ENABLED_BIT)
+            if check.step_follow(ax.commanded, d.velocity_mps, in_operation):
+                following.append(f"drive {ax.name} velocity {d.velocity_mps:+.3f} m/s against "
+                                 f"{check.expected_mps:+.3f} m/s commanded")
+        return physics, following
+
+    def _winch(self, s, inp: CycleInputs, est: Estimates) -> bool:
+        dz = inp.drive_z
+        if dz is None or not est.length_ok:
+            self.winch.count = 0
+            return False
+        if self.winch_reference_m != self.winch_reference_m:  # NaN: take the reference now
+            self.winch_reference_m = dz.position_m - est.cable_length_m
+        off = dz.position_m - est.cable_length_m - self.winch_reference_m
+        return self.winch.step(abs(off) > self.config.winch_drive_disagreement_m)
+
+    def _vertical(self, s, inp: CycleInputs, est: Estimates) -> list[str]:
+        out = []
+        p = self.config
+        residual = est.mass_valid and inp.load_cell is not None and est.loaded
+        if self.tension.step(residual and abs(est.operator_force_N) > p.tension_residual_N):
+            out.append(f"tension {est.tension_N:.0f} N against m (g - a) ({est.operator_force_N:+.0f} N)")
+        by = est.payload_accel_by_method
+        acc = inp.accelerometer is not None and est.angle_ready and est.length_ok
+        if self.accelerometer.step(acc and abs(by["accelerometer"] - by["individual"]) > p.accel_residual_mps2):
+            out.append(f"accelerometer {by['accelerometer']:+.2f} m/s^2 against the model's "
+                       f"{by['individual']:+.2f}")
+        return out
+
+    def check(self, s, inp: CycleInputs, est: Estimates, enabled: bool) -> int:
+        """This period's plausibility faults (bits of safety.Fault); ``reasons`` names them."""
+        physics = self._frozen(inp) + self._innovation(s, inp, est) + self._vertical(s, inp, est)
+        drive_physics, following = self._drives(s, inp, enabled)
+        physics += drive_physics
+        active = 0
+        if physics:
+            active |= F.IMPLAUSIBLE_PHYSICS
+        if following:
+            active |= F.DRIVE_NOT_FOLLOWING
+        winch = self._winch(s, inp, est)
+        if winch:
+            active |= F.WINCH_DISAGREEMENT
+        self.reasons = physics + following + (["winch drive against the cable length"] if winch else [])
+        return active
+
