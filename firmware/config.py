@@ -150,9 +150,10 @@ class MassConfig:
     relearn_time_s: float = num(3.0, 0.1, 60.0, doc="a quiet load whose tension stays off the mass this long is a "
                                 "new payload: the mass is estimated again")
     payload_change_N: float = num(40.0, 5.0, 1000.0, doc="in float: a force estimate beyond this for "
-                                  "payload_change_time_s, or a step of it within 20 ms, is a payload change, not "
-                                  "a person (who needs B_v v_max to lift at full speed)")
-    payload_change_time_s: float = num(0.3, 0.002, 10.0, doc="see payload_change_N")
+                                  "payload_change_time_s is a payload change, not a person (who needs B_v v_max, "
+                                  "30 N, to float at full speed): float stops and holds, the mass is estimated again")
+    payload_change_time_s: float = num(0.3, 0.002, 10.0, doc="see payload_change_N; about M_v / B_v, the time "
+                                       "the admittance takes to reach its speed")
 
 
 @dataclass(frozen=True)
@@ -206,12 +207,12 @@ class PlausibilityConfig:
     follow_time_s: float = num(0.1, 0.004, 10.0, doc="see follow_error_mps")
     drive_lag_s: float = num(0.012, 0.0, 1.0, doc="first-order lag of the drives' velocity loops, for the "
                              "following check")
-    tension_residual_N: float = num(120.0, 5.0, 5000.0, doc="tension against m (g - a) beyond this for "
-                                    "residual_time_s (more than a person's force)")
+    tension_residual_N: float = num(120.0, 5.0, 5000.0, doc="tension against m (g - a), rms over "
+                                    "residual_time_s, beyond this (more than a person's force)")
     accel_residual_mps2: float = num(2.0, 0.05, 100.0, doc="the accelerometer against the model's payload "
-                                     "acceleration beyond this for residual_time_s")
-    residual_time_s: float = num(0.3, 0.004, 10.0, doc="see tension_residual_N, accel_residual_mps2, "
-                                 "winch_drive_disagreement_m")
+                                     "acceleration, rms over residual_time_s, beyond this")
+    residual_time_s: float = num(0.3, 0.004, 10.0, doc="averaging time of the residuals; also how long the "
+                                 "winch drive may disagree")
     winch_drive_disagreement_m: float = num(0.05, 0.001, 2.0, doc="the winch drive's position against the "
                                             "cable length it wound since homing")
 

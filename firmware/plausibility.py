@@ -18,9 +18,13 @@ phase every period; its state is fixed-size (no history grows with run time).
     following     a drive's velocity against the command it was sent (through
                   its lag), while it is in operation
     winch         the winch drive's travel against the cable the winch sensor
-                  measured (redundant length)
+                  measured (redundant length); the Hall length against the
+                  drum encoder (rms: a noisy Hall)
     tension       the load cell against m (g - a): more than a person's force
     accelerometer the accelerometer against the model's payload acceleration
+
+The residuals are leaky mean squares over ``residual_time_s``: a step, a
+drift past the limit and a noise burst all raise them; the limits are rms.
 """
 from __future__ import annotations
 
@@ -109,10 +113,12 @@ class Plausibility:
         self.nis_mean = [0.0, 0.0]
         self.drives = {axis: DriveCheck(p, _cycles(p.position_window_s), _cycles(p.follow_time_s))
                        for axis in "XYZ"}
-        residual = _cycles(p.residual_time_s)
-        self.tension = Persist(residual)
-        self.accelerometer = Persist(residual)
-        self.winch = Persist(residual)
+        # residuals as leaky mean squares: a step, a drift and a noise burst all raise them
+        self.residual_alpha = min(1.0, PERIOD_S / p.residual_time_s)
+        self.tension_ms = 0.0
+        self.accelerometer_ms = 0.0
+        self.hall_length_ms = 0.0
+        self.winch = Persist(_cycles(p.residual_time_s))
         self.winch_reference_m = math.nan
         #: what tripped last (for the event that names the fault)
         self.reasons: list[str] = []
@@ -123,6 +129,7 @@ class Plausibility:
             d.reset()
         self.winch_reference_m = math.nan
         self.nis_mean = [0.0, 0.0]
+        self.tension_ms = self.accelerometer_ms = self.hall_length_ms = 0.0
 
     def _frozen(self, inp: CycleInputs) -> list[str]:
         fz, fresh, out = self.frozen, inp.fresh, []
@@ -177,17 +184,29 @@ class Plausibility:
         off = dz.position_m - est.cable_length_m - self.winch_reference_m
         return self.winch.step(abs(off) > self.config.winch_drive_disagreement_m)
 
+    def _mean_square(self, name: str, residual: float | None) -> float:
+        """The leaky mean square of a residual (reset while it cannot be computed)."""
+        ms = 0.0 if residual is None or residual != residual else \
+            getattr(self, name) + self.residual_alpha * (residual * residual - getattr(self, name))
+        setattr(self, name, ms)
+        return ms
+
     def _vertical(self, s, inp: CycleInputs, est: Estimates) -> list[str]:
         out = []
         p = self.config
         residual = est.mass_valid and inp.load_cell is not None and est.loaded
-        if self.tension.step(residual and abs(est.operator_force_N) > p.tension_residual_N):
-            out.append(f"tension {est.tension_N:.0f} N against m (g - a) ({est.operator_force_N:+.0f} N)")
+        f = self._mean_square("tension_ms", est.operator_force_N if residual else None)
+        if f > p.tension_residual_N ** 2:
+            out.append(f"tension {est.tension_N:.0f} N against m (g - a): {math.sqrt(f):.0f} N rms off")
         by = est.payload_accel_by_method
         acc = inp.accelerometer is not None and est.angle_ready and est.length_ok
-        if self.accelerometer.step(acc and abs(by["accelerometer"] - by["individual"]) > p.accel_residual_mps2):
-            out.append(f"accelerometer {by['accelerometer']:+.2f} m/s^2 against the model's "
-                       f"{by['individual']:+.2f}")
+        a = self._mean_square("accelerometer_ms", by["accelerometer"] - by["individual"] if acc else None)
+        if a > p.accel_residual_mps2 ** 2:
+            out.append(f"accelerometer against the model's payload acceleration: {math.sqrt(a):.2f} m/s^2 rms off")
+        hall = inp.winch.cable_hall_m - est.cable_length_m if inp.winch is not None and est.length_ok else None
+        h = self._mean_square("hall_length_ms", hall)
+        if h > s.winch.monitor.limit ** 2:
+            out.append(f"cable Hall length against the drum encoder: {math.sqrt(h) * 1e3:.0f} mm rms off")
         return out
 
     def check(self, s, inp: CycleInputs, est: Estimates, enabled: bool) -> int:

@@ -117,7 +117,8 @@ def motion_faults(s, inp: CycleInputs, est: Estimates, config: Config) -> int:
 def payload_faults(s, est: Estimates) -> tuple[int, list[str]]:
     """A payload change in float holds lifting until the mass is estimated again."""
     w, events = s.mass_watch, []
-    if w.float_change(s.float_active, est.operator_force_N):
+    # (a person pushing against an end of the vertical range moves nothing: not a change)
+    if w.float_change(s.float_active and not s.winch.float_ctl.at_wall, est.operator_force_N):
         w.hold = True
         s.mass.reset()
         events.append(f"payload change in float ({est.operator_force_N:+.0f} N): lifting held, "

@@ -51,6 +51,8 @@ class Drive:
         self.cycles_since_command = 0
         self.watchdog_trips = 0
         self.injected_fault = False
+        #: a jam: the axis stops following its commands, the drive still reports operation enabled
+        self.stalled = False
         self._last_reset = False
 
     @property
@@ -99,7 +101,7 @@ class Drive:
             self.state = DriveState.QUICK_STOP_ACTIVE
             self.watchdog_trips += 1
         if self.state == DriveState.OPERATION_ENABLED:
-            target, rate = self.target_mps, self.accel_max
+            target, rate = (0.0, self.quick_stop) if self.stalled else (self.target_mps, self.accel_max)
         else:
             # quick stop, disabled or faulted: the brake ramp brings the axis to rest
             target, rate = 0.0, self.quick_stop

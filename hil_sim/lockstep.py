@@ -21,6 +21,7 @@ from firmware.inputs import inputs_from_receiver
 from firmware.inputs import receiver as make_receiver
 from firmware.outputs import CycleOutputs
 
+from .invariants import InvariantChecker
 from .scenario import Scenario
 from .sim import Simulator
 
@@ -58,6 +59,8 @@ class Lockstep:
         self.packer = Packer(self.codec)
         self.cycle = 0
         self.outputs: CycleOutputs | None = None
+        #: the safety invariants, checked on every period (SPEC 14)
+        self.invariants = InvariantChecker(self.config)
 
     def step(self) -> CycleOutputs:
         for msg in self.sim.period():            # the nodes answer the SYNC
@@ -74,11 +77,19 @@ class Lockstep:
                 winch = self.state.winch  # step has just recorded its own command: put ours there
                 winch.commanded_accel = (v - self._winch_previous) / PERIOD_S
                 winch.commanded = self._winch_previous = v
+        est = out.snapshot[0]
+        self.invariants.observe(self.cycle, self.state, out, (*est.cart_position_m, est.cable_length_m
+                                                             if est.length_ok else float("nan")))
         for name, cmd in zip(DRIVE_COMMANDS, out.commands):
             self.sim.on_frame(self.packer.pack(name, cmd))
         self.cycle += 1
         self.outputs = out
         return out
+
+    @property
+    def violations(self) -> list[tuple[int, str]]:
+        """The invariants broken so far, with their periods (empty: none)."""
+        return self.invariants.violations
 
     def run(self, seconds: float, record: Run | None = None, every: int = 1) -> Run:
         """Run on for ``seconds`` (whole periods); rows go to ``record`` (a new Run if None)."""

@@ -151,15 +151,21 @@ FRAME_SOURCES = SOURCE_NAMES
 
 @dataclass(frozen=True)
 class FaultAction:
-    kind: str = choice("drop", ("drop", "delay", "repeat", "corrupt", "stuck", "drift",
-                                "drive_fault", "overload", "slack", "sim_crash"),
-                       doc="sim_crash: the simulator process dies on the spot (SIGKILL) at start_s")
+    kind: str = choice("drop", ("drop", "delay", "repeat", "corrupt", "stuck", "drift", "offset", "noise",
+                                "rail", "old", "drive_fault", "drive_stall", "overload", "slack", "sim_crash"),
+                       doc="stuck: the frame's values frozen, its counter live; offset, noise, rail: a step, a "
+                           "noise burst or the DBC rail on the source's analogue value (a drive: its position); "
+                           "old: after each of the source's frames, its frame of delay_cycles ago once more; drive_stall: "
+                           "the axis stops following its commands (a jam) while its drive reports operation "
+                           "enabled; sim_crash: the simulator process dies on the spot (SIGKILL) at start_s")
     start_s: float = num(0.0, 0.0, 1e6)
     duration_s: float = num(INF, 0.0, INF)
     source: str = choice("CABLE_ANGLE", (*FRAME_SOURCES, "X", "Y", "Z"))
     delay_cycles: int = num(5, 1, 10000)
     drift_per_s: float = num(0.01, -1e3, 1e3, doc="rad/s, m/s, N/s or m/s^2/s by source")
-    extra_mass_kg: float = num(20.0, 0.0, 1000.0)
+    offset: float = num(0.05, -1e3, 1e3, doc="offset step (rad, m, N or m/s^2 by source)")
+    noise: float = num(0.05, 0.0, 1e3, doc="noise burst, 1 sigma (rad, m, N or m/s^2 by source)")
+    extra_mass_kg: float = num(20.0, -1000.0, 1000.0, doc="overload: mass added (negative: taken off)")
     extra_force_N: float = num(30.0, 0.0, 5000.0, doc="slack: lift this much beyond the weight")
 
     def active(self, t: float) -> bool:
@@ -184,6 +190,10 @@ _LISTS = {"pendant_events": PendantEvent, "operator": OperatorAction, "faults": 
 
 #: the sources a drift fault can act on (the sensors with an analogue value)
 DRIFT_SOURCES = ("CABLE_ANGLE", "WINCH_SENSOR", "LOAD_CELL", "ACCELEROMETER")
+#: the analogue value an offset, noise or rail fault acts on, per source
+ANALOGUE = {"CABLE_ANGLE": "theta1_hall_rad", "WINCH_SENSOR": "cable_hall_m", "LOAD_CELL": "tension_N",
+            "ACCELEROMETER": "accel_z_mps2", "DRIVE_X_STATUS": "position_m", "DRIVE_Y_STATUS": "position_m",
+            "DRIVE_Z_STATUS": "position_m"}
 
 
 def from_dict(data: dict[str, Any], source: str = "scenario") -> Scenario:
@@ -204,13 +214,15 @@ def from_dict(data: dict[str, Any], source: str = "scenario") -> Scenario:
     for i, f in enumerate(faults):
         if f is None:
             continue
-        frame_kinds = ("drop", "delay", "repeat", "corrupt", "stuck", "drift")
+        frame_kinds = ("drop", "delay", "repeat", "corrupt", "stuck", "drift", "offset", "noise", "rail", "old")
         if f.kind in frame_kinds and f.source not in FRAME_SOURCES:
             problems.append(f"faults[{i}].source = {f.source!r}: a {f.kind} fault needs a frame source")
         if f.kind == "drift" and f.source in FRAME_SOURCES and f.source not in DRIFT_SOURCES:
             problems.append(f"faults[{i}].source = {f.source!r}: a drift acts on {', '.join(DRIFT_SOURCES)}")
-        if f.kind == "drive_fault" and f.source not in ("X", "Y", "Z"):
-            problems.append(f"faults[{i}].source = {f.source!r}: a drive_fault needs X, Y or Z")
+        if f.kind in ("offset", "noise", "rail") and f.source not in ANALOGUE:
+            problems.append(f"faults[{i}].source = {f.source!r}: {f.kind} acts on {', '.join(ANALOGUE)}")
+        if f.kind in ("drive_fault", "drive_stall") and f.source not in ("X", "Y", "Z"):
+            problems.append(f"faults[{i}].source = {f.source!r}: a {f.kind} needs X, Y or Z")
     if problems:
         raise ConfigError(problems, source)
     return Scenario(Sections(**built), lists["pendant_events"], lists["operator"], faults, source)

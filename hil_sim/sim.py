@@ -7,9 +7,10 @@ loop in ``runner`` puts this on a bus, in lockstep or in real time.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
-from collections import deque
+from collections import defaultdict, deque
 from dataclasses import dataclass
 
 import can
@@ -23,7 +24,7 @@ from firmware.units import G
 from .drives import Drive, VelocityLoop, WinchLoop
 from .operator_model import Operator
 from .plant import Plant
-from .scenario import Scenario
+from .scenario import ANALOGUE, Scenario
 from .sensors import Sensors, drive_status
 
 SUBSTEPS = 2  # RK4 at 1 ms: (omega h)^4 is tiny for the pendulum and the 15 Hz drive loops
@@ -75,6 +76,8 @@ class Simulator:
         self._last_sent: dict[str, can.Message] = {}
         self._delayed: deque = deque()
         self._stuck: dict[str, object] = {}
+        #: each node's last frames, for the "old" fault (a bounded window)
+        self._history: dict[str, deque] = defaultdict(lambda: deque(maxlen=64))
         self.frames_sent = 0
         self.frames_dropped = 0
 
@@ -118,6 +121,8 @@ class Simulator:
         for f in self.sc.faults:
             if f.kind == "drive_fault":
                 self.drives[f.source].injected_fault = f.active(self.t_s)
+            if f.kind == "drive_stall":
+                self.drives[f.source].stalled = f.active(self.t_s)
         velocities = {"X": s.vcx, "Y": s.vcy, "Z": s.length_rate_mps}
         for axis, drive in self.drives.items():
             drive.period(PERIOD_S, velocities[axis])
@@ -155,6 +160,7 @@ class Simulator:
             frames["PENDANT"] = Pendant(int(p.deadman), int(p.mode), int(p.float_on), int(p.fault_reset),
                                         int(p.stop), min(max(p.target_x_m, 0.0), 6.5535),
                                         min(max(p.target_y_m, 0.0), 6.5535))
+        self._analogue_faults(frames)
         stuck_now = {f.source for f in self._active("stuck")}
         for name in list(self._stuck):
             if name not in stuck_now:
@@ -163,6 +169,24 @@ class Simulator:
             if name in frames:
                 frames[name] = self._stuck.setdefault(name, frames[name])
         return frames
+
+    def _analogue_faults(self, frames: dict[str, object]) -> None:
+        """Offset steps, noise bursts and rails on a source's analogue value, kept
+        inside the DBC's range of that signal."""
+        for f in self.sc.faults:
+            if f.kind not in ("offset", "noise", "rail") or not f.active(self.t_s) or f.source not in frames:
+                continue
+            name = ANALOGUE[f.source]
+            sig = self.codec.specs[f.source].message.get_signal_by_name(name)
+            value = getattr(frames[f.source], name)
+            if f.kind == "offset":
+                value += f.offset
+            elif f.kind == "noise":
+                value += self.rng.gauss(0.0, f.noise)
+            else:
+                value = sig.maximum
+            frames[f.source] = dataclasses.replace(frames[f.source], **{name: min(max(value, sig.minimum),
+                                                                               sig.maximum)})
 
     def period(self) -> list[can.Message]:
         """Lockstep: on a SYNC, advance one period, then every node's answer."""
@@ -196,11 +220,15 @@ class Simulator:
                 return None
             if f.kind == "repeat" and name in self._last_sent:
                 return self._last_sent[name]  # the same bytes again: same counter
+            if f.kind == "old" and len(self._history[name]) > f.delay_cycles:
+                # after this period's frame, one from delay_cycles ago (its counter that far behind)
+                self._delayed.append((self.cycle, self._history[name][-f.delay_cycles]))
             if f.kind == "corrupt":
                 data = bytearray(msg.data)
                 data[-1] ^= 0x01  # one bit flipped in the payload, CRC left as it was
                 msg = can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False)
         self._last_sent[name] = msg
+        self._history[name].append(msg)
         return msg
 
     # -- the truth -------------------------------------------------------------------------

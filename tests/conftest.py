@@ -19,3 +19,29 @@ def must_run_on_ci(ok: bool, reason: str) -> None:
 @pytest.fixture(scope="session")
 def codec() -> Codec:
     return Codec()
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "breaks_invariants: the test makes the firmware's commands break a SPEC 14 "
+                                       "invariant on purpose (the shared checker does not fail it)")
+
+
+@pytest.fixture(autouse=True)
+def _invariants_hold_on_every_lockstep_run(request, monkeypatch):
+    """SPEC 14 on every simulated run of the suite: each Lockstep made in a test
+    checks the invariants on every period; any violation fails the test."""
+    from hil_sim import lockstep
+
+    made = []
+    original = lockstep.Lockstep.__init__
+
+    def init(self, *args, **kwargs):
+        original(self, *args, **kwargs)
+        made.append(self)
+
+    monkeypatch.setattr(lockstep.Lockstep, "__init__", init)
+    yield
+    if request.node.get_closest_marker("breaks_invariants"):
+        return
+    broken = [v for ls in made for v in ls.violations]
+    assert not broken, f"SPEC 14 invariants broken in a lockstep run: {broken[:5]}"

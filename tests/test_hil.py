@@ -104,10 +104,12 @@ def _commands_within_limits(rec: Record):
             assert abs(b.target_velocity_mps - a.target_velocity_mps) <= a_max * elapsed + 2e-4, axis
 
 
-def _stopped_under_control(rec: Record, fault: str):
+def _stopped_under_control(rec: Record, fault: str, first: tuple[str, ...] = ()):
+    """``fault`` raised, and the stop it (or one of ``first``, which may see the same
+    failure sooner) started ran to rest under control."""
     ev = rec.events()
     assert any("fault: " in e and fault in e for e in ev), ev
-    i = next(k for k, e in enumerate(ev) if fault in e)
+    i = next(k for k, e in enumerate(ev) if "fault: " in e and any(f in e for f in (fault, *first)))
     assert any("-> CONTROLLED_STOP" in e for e in ev[i:i + 3]), ev
     assert any("CONTROLLED_STOP -> FAULT" in e for e in ev[i:]), ev
     for axis in "XYZ":
@@ -160,7 +162,8 @@ def check_crc(rec):
 
 
 def check_disagree(rec):
-    _stopped_under_control(rec, "encoder_hall_disagreement")
+    # the Kalman innovation may see the Hall leave the encoder before the disagreement time
+    _stopped_under_control(rec, "encoder_hall_disagreement", first=("implausible_physics",))
 
 
 def check_slack(rec):

@@ -26,6 +26,8 @@ class FloatAdmittance:
         # little, well above what a person does with his arms
         self.alpha = 1.0 - math.exp(-2 * math.pi * force_filter_hz * dt_s)
         self.force = 0.0
+        #: the last command was held back by a virtual wall (an end of the vertical range)
+        self.at_wall = False
 
     def reset(self, winch_velocity_mps: float = 0.0) -> None:
         self.v_up = -winch_velocity_mps
@@ -36,6 +38,8 @@ class FloatAdmittance:
         self.force += self.alpha * (operator_force_N - self.force)
         f = deadband(self.force, self.force_deadband)
         self.v_up += self.dt_s * (f - self.damping * self.v_up) / self.mass
+        lo, hi = self.limits.wall_speed(cable_length_m, self.dt_s)
+        self.at_wall = not lo < -self.v_up < hi and min(abs(lo), abs(hi)) < self.limits.v_max_mps
         v = limit_velocity(-self.v_up, self.v_cmd, cable_length_m, self.limits, self.dt_s)
         self.v_up = -v  # anti-windup against the limits
         self.v_cmd = v

@@ -109,9 +109,6 @@ class MassWatch:
 
     INSTANT_LOWPASS_HZ = 1.0
 
-    #: a payload change in float is also a step of the force estimate within this many periods
-    STEP_CYCLES = 10
-
     def __init__(self, relearn_cycles: int, quiet_force_N: float, dt_s: float,
                  change_N: float = math.inf, change_cycles: int = 1):
         self.relearn_cycles = max(1, relearn_cycles)
@@ -119,9 +116,6 @@ class MassWatch:
         self.change_N = change_N
         self.change_cycles = max(1, change_cycles)
         self._beyond = 0
-        self._ring = [0.0] * self.STEP_CYCLES
-        self._at = 0
-        self._filled = 0
         self.off_cycles = 0
         self.alpha = 1.0 - math.exp(-2 * math.pi * self.INSTANT_LOWPASS_HZ * dt_s)
         self.instant_kg = math.nan
@@ -157,16 +151,8 @@ class MassWatch:
 
     def float_change(self, floating: bool, force_N: float) -> bool:
         """In float: is the force estimate a payload change rather than a person? A
-        force beyond ``change_N`` for ``change_cycles``, or a step of ``change_N``
-        within STEP_CYCLES periods (a person needs at most B_v v_max to lift at
-        full speed, and builds his force up)."""
-        if not floating:
-            self._beyond = self._filled = 0
-            return False
-        ring, k = self._ring, self._at
-        step = self._filled >= len(ring) and abs(force_N - ring[k]) > self.change_N
-        ring[k] = force_N
-        self._at = (k + 1) % len(ring)
-        self._filled += 1
-        self._beyond = self._beyond + 1 if abs(force_N) > self.change_N else 0
-        return step or self._beyond >= self.change_cycles
+        force beyond ``change_N`` for ``change_cycles``: a person needs B_v v_max
+        to hold the fastest float and more only while the admittance accelerates
+        (its time constant M_v / B_v); a change of the payload's weight stays."""
+        self._beyond = self._beyond + 1 if floating and abs(force_N) > self.change_N else 0
+        return self._beyond >= self.change_cycles

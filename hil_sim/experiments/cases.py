@@ -396,7 +396,8 @@ def e6_winch(t: float) -> float | None:
         return 0.12 * math.sin(2 * math.pi * 0.25 * (t - lo))
     lo, hi = ZONES["III"]
     if lo <= t < hi:
-        return 0.45 * math.sin(2 * math.pi * 0.6 * (t - lo))
+        # five whole periods in the zone: the move ends at rest, as a drive can follow
+        return 0.45 * math.sin(2 * math.pi * 0.625 * (t - lo))
     return 0.0
 
 
@@ -482,7 +483,7 @@ def e6(short: bool = False, float_trace: Trace | None = None):
                                "reduction", reduction_float, 0.40))
     discussion = [
         "The winch is driven through a slow (zone I, 0.12 m/s, 0.25 Hz) and a fast (zone III, "
-        "0.45 m/s, 0.6 Hz) vertical move, and the bridge through steps of 0.8 m without angle "
+        "0.45 m/s, 0.625 Hz) vertical move, and the bridge through steps of 0.8 m without angle "
         "feedback (zone II, sway up to several degrees), nobody touching. Each method's "
         "acceleration goes through the firmware's recursive mass estimator (forgetting 0.998); "
         "the error is relative to the true 45 kg (the paper does not say its unit).",
