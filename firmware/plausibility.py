@@ -14,7 +14,8 @@ phase every period; its state is fixed-size (no history grows with run time).
                   makes that impossible for a live sensor
     innovation    the angle Kalman filter's innovation ratio (NIS), averaged,
                   against its chi-square expectation
-    position      a drive's position against its own integrated velocity
+    position      a drive's position against its own integrated velocity, and
+                  its position code unchanged while it moves or should
     following     a drive's velocity against the command it was sent (through
                   its lag), while it is in operation
     winch         the winch drive's travel against the cable the winch sensor
@@ -63,12 +64,16 @@ class Frozen:
 class DriveCheck:
     """One drive: position against integrated velocity, velocity against command."""
 
-    def __init__(self, p, window_cycles: int, follow_cycles: int):
+    #: below this a drive may keep reporting the same position code (10 um) for a while
+    MOVING_MPS = 1e-3
+
+    def __init__(self, p, window_cycles: int, follow_cycles: int, frozen_cycles: int):
         self.position_error_m = p.position_error_m
         self.follow_error_mps = p.follow_error_mps
         self.leak = 1.0 / window_cycles
         self.lag_alpha = 1.0 if p.drive_lag_s <= 0 else 1.0 - math.exp(-PERIOD_S / p.drive_lag_s)
         self.follow = Persist(follow_cycles)
+        self.frozen = Persist(frozen_cycles)
         self.reset()
 
     def reset(self) -> None:
@@ -77,17 +82,20 @@ class DriveCheck:
         self.periods = 0
         self.position_sum = 0.0
         self.expected_mps = 0.0
-        self.follow.count = 0
+        self.follow.count = self.frozen.count = 0
 
     def step_position(self, position_m: float, velocity_mps: float) -> bool:
-        """A fresh status: does the position moved match the velocity reported?"""
+        """A fresh status: does the position moved match the velocity reported, and
+        does it change at all while the drive moves (or should)?"""
+        moving = max(abs(velocity_mps), abs(self.expected_mps)) > self.MOVING_MPS
+        frozen = self.frozen.step(moving and position_m == self.last_position)
         self.periods += 1
         if self.last_position == self.last_position:  # not NaN: there is one before
             travelled = position_m - self.last_position
             integrated = 0.5 * (velocity_mps + self.last_velocity) * PERIOD_S * self.periods
             self.position_sum = self.position_sum * (1.0 - self.leak) + (travelled - integrated)
         self.last_position, self.last_velocity, self.periods = position_m, velocity_mps, 0
-        return abs(self.position_sum) > self.position_error_m
+        return frozen or abs(self.position_sum) > self.position_error_m
 
     def step_follow(self, commanded_mps: float, velocity_mps: float, in_operation: bool) -> bool:
         """Each period: the velocity against the last command through the drive's lag."""
@@ -111,7 +119,7 @@ class Plausibility:
             "acceleration x", "acceleration y", "acceleration z")}
         self.nis_alpha = min(1.0, PERIOD_S / p.nis_window_s)
         self.nis_mean = [0.0, 0.0]
-        self.drives = {axis: DriveCheck(p, _cycles(p.position_window_s), _cycles(p.follow_time_s))
+        self.drives = {axis: DriveCheck(p, _cycles(p.position_window_s), _cycles(p.follow_time_s), frozen)
                        for axis in "XYZ"}
         # residuals as leaky mean squares: a step, a drift and a noise burst all raise them
         self.residual_alpha = min(1.0, PERIOD_S / p.residual_time_s)
@@ -194,7 +202,9 @@ class Plausibility:
     def _vertical(self, s, inp: CycleInputs, est: Estimates) -> list[str]:
         out = []
         p = self.config
-        residual = est.mass_valid and inp.load_cell is not None and est.loaded
+        # (in float the force estimate is the operator's: the payload-change watch and the
+        # tension limit judge it there)
+        residual = est.mass_valid and inp.load_cell is not None and est.loaded and not s.float_active
         f = self._mean_square("tension_ms", est.operator_force_N if residual else None)
         if f > p.tension_residual_N ** 2:
             out.append(f"tension {est.tension_N:.0f} N against m (g - a): {math.sqrt(f):.0f} N rms off")

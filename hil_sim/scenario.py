@@ -152,12 +152,15 @@ FRAME_SOURCES = SOURCE_NAMES
 @dataclass(frozen=True)
 class FaultAction:
     kind: str = choice("drop", ("drop", "delay", "repeat", "corrupt", "stuck", "drift", "offset", "noise",
-                                "rail", "old", "drive_fault", "drive_stall", "overload", "slack", "sim_crash"),
+                                "rail", "old", "drive_fault", "drive_stall", "forge", "overload", "slack",
+                                "sim_crash"),
                        doc="stuck: the frame's values frozen, its counter live; offset, noise, rail: a step, a "
                            "noise burst or the DBC rail on the source's analogue value (a drive: its position); "
                            "old: after each of the source's frames, its frame of delay_cycles ago once more; drive_stall: "
                            "the axis stops following its commands (a jam) while its drive reports operation "
-                           "enabled; sim_crash: the simulator process dies on the spot (SIGKILL) at start_s")
+                           "enabled; forge: a node sends the firmware's own DRIVE_<source>_CMD, enabled, at "
+                           "offset m/s, with a good CRC and counter (its drive hears it too); sim_crash: "
+                           "the simulator process dies on the spot (SIGKILL) at start_s")
     start_s: float = num(0.0, 0.0, 1e6)
     duration_s: float = num(INF, 0.0, INF)
     source: str = choice("CABLE_ANGLE", (*FRAME_SOURCES, "X", "Y", "Z"))
@@ -221,7 +224,7 @@ def from_dict(data: dict[str, Any], source: str = "scenario") -> Scenario:
             problems.append(f"faults[{i}].source = {f.source!r}: a drift acts on {', '.join(DRIFT_SOURCES)}")
         if f.kind in ("offset", "noise", "rail") and f.source not in ANALOGUE:
             problems.append(f"faults[{i}].source = {f.source!r}: {f.kind} acts on {', '.join(ANALOGUE)}")
-        if f.kind in ("drive_fault", "drive_stall") and f.source not in ("X", "Y", "Z"):
+        if f.kind in ("drive_fault", "drive_stall", "forge") and f.source not in ("X", "Y", "Z"):
             problems.append(f"faults[{i}].source = {f.source!r}: a {f.kind} needs X, Y or Z")
     if problems:
         raise ConfigError(problems, source)

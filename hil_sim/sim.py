@@ -17,7 +17,7 @@ import can
 
 from drivers.codec import Codec, Packer
 from drivers.dbc import PERIOD_S
-from drivers.frames import DRIVE_COMMANDS, ModeRequest, Pendant
+from drivers.frames import CW_ENABLE_OPERATION, DRIVE_COMMANDS, DriveCommand, ModeRequest, Pendant
 from drivers.receiver import Receiver
 from firmware.units import G
 
@@ -205,6 +205,11 @@ class Simulator:
                 out.append(msg)
         while self._delayed and self._delayed[0][0] <= self.cycle:
             out.append(self._delayed.popleft()[1])
+        for f in self._active("forge"):
+            # a forger on the bus: the firmware's own command frame, well formed
+            msg = self.packer.pack(f"DRIVE_{f.source}_CMD", DriveCommand(int(CW_ENABLE_OPERATION), f.offset))
+            self.on_frame(msg)
+            out.append(msg)
         self.frames_sent += len(out)
         return out
 

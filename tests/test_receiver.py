@@ -131,3 +131,81 @@ def test_the_two_sources_are_independent(rx, packer):
     rx.feed(can.Message(arbitration_id=0x182, data=b"\0\0\0\0", is_extended_id=False))
     assert rx["CABLE_ANGLE"].health.errors() == 0
     assert rx["LOAD_CELL"].health.crc_errors == 1
+
+
+# --- the counter window (AUTOSAR E2E P1 MaxDeltaCounter) and foreign senders ------------
+
+MAX_STEP, RESYNC = 3, 2
+
+
+@pytest.fixture
+def e2e_rx(codec):
+    return Receiver(codec, {"LOAD_CELL": 100}, max_counter_step=MAX_STEP, resync_frames=RESYNC,
+                    own_ids=frozenset({codec.specs["DRIVE_X_CMD"].frame_id}))
+
+
+def _frames(packer, n):
+    return [packer.pack("LOAD_CELL", load(k)) for k in range(n)]
+
+
+@pytest.mark.parametrize("lost", range(0, 15))
+def test_a_step_up_to_the_window_is_taken_one_beyond_is_a_wrong_sequence(e2e_rx, packer, lost):
+    """Frames lost up to MaxDeltaCounter - 1 are only counted; one more and the frame
+    is dropped and the source resynchronises (RESYNC frames in order before data)."""
+    frames = _frames(packer, 2 + lost + RESYNC + 1)
+    m = e2e_rx["LOAD_CELL"]
+    assert e2e_rx.feed(frames[0]) == "LOAD_CELL"
+    taken = e2e_rx.feed(frames[1 + lost])
+    step = lost + 1
+    if step <= MAX_STEP:
+        assert taken == "LOAD_CELL" and m.latest.tension_N == pytest.approx(load(1 + lost).tension_N, abs=0.03)
+        assert m.health.lost_frames == lost and m.health.wrong_sequence == 0
+    else:
+        assert taken is None and m.latest.tension_N == pytest.approx(100.0, abs=0.03), \
+            "a wrong sequence never replaces the data"
+        assert m.health.wrong_sequence == 1 and m.error_this_cycle
+        for k in range(RESYNC):  # in order again, not yet trusted
+            assert e2e_rx.feed(frames[2 + lost + k]) is None
+        assert e2e_rx.feed(frames[2 + lost + RESYNC]) == "LOAD_CELL"
+        assert m.health.resync_frames == RESYNC
+
+
+@pytest.mark.parametrize("age", range(0, 16 - MAX_STEP))
+def test_an_old_frame_never_replaces_newer_data(e2e_rx, packer, age):
+    """A frame ``age`` periods older than the newest arriving after it (a counter
+    step of 16 - age, or a repeat): dropped, and the newer data stays. (Older than
+    16 - MaxDeltaCounter the 4-bit counter has wrapped: such a frame looks new; the
+    README says so.)"""
+    frames = _frames(packer, 20)
+    for f in frames[:16]:
+        e2e_rx.feed(f)
+    newest = e2e_rx["LOAD_CELL"].latest
+    assert e2e_rx.feed(frames[15 - age]) is None
+    assert e2e_rx["LOAD_CELL"].latest == newest
+
+
+@pytest.mark.parametrize("age", range(16 - MAX_STEP, 16))
+def test_a_frame_old_enough_for_the_counter_to_wrap_looks_new(e2e_rx, packer, age):
+    """The limit of a 4-bit counter, pinned so nobody believes it does more."""
+    frames = _frames(packer, 20)
+    for f in frames[:16]:
+        e2e_rx.feed(f)
+    assert e2e_rx.feed(frames[15 - age]) == "LOAD_CELL"
+
+
+def test_without_a_window_every_step_is_taken(codec, packer):
+    """The drivers' default (no window) is the old behaviour, for tools that only count."""
+    rx = Receiver(codec, {"LOAD_CELL": 100})
+    frames = _frames(packer, 12)
+    rx.feed(frames[0])
+    assert rx.feed(frames[11]) == "LOAD_CELL" and rx["LOAD_CELL"].health.lost_frames == 10
+
+
+def test_own_identifiers_from_another_node_are_reported(e2e_rx, codec):
+    from drivers.frames import DriveCommand
+    msg = Packer(codec).pack("DRIVE_X_CMD", DriveCommand(15, 0.8))
+    assert e2e_rx.feed(msg) is None
+    assert e2e_rx.foreign_this_cycle == 1 and e2e_rx.counters.foreign_own == 1
+    assert e2e_rx.counters.foreign_own_ids == {codec.specs["DRIVE_X_CMD"].frame_id}
+    e2e_rx.tick()
+    assert e2e_rx.foreign_this_cycle == 0 and e2e_rx.counters.foreign_own == 1
