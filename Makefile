@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 NETNS  ?= crane-bench
 
-.PHONY: soak test-loaded runtime-deps experiments setup sysdeps run test busload bench-codec bench-cycle bench-sim bench-realtime bench-replay install-service vcan netns-up netns-down uml-run clean
+.PHONY: soak test-loaded runtime-deps experiments failure-table setup sysdeps run test busload bench-codec bench-cycle bench-sim bench-realtime bench-replay install-service vcan netns-up netns-down uml-run clean
 
 setup: $(STAMP)
 
@@ -109,3 +109,7 @@ install-service:
 # The paper's experiments E1-E7 and ours beyond them: build/experiments/{results.json,REPORT.md,*.png}
 experiments: setup
 	$(BIN)/python -m hil_sim.experiments --out build/experiments
+
+# every failure of every source in every mode, in lockstep: the README's failure table
+failure-table: setup
+	$(BIN)/python -m hil_sim.experiments.failures --out build/bench/failures.json

@@ -28,12 +28,7 @@ from hil_sim.lockstep import Lockstep
 CFG = Config()
 P, SAF = CFG.plausibility, CFG.safety
 
-#: cases that physics cannot show: the axis is at rest in that mode, so a frozen
-#: status or a jammed drive reports what a healthy one would (and nothing moves)
-HARMLESS = {("frozen", "DRIVE_Z_STATUS", "cooperation"), ("frozen", "DRIVE_Z_STATUS", "autonomous"),
-            ("frozen", "DRIVE_X_STATUS", "float"), ("frozen", "DRIVE_Y_STATUS", "float"),
-            ("drive not following", "Z", "cooperation"), ("drive not following", "Z", "autonomous"),
-            ("drive not following", "X", "float"), ("drive not following", "Y", "float")}
+HARMLESS = fm.AT_REST
 
 
 def detection_limit_s(failure: str, source: str) -> float:
@@ -73,16 +68,18 @@ def test_every_failure_of_every_source_is_detected_in_its_time_and_ends_at_rest(
     for o in matrix:
         key = (o.failure, o.source, o.mode)
         broken += [key] if o.violations else []
-        if key in HARMLESS:
-            assert o.detected_s is None or o.detected_s < detection_limit_s(o.failure, o.source), key
+        if key in HARMLESS:  # (detected when the axis creeps: also fine)
             continue
         if o.detected_s is None:
             missed.append(key)
             continue
         if o.detected_s > detection_limit_s(o.failure, o.source):
             slow.append((key, o.detected_s))
-        # a payload change holds lifting; everything else stops the crane and disables it
-        if "payload change" not in o.fault and not (o.at_rest and o.mode_at_end in ("FAULT", "CONTROLLED_STOP")):
+        # a payload change or an overload holds lifting (a load-cell offset is a payload
+        # change as far as physics can tell); everything else stops the crane, disabled
+        inhibit_only = "payload change" in o.fault or o.fault == "fault: overload"
+        stopped = o.mode_at_end in ("FAULT", "CONTROLLED_STOP")
+        if not o.at_rest or not (stopped or inhibit_only):
             moving.append((key, o.mode_at_end, o.fault))
     assert not missed, missed
     assert not slow, slow

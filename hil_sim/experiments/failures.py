@@ -79,6 +79,14 @@ SIZES = {
 }
 
 
+#: the cases physics cannot show: the axis is at rest in that mode, so a frozen
+#: status or a jammed drive reports what a healthy one would (and nothing moves)
+AT_REST = {("frozen", "DRIVE_Z_STATUS", "cooperation"), ("frozen", "DRIVE_Z_STATUS", "autonomous"),
+           ("frozen", "DRIVE_X_STATUS", "float"), ("frozen", "DRIVE_Y_STATUS", "float"),
+           ("drive not following", "Z", "cooperation"), ("drive not following", "Z", "autonomous"),
+           ("drive not following", "X", "float"), ("drive not following", "Y", "float")}
+
+
 @dataclass
 class Outcome:
     failure: str
@@ -130,12 +138,12 @@ def table(outcomes: list[Outcome]) -> list[str]:
     for o in outcomes:
         keyed.setdefault((o.failure, o.source), []).append(o)
     for (failure, source), group in keyed.items():
-        times = [o.detected_s for o in group]
-        seen = [t for t in times if t is not None]
+        moving = [o for o in group if (o.failure, o.source, o.mode) not in AT_REST]
+        seen = [o.detected_s for o in moving if o.detected_s is not None]
         worst = f"{max(seen) * 1e3:.0f} ms" if seen else "none"
-        if seen and len(seen) < len(times):
-            missed = ", ".join(o.mode for o in group if o.detected_s is None)
-            worst += f" (not in {missed}: harmless there)"
+        if len(moving) < len(group):
+            rest = ", ".join(o.mode for o in group if o not in moving)
+            worst += f" (axis at rest in {rest}: harmless there)"
         faults = sorted({o.fault.split(" (")[0].removeprefix("fault: ") for o in group if o.fault})
         travel = max(o.moved_after_m for o in group)
         rows.append(f"| {failure} | {source} | {worst} | {'; '.join(faults)} | {travel * 1e3:.0f} mm |")
