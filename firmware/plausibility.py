@@ -121,6 +121,8 @@ class Plausibility:
         self.nis_mean = [0.0, 0.0]
         self.drives = {axis: DriveCheck(p, _cycles(p.position_window_s), _cycles(p.follow_time_s), frozen)
                        for axis in "XYZ"}
+        #: X, Y, Z as the state's axes: each drive's status frame and its check
+        self._drive_checks = tuple((f"DRIVE_{axis}_STATUS", self.drives[axis]) for axis in "XYZ")
         # residuals as leaky mean squares: a step, a drift and a noise burst all raise them
         self.residual_alpha = min(1.0, PERIOD_S / p.residual_time_s)
         self.tension_ms = 0.0
@@ -141,21 +143,23 @@ class Plausibility:
 
     def _frozen(self, inp: CycleInputs) -> list[str]:
         fz, fresh, out = self.frozen, inp.fresh, []
-        checks = []
         if "CABLE_ANGLE" in fresh:
             a = inp.cable_angle
-            checks += [("theta1 Hall", a.theta1_hall_rad), ("theta2 Hall", a.theta2_hall_rad)]
-        if "WINCH_SENSOR" in fresh:
-            checks.append(("cable Hall length", inp.winch.cable_hall_m))
-        if "LOAD_CELL" in fresh:
-            checks.append(("tension", inp.load_cell.tension_N))
+            if fz["theta1 Hall"].step(a.theta1_hall_rad):
+                out.append("theta1 Hall frozen")
+            if fz["theta2 Hall"].step(a.theta2_hall_rad):
+                out.append("theta2 Hall frozen")
+        if "WINCH_SENSOR" in fresh and fz["cable Hall length"].step(inp.winch.cable_hall_m):
+            out.append("cable Hall length frozen")
+        if "LOAD_CELL" in fresh and fz["tension"].step(inp.load_cell.tension_N):
+            out.append("tension frozen")
         if "ACCELEROMETER" in fresh:
             a = inp.accelerometer
-            checks += [("acceleration x", a.accel_x_mps2), ("acceleration y", a.accel_y_mps2),
-                       ("acceleration z", a.accel_z_mps2)]
-        for name, value in checks:
-            if fz[name].step(value):
-                out.append(f"{name} frozen")
+            # (each axis steps every frame: a frozen axis is frozen whatever the others do)
+            for name, value in (("acceleration x", a.accel_x_mps2), ("acceleration y", a.accel_y_mps2),
+                                ("acceleration z", a.accel_z_mps2)):
+                if fz[name].step(value):
+                    out.append(f"{name} frozen")
         return out
 
     def _innovation(self, s, inp: CycleInputs, est: Estimates) -> list[str]:
@@ -170,11 +174,12 @@ class Plausibility:
 
     def _drives(self, s, inp: CycleInputs, enabled: bool) -> tuple[list[str], list[str]]:
         physics, following = [], []
-        for ax in s.axes:
-            d, check = getattr(inp, ax.drive_field), self.drives[ax.name]
+        fresh = inp.fresh
+        for ax, (frame, check) in zip(s.axes, self._drive_checks):
+            d = getattr(inp, ax.drive_field)
             if d is None:
                 continue
-            if ax.drive_field.upper() + "_STATUS" in inp.fresh and check.step_position(d.position_m, d.velocity_mps):
+            if frame in fresh and check.step_position(d.position_m, d.velocity_mps):
                 physics.append(f"drive {ax.name} position against its velocity")
             in_operation = enabled and bool(d.status_word & _OPERATION_ENABLED_BIT)
             if check.step_follow(ax.commanded, d.velocity_mps, in_operation):

@@ -38,8 +38,10 @@ def main(argv=None) -> int:
     h.run(500)
     h.plant.float_request = True
 
+    c0 = h.plant.cycle
+
     def operator(inp):
-        t = inp.cycle * PERIOD_S
+        t = (inp.cycle - c0) * PERIOD_S  # from zero: a measured angle never jumps (its innovation)
         push = 2.0 * DEG * math.sin(0.4 * t)
         lift = 20.0 * math.sin(0.25 * t)
         return dataclasses.replace(
