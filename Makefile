@@ -92,9 +92,12 @@ runtime-deps:
 	  if not d.startswith('filterpy')))")
 
 # Deployment on a crane PC (root): the project in $(PREFIX) with its own venv, the
-# configuration in /etc/crane-assist, the systemd unit. can0 must be set up
-# (e.g. a systemd-networkd .network file with [CAN] BitRate=1000000).
+# configuration in /etc/crane-assist, the templated systemd unit crane-firmware@.service,
+# enabled as the instance of the configured [bus] channel (crane-firmware@can0 by
+# default; CHANNEL=can1 to name another). That interface must be set up (e.g. a
+# systemd-networkd .network file with [CAN] BitRate=1000000).
 PREFIX ?= /opt/crane-assist
+UNIT_DIR ?= /etc/systemd/system
 install-service:
 	install -d $(PREFIX) /etc/crane-assist
 	cp -r dbc drivers firmware hil_sim pyproject.toml README.md $(PREFIX)/
@@ -102,9 +105,15 @@ install-service:
 	$(MAKE) --no-print-directory runtime-deps VENV_PIP=$(PREFIX)/.venv/bin/pip
 	$(PREFIX)/.venv/bin/pip install --quiet --disable-pip-version-check --no-deps $(PREFIX)
 	[ -f /etc/crane-assist/firmware.toml ] || install -m 0644 firmware/config/default.toml /etc/crane-assist/firmware.toml
-	install -m 0644 firmware/deploy/crane-firmware.service /etc/systemd/system/crane-firmware.service
-	systemd-analyze verify /etc/systemd/system/crane-firmware.service
-	if [ -d /run/systemd/system ]; then systemctl daemon-reload; echo "now: systemctl enable --now crane-firmware"; fi
+	install -m 0644 firmware/deploy/crane-firmware@.service $(UNIT_DIR)/crane-firmware@.service
+	@channel="$(CHANNEL)"; \
+	[ -n "$$channel" ] || channel=$$($(PREFIX)/.venv/bin/python -c "from firmware import config; \
+	  print(config.load('/etc/crane-assist/firmware.toml').bus.channel)") || exit 1; \
+	systemd-analyze verify $(UNIT_DIR)/crane-firmware@$$channel.service || exit 1; \
+	if [ -f $(UNIT_DIR)/crane-firmware.service ]; then \
+	  echo "an earlier, untemplated unit is installed: systemctl disable --now crane-firmware; rm $(UNIT_DIR)/crane-firmware.service"; \
+	fi; \
+	if [ -d /run/systemd/system ]; then systemctl daemon-reload; echo "now: systemctl enable --now crane-firmware@$$channel"; fi
 
 # The paper's experiments E1-E7 and ours beyond them: build/experiments/{results.json,REPORT.md,*.png}
 experiments: setup

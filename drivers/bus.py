@@ -9,6 +9,15 @@ from dataclasses import dataclass
 
 import can
 
+from .cli import bitrate
+
+#: the python-can interfaces the product runs on: SocketCAN (the crane PC's can0, a
+#: bench's vcan0; a USB adapter with a kernel driver shows up as a SocketCAN device),
+#: and the two test buses. Others need arguments of their own (socketcand a host and
+#: port, serial adapters a device) that the configuration has no way to give, and the
+#: systemd unit allows CAN sockets and no devices.
+INTERFACES = ("socketcan", "udp_multicast", "virtual")
+
 #: Multicast group python-can uses for IPv4 (any 239.x.y.z would do).
 UDP_MULTICAST_GROUP = "239.74.163.2"
 
@@ -19,11 +28,10 @@ class BusUnavailable(RuntimeError):
 
 @dataclass(frozen=True, slots=True)
 class BusConfig:
-    """Which bus: a python-can interface and channel.
+    """Which bus: a python-can interface (one of INTERFACES) and channel.
 
-    ``bitrate_bps`` is given to interfaces that set it themselves (USB adapters);
-    a SocketCAN device gets its bitrate from ``ip link``, and the virtual buses
-    have none.
+    ``bitrate_bps`` is the bus's bit rate as configured; none of the interfaces
+    sets it (a SocketCAN device gets it from ``ip link``, the virtual buses have none).
     """
 
     interface: str = "socketcan"
@@ -36,9 +44,10 @@ class BusConfig:
 
 def add_bus_arguments(parser) -> None:
     """The bus arguments every program of the product shares (argparse)."""
-    parser.add_argument("--interface", help="python-can interface: socketcan, udp_multicast, virtual, ...")
+    parser.add_argument("--interface", choices=INTERFACES, help="python-can interface: " + ", ".join(INTERFACES))
     parser.add_argument("--channel", help=f"channel (can0, vcan0; {UDP_MULTICAST_GROUP} for udp_multicast)")
-    parser.add_argument("--bitrate", type=int, help="bit/s, for adapters that set it (default 1000000)")
+    parser.add_argument("--bitrate", type=bitrate, help="bit/s of the bus, 10000 to 1000000 (default 1000000; "
+                                                         "SocketCAN takes it from ip link)")
 
 
 def bus_from_arguments(args, default: BusConfig) -> BusConfig:
@@ -86,16 +95,17 @@ def _check_socketcan(channel: str) -> None:
 def open_bus(config: BusConfig) -> CanPort:
     """Open the configured bus, or raise BusUnavailable with a clear message."""
     kwargs: dict = {}
+    if config.interface not in INTERFACES:
+        raise BusUnavailable(f"{config.describe()}: cannot open: the product runs on "
+                             f"{', '.join(INTERFACES)}, not {config.interface!r}")
     if config.interface == "udp_multicast":
         _check_udp_multicast()
         kwargs["fd"] = False
     elif config.interface == "socketcan":
         _check_socketcan(config.channel)
-    elif config.interface != "virtual":
-        kwargs["bitrate"] = config.bitrate_bps
     try:
         bus = can.Bus(interface=config.interface, channel=config.channel, **kwargs)
-    except (can.CanError, OSError, ImportError, ValueError) as exc:
+    except (can.CanError, OSError, ImportError, ValueError, TypeError) as exc:
         raise BusUnavailable(f"{config.describe()}: cannot open: {exc}") from None
     return CanPort(bus, config)
 

@@ -15,6 +15,7 @@ import math
 import sys
 from dataclasses import dataclass
 
+from .cli import ArgumentParser, bitrate
 from .codec import Codec
 from .dbc import PERIOD_S, load_database
 
@@ -53,12 +54,18 @@ def compute(codec: Codec, bitrate_bps: int = 1_000_000) -> BusLoad:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m drivers.busload", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--bitrate", type=int, default=1_000_000, help="bit/s (default 1 M)")
+    parser = ArgumentParser(prog="python -m drivers.busload", description=__doc__,
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--bitrate", type=bitrate, default=1_000_000, help="bit/s, 10000 to 1000000 (default 1 M)")
     parser.add_argument("--dbc", help="DBC file (default: the product's)")
     args = parser.parse_args(argv)
-    load = compute(Codec(load_database(args.dbc)), args.bitrate)
+    try:
+        codec = Codec(load_database(args.dbc))
+    except Exception as exc:  # cantools raises its own kinds on a bad file; a foreign DBC lacks our frames
+        print(f"drivers.busload: {args.dbc}: not this product's DBC ({type(exc).__name__}: {str(exc)[:120]})",
+              file=sys.stderr)
+        return 2
+    load = compute(codec, args.bitrate)
     print(f"{'frame':16} {'bytes':>5} {'bits':>5} {'every':>6}")
     for name, length, bits, divider in load.frames:
         print(f"{name:16} {length:5d} {bits:5d} {divider:5d}x")

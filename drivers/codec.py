@@ -88,6 +88,13 @@ def _raw_limits(signal) -> tuple[float, float]:
     return min(a, b), max(a, b)
 
 
+def signal_range(signal) -> tuple[float, float]:
+    """The values a signal can carry: its DBC range, within what its bits hold."""
+    raw_lo, raw_hi = _raw_limits(signal)
+    return (raw_lo if signal.minimum is None else max(signal.minimum, raw_lo),
+            raw_hi if signal.maximum is None else min(signal.maximum, raw_hi))
+
+
 def _spec(database: Database, message: Message) -> FrameSpec:
     frame_type = FRAME_TYPES[message.name]
     checked = []

@@ -12,10 +12,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import reprlib
 import tomllib
 from dataclasses import MISSING, field, fields
 from pathlib import Path
 from typing import Any
+
+from .cli import positive_number  # noqa: F401 (it lived here: the command line's types are in drivers.cli)
 
 
 class ConfigError(ValueError):
@@ -63,24 +66,35 @@ def _allowed(meta) -> str:
     return f"{left}{meta['lo']:g}, {meta['hi']:g}{right}"
 
 
+_REPR = reprlib.Repr()
+_REPR.maxstring = _REPR.maxlong = _REPR.maxother = 60
+_REPR.maxlevel = 3
+
+
+def shown(value: Any) -> str:
+    """A value as a message shows it: repr, cut short (a table nested thousands deep,
+    a string of megabytes or an integer of hundreds of digits stay one short line)."""
+    return _REPR.repr(value)
+
+
 def check_value(name: str, f, value: Any) -> tuple[Any, str | None]:
     """(the value as the field's type, None) or (None, the problem in one line)."""
     meta = f.metadata
     if meta.get("text"):
         if not isinstance(value, str):
-            return None, f"{name} = {value!r}: must be a string"
+            return None, f"{name} = {shown(value)}: must be a string"
         return value, None
     if "options" in meta:
         if not isinstance(value, str) or value not in meta["options"]:
-            return None, f"{name} = {value!r}: must be one of {', '.join(meta['options'])}"
+            return None, f"{name} = {shown(value)}: must be one of {', '.join(meta['options'])}"
         return value, None
     if f.type in ("bool", bool):
         if not isinstance(value, bool):
-            return None, f"{name} = {value!r}: must be true or false"
+            return None, f"{name} = {shown(value)}: must be true or false"
         return value, None
     is_int = f.type in ("int", int)
     if isinstance(value, bool) or not isinstance(value, (int, float)) or (is_int and not isinstance(value, int)):
-        return None, f"{name} = {value!r}: must be {'an integer' if is_int else 'a number'}"
+        return None, f"{name} = {shown(value)}: must be {'an integer' if is_int else 'a number'}"
     lo, hi = meta["lo"], meta["hi"]
     try:
         finite = math.isfinite(value)
@@ -88,7 +102,7 @@ def check_value(name: str, f, value: Any) -> tuple[Any, str | None]:
         finite = False
     if not finite or value < lo or value > hi or (meta["lo_open"] and value == lo) \
             or (meta["hi_open"] and value == hi):
-        return None, f"{name} = {value!r}: must be in {_allowed(meta)}"
+        return None, f"{name} = {shown(value)}: must be in {_allowed(meta)}"
     return (int(value) if is_int else float(value)), None
 
 
@@ -111,7 +125,7 @@ def build(cls, given: dict[str, Any], prefix: str, problems: list[str]):
         sub = _table_of(f)
         if sub is not None:
             if not isinstance(value, dict):
-                problems.append(f"{prefix}.{key} = {value!r}: must be a table [{prefix}.{key}]")
+                problems.append(f"{prefix}.{key} = {shown(value)}: must be a table [{prefix}.{key}]")
                 bad = True
                 continue
             built = build(sub, value, f"{prefix}.{key}", problems)
@@ -139,7 +153,7 @@ def build_sections(root, data: dict[str, Any], problems: list[str]) -> dict[str,
         if key not in sections:
             problems.append(f"[{key}]: unknown section (known: {', '.join(sections)})")
         elif not isinstance(value, dict):
-            problems.append(f"{key} = {value!r}: must be a table [{key}]")
+            problems.append(f"{key} = {shown(value)}: must be a table [{key}]")
     for name, sf in sections.items():
         given = data.get(name, {})
         if isinstance(given, dict):
@@ -153,27 +167,41 @@ def as_dict(obj) -> dict[str, Any]:
             for f in fields(obj)}
 
 
-def positive_number(text: str) -> float:
-    """A command-line number above 0 and finite (argparse turns the ValueError into one line)."""
-    value = float(text)
-    if not 0 < value < math.inf:
-        raise ValueError(text)
-    return value
+#: a configuration or a scenario is a few kilobytes: anything this big is not one
+MAX_TOML_BYTES = 1_000_000
+
+
+def _read_bytes(path: Path) -> bytes:
+    """The file's bytes: a regular file of at most MAX_TOML_BYTES (a FIFO or a device
+    would block or never end); raises ConfigError."""
+    try:
+        if not path.is_file():
+            raise ConfigError(["cannot read: no such file" if not path.exists() else
+                               "cannot read: not a regular file"], str(path))
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_TOML_BYTES + 1)
+    except OSError as exc:
+        raise ConfigError([f"cannot read: {exc.strerror or exc}"], str(path)) from None
+    if len(data) > MAX_TOML_BYTES:
+        raise ConfigError([f"not a configuration: larger than {MAX_TOML_BYTES} bytes"], str(path))
+    return data
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:
     """A TOML file as a mapping; anything wrong with it is a one-line ConfigError."""
+    path = Path(path)
+    data = _read_bytes(path)
     try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except OSError as exc:
-        raise ConfigError([f"cannot read: {exc.strerror or exc}"], str(path)) from None
+        return tomllib.loads(data.decode("utf-8-sig"))  # a byte-order mark (Windows editors) is no error
+    except UnicodeDecodeError:
+        what = "UTF-16 text" if data[:2] in (b"\xff\xfe", b"\xfe\xff") else "binary or another encoding"
+        raise ConfigError([f"not valid TOML: not UTF-8 text ({what})"], str(path)) from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError([f"not valid TOML: {exc}"], str(path)) from None
-    except UnicodeDecodeError:
-        raise ConfigError(["not valid TOML: not UTF-8 text"], str(path)) from None
     except RecursionError:
         raise ConfigError(["not valid TOML: nested too deeply"], str(path)) from None
+    except ValueError as exc:  # a number tomllib cannot convert (an integer of thousands of digits)
+        raise ConfigError([f"not valid TOML: {str(exc).split(';')[0]}"], str(path)) from None
 
 
 def _toml_value(f, value) -> tuple[str, str]:

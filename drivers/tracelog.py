@@ -2,6 +2,7 @@
 (candump .log, .asc, .blf, .trc, .csv, and .gz compressed)."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import can
@@ -11,6 +12,9 @@ class TraceWriter:
     """Writes frames with their timestamps to a trace file."""
 
     def __init__(self, path: str | Path):
+        problem = unwritable_format(path)
+        if problem:
+            raise TraceError(problem)
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         self._logger = can.Logger(str(path))
 
@@ -37,6 +41,18 @@ class TraceError(ValueError):
 
 
 SUFFIXES = (".log", ".asc", ".blf", ".trc", ".csv")
+#: what python-can writes gzip-compressed (not BLF, which compresses its own way)
+GZ_WRITABLE = (".log", ".asc", ".trc", ".csv")
+
+
+def unwritable_format(path: str | Path) -> str | None:
+    """Why a trace cannot be written in the format its suffix names, or None."""
+    name = Path(path).name
+    plain = name[:-3] if name.endswith(".gz") else name
+    if plain.endswith(SUFFIXES) and (plain == name or plain.endswith(GZ_WRITABLE)):
+        return None
+    return (f"{path}: the suffix picks the trace format: one of {', '.join(SUFFIXES)}, "
+            f"or {', '.join(s + '.gz' for s in GZ_WRITABLE)}")
 
 
 def read_trace(path: str | Path) -> list[can.Message]:
@@ -48,6 +64,8 @@ def read_trace(path: str | Path) -> list[can.Message]:
                          f"{', '.join(SUFFIXES)}, optionally .gz)")
     if not p.exists():
         raise TraceError(f"{p}: no such file")
+    if not p.is_file():  # a directory, or a FIFO that would block the reader for good
+        raise TraceError(f"{p}: not a regular file")
     try:
         reader = can.LogReader(str(p))
         frames = list(reader)
@@ -61,6 +79,9 @@ def read_trace(path: str | Path) -> list[can.Message]:
                          f"{len(frames)} of {getattr(reader, 'object_count', '?')} objects readable)")
     if not frames:
         raise TraceError(f"{p}: no frames in it (empty, truncated or not a trace)")
+    bad = next((k for k, m in enumerate(frames) if not math.isfinite(m.timestamp)), None)
+    if bad is not None:
+        raise TraceError(f"{p}: frame {bad + 1} has no time ({frames[bad].timestamp}): not a readable trace")
     return frames
 
 

@@ -3,7 +3,8 @@
 Opens the bus of the configuration (or of the bus arguments), runs the 500 Hz
 loop until SIGTERM or SIGINT, then stops the crane under control, disables
 the drives, sends a last status frame and prints the loop statistics.
-SIGUSR1 prints them at any time.
+SIGUSR1 prints them at any time. Mode changes, faults and resets are always
+printed; --quiet leaves out only the periodic statistics.
 """
 from __future__ import annotations
 
@@ -16,8 +17,8 @@ import time
 from pathlib import Path
 
 from drivers.bus import BusUnavailable, add_bus_arguments, bus_from_arguments, open_bus
+from drivers.cli import ArgumentParser, output_file, positive_number
 from drivers.dbc import PERIOD_S
-from drivers.schema import positive_number
 from drivers.tracelog import BlackBox
 
 from . import config as cfgmod
@@ -28,50 +29,56 @@ from .safety import describe
 from .service import FirmwareLoop, LoopHooks, SignalsCsv, status_line
 
 
-def _unwritable(*paths: str | None) -> str | None:
-    """The first output path whose directory does not exist or cannot be written, with why."""
-    for path in paths:
-        if path is None:
-            continue
-        target = Path(path)
-        if target.exists() and not target.is_file():  # a directory, a FIFO nobody reads...
-            return f"{path}: not a regular file"
-        folder = target.resolve().parent
-        if not folder.is_dir():
-            return f"{path}: no directory {folder}"
-        if not os.access(folder, os.W_OK):
-            return f"{path}: cannot write in {folder}"
-    return None
-
-
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="crane-firmware", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+def _parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="crane-firmware", description=__doc__,
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--config", help=f"TOML configuration (default {cfgmod.DEFAULT_PATH})")
     add_bus_arguments(parser)
     parser.add_argument("--lockstep", action="store_true",
                         help="no sleeping: next SYNC as soon as the commands are out (tests, benches)")
     parser.add_argument("--duration", type=positive_number, help="stop after this many seconds of cycles")
     parser.add_argument("--status-line", action="store_true", help="a live one-line status on stderr")
-    parser.add_argument("--signals", help="write the internal signals (every 5th cycle) to this CSV")
-    parser.add_argument("--stats-json", help="write the loop statistics to this JSON file at exit")
-    parser.add_argument("--quiet", action="store_true", help="no event log on stdout")
+    parser.add_argument("--signals", type=output_file, help="write the internal signals (every 5th cycle) to this CSV")
+    parser.add_argument("--stats-json", type=output_file, help="write the loop statistics to this JSON file at exit")
+    parser.add_argument("--quiet", action="store_true",
+                        help="no periodic statistics ([service] stats_interval_s); mode changes, faults and "
+                             "resets are printed all the same")
     return parser
 
 
-def _open_blackbox(config: cfgmod.Config) -> BlackBox | None:
-    """The black box when configured; one line and none when it cannot be opened."""
+def _watchdog_problem(config: cfgmod.Config) -> str | None:
+    """Under a systemd watchdog (WatchdogSec, passed as WATCHDOG_USEC): a keep-alive
+    slower than half of it would have the service killed in the middle of its work."""
+    usec, pid = os.environ.get("WATCHDOG_USEC"), os.environ.get("WATCHDOG_PID")
+    if not usec or (pid and pid != str(os.getpid())):
+        return None
+    try:
+        limit_s = int(usec) / 1e6
+    except ValueError:
+        return None
+    interval = config.service.watchdog_interval_s
+    if interval <= limit_s / 2:
+        return None
+    return (f"service.watchdog_interval_s = {interval:g}: the unit's WatchdogSec is {limit_s:g} s; the keep-alive "
+            f"must come at least every half of it (lower the interval or raise WatchdogSec)")
+
+
+def _open_blackbox(config: cfgmod.Config, source: str) -> BlackBox | None:
+    """The black box when configured; raises ConfigError when it cannot be opened
+    (at the start: a black box configured and not recording is a bad configuration)."""
     if not config.blackbox.enabled:
         return None
     bb = config.blackbox
+    target = Path(bb.path)
+    if target.exists() and not target.is_file():  # a directory, a FIFO nobody reads...
+        raise cfgmod.ConfigError([f"blackbox.path = {bb.path!r}: not a regular file"], source)
     try:
         blackbox = BlackBox(bb.path, bb.max_bytes, bb.keep_files)
         write_meta(bb.path, config)
         return blackbox
     except (OSError, ValueError) as exc:
-        print(f"crane-firmware: black box {bb.path}: {getattr(exc, 'strerror', None) or exc}; running without it",
-              file=sys.stderr)
-        return None
+        raise cfgmod.ConfigError([f"blackbox.path = {bb.path!r}: cannot record there: "
+                                  f"{getattr(exc, 'strerror', None) or exc}"], source) from None
 
 
 def _say(text: str) -> None:
@@ -86,10 +93,11 @@ def _print_stats(loop: FirmwareLoop) -> None:
     print(f"crane-firmware: {loop.stats.line()}", flush=True)
 
 
-def _hooks(args, config: cfgmod.Config, log: Outbox, loop_ref: list, stopping: list) -> tuple[LoopHooks, list[Outbox]]:
+def _hooks(args, config: cfgmod.Config, blackbox: BlackBox | None, log: Outbox, loop_ref: list,
+           stopping: list) -> tuple[LoopHooks, list[Outbox]]:
     """The loop's hooks: each only queues its work for a thread (files, printing, the black box)."""
     svc = config.service
-    stats_every = max(1, round(svc.stats_interval_s / PERIOD_S)) if svc.stats_interval_s else 0
+    stats_every = max(1, round(svc.stats_interval_s / PERIOD_S)) if svc.stats_interval_s and not args.quiet else 0
     outboxes = []
     signals = None
     if args.signals:
@@ -97,7 +105,6 @@ def _hooks(args, config: cfgmod.Config, log: Outbox, loop_ref: list, stopping: l
         csv_file = SignalsCsv(args.signals)
         signals.on_close(csv_file.close)
         outboxes.append(signals)
-    blackbox = _open_blackbox(config)
     recorder = None
     if blackbox is not None:
         box = Outbox("black box", maxsize=65536)
@@ -114,9 +121,8 @@ def _hooks(args, config: cfgmod.Config, log: Outbox, loop_ref: list, stopping: l
         if stats_every and cycle and cycle % stats_every == 0:
             log.put(_print_stats, loop_ref[0])
 
-    def on_event(t_s, text):
-        if not args.quiet:
-            log.put(print, f"crane-firmware: t {t_s:.3f} s: {text}")
+    def on_event(t_s, text):  # mode changes, faults, resets: always, the journal keeps them
+        log.put(print, f"crane-firmware: t {t_s:.3f} s: {text}")
 
     hooks = LoopHooks(on_cycle=on_cycle, on_event=on_event, should_stop=lambda: bool(stopping), recorder=recorder)
     return hooks, outboxes
@@ -150,21 +156,29 @@ def _print_report(result, args) -> None:
             f"{n} " + ", ".join(f"{k} {v}" for k, v in e.items()) for n, e in result.receive_errors.items()))
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
-    problem = _unwritable(args.signals, args.stats_json)
+def _start(args):
+    """(configuration, black box, bus, port): everything that can be wrong with the
+    input, found before the loop starts; raises ConfigError or BusUnavailable."""
+    source = args.config or str(cfgmod.DEFAULT_PATH)
+    config = cfgmod.load(args.config)
+    problem = _watchdog_problem(config)
     if problem:
-        print(f"crane-firmware: {problem}", file=sys.stderr)
-        return 2
-    try:
-        config = cfgmod.load(args.config)
-    except cfgmod.ConfigError as exc:
-        print(f"crane-firmware: {exc}", file=sys.stderr)
-        return 2
+        raise cfgmod.ConfigError([problem], source)
+    blackbox = _open_blackbox(config, source)
     bus = bus_from_arguments(args, config.bus.bus_config())
     try:
-        port = open_bus(bus)
-    except BusUnavailable as exc:
+        return config, blackbox, bus, open_bus(bus)
+    except BusUnavailable:
+        if blackbox is not None:
+            blackbox.close()
+        raise
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        config, blackbox, bus, port = _start(args)
+    except (cfgmod.ConfigError, BusUnavailable) as exc:
         print(f"crane-firmware: {exc}", file=sys.stderr)
         return 2
     svc = config.service
@@ -178,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, lambda *_: stopping.append(1))
     # the statistics are read and printed on the log thread, never in the period
     signal.signal(signal.SIGUSR1, lambda *_: log.put(_print_stats, loop_ref[0]) if loop_ref else None)
-    hooks, outboxes = _hooks(args, config, log, loop_ref, stopping)
+    hooks, outboxes = _hooks(args, config, blackbox, log, loop_ref, stopping)
     loop = FirmwareLoop(port, config, lockstep=args.lockstep, hooks=hooks)
     loop_ref.append(loop)
     _say(f"crane-firmware: running on {bus.describe()}{' (lockstep)' if args.lockstep else ''}, {1 / PERIOD_S:g} Hz")

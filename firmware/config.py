@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from drivers.bus import BusConfig
+from drivers.bus import INTERFACES, BusConfig
 from drivers.dbc import PERIOD_S
 from drivers.schema import ConfigError, as_dict, build_sections, choice, flag, num, read_toml, table, text, toml_lines
 from drivers.tracelog import SUFFIXES as TRACE_SUFFIXES
@@ -171,7 +171,7 @@ class SafetyConfig:
 
 @dataclass(frozen=True)
 class BusSection:
-    interface: str = text("socketcan", doc="python-can interface: socketcan on the crane PC")
+    interface: str = choice("socketcan", INTERFACES, doc="python-can interface: socketcan on the crane PC")
     channel: str = text("can0")
     bitrate_bps: int = num(1_000_000, 10_000, 1_000_000, doc="for adapters that set it; SocketCAN takes it from ip link")
 

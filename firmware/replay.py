@@ -2,7 +2,7 @@
 
     crane-replay offline TRACE [--config FILE] [--out-trace F] [--signals F.csv] [--tolerance V]
     crane-replay play TRACE [bus arguments] [--speed F] [--gap S] [--skip S] [--ids ..] [--loop N]
-    crane-replay inspect TRACE [--decode]
+    crane-replay inspect TRACE [--decode] [--bitrate BPS]
 
 offline feeds the trace's sensor, drive and pendant frames, SYNC by SYNC,
 through the firmware's own ``step`` (no bus, no sleeping), writes the commands
@@ -10,6 +10,8 @@ it computes and the per-cycle internal signals, and compares its commands with
 those recorded: the first diverging cycle and the largest difference per
 signal; exit status 1 past the tolerance. Every format python-can reads
 (candump .log, .asc, .blf, .trc, .csv, and .gz of them), chosen by suffix.
+Bad input (a file, a number, a meta file beside the trace) is one line and exit
+status 2.
 """
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ import argparse
 import csv
 import gc
 import json
+import math
 import sys
 import time
 from collections import defaultdict
@@ -27,12 +30,12 @@ import can
 
 from drivers.bus import BusUnavailable, add_bus_arguments, bus_from_arguments, open_bus
 from drivers.busload import frame_bits_worst
+from drivers.cli import ArgumentParser, bitrate, int_in, non_negative_number, output_file, output_trace, positive_number
 from drivers.codec import Codec, FrameError, Packer
 from drivers.dbc import PERIOD_S
 from drivers.e2e import counter_delta
 from drivers.frames import DRIVE_COMMANDS, FirmwareMode, Sync
 from drivers.receiver import Receiver
-from drivers.schema import positive_number
 from drivers.tracelog import TraceError, TraceWriter, read_trace
 
 from . import config as cfgmod
@@ -301,7 +304,7 @@ def inspect(trace: str, decode: bool, bitrate: int = 1_000_000, out=print) -> di
         if decode:
             out(f"{msg.timestamp:.6f} {spec.name} {frame}")
     t0, t1 = frames[0].timestamp, frames[-1].timestamp
-    duration = max(t1 - t0, 1e-9)
+    duration = max(t1 - t0, 0.0)
     rows = []
     out(f"{trace}: {len(frames)} frames over {duration:.3f} s")
     out(f"{'id':>5} {'frame':16} {'count':>7} {'rate Hz':>8} {'gap min/mean/max ms':>22} {'jumps':>6} {'repeats':>7} {'bad':>5}")
@@ -310,7 +313,8 @@ def inspect(trace: str, decode: bool, bitrate: int = 1_000_000, out=print) -> di
         gaps = [b - a for a, b in zip(ts, ts[1:])]
         name = codec.by_id[fid].name if fid in codec.by_id else "UNKNOWN"
         nbad = sum(n for (i, _), n in bad.items() if i == fid)
-        row = {"id": fid, "name": name, "count": len(ts), "rate_hz": (len(ts) - 1) / duration if len(ts) > 1 else 0.0,
+        row = {"id": fid, "name": name, "count": len(ts),
+               "rate_hz": (len(ts) - 1) / duration if len(ts) > 1 and duration > 0 else 0.0,
                "gap_min_ms": min(gaps) * 1e3 if gaps else 0.0, "gap_mean_ms": sum(gaps) / len(gaps) * 1e3 if gaps else 0.0,
                "gap_max_ms": max(gaps) * 1e3 if gaps else 0.0, "counter_jumps": jumps[fid], "repeats": repeats[fid],
                "bad": nbad}
@@ -320,13 +324,28 @@ def inspect(trace: str, decode: bool, bitrate: int = 1_000_000, out=print) -> di
             f"{row['counter_jumps']:6d} {row['repeats']:7d} {nbad:5d}")
     crc = sum(n for (_, kind), n in bad.items() if kind == "crc")
     unknown = {r["id"]: r["count"] for r in rows if r["name"] == "UNKNOWN"}
-    load = 100 * bits / (duration * bitrate)
+    load, load_text = bus_load(bits, duration, bitrate)
     out(f"CRC errors {crc}, other bad frames {sum(bad.values()) - crc}, counter jumps {sum(jumps.values())}, "
         f"repeats {sum(repeats.values())}")
     out("unknown identifiers: " + (", ".join(f"0x{i:03X} x{n}" for i, n in unknown.items()) or "none"))
-    out(f"bus load: {load:.1f} % (worst-case stuffing at {bitrate / 1e6:g} Mbit/s)")
+    out(f"bus load: {load_text}")
     return {"frames": len(frames), "duration_s": duration, "ids": rows, "crc_errors": crc,
             "unknown": unknown, "bus_load_pct": load}
+
+
+def bus_load(bits: int, span_s: float, bitrate_bps: int) -> tuple[float | None, str]:
+    """(load in %, as printed) of ``bits`` over the whole SYNC periods a trace spans (a
+    trace of n cycles, first SYNC to last command, spans n - 1 periods and a part of
+    one). None when there is no such figure: a trace shorter than one period, or
+    timestamps that put more on the bus than it carries (not a live recording's)."""
+    if not span_s >= PERIOD_S:  # (nan too)
+        return None, f"n/a (trace shorter than one SYNC period, {PERIOD_S * 1e3:g} ms)"
+    window_s = math.ceil(span_s / PERIOD_S - 1e-6) * PERIOD_S
+    load = 100 * bits / (window_s * bitrate_bps)
+    if load > 100:
+        return None, (f"n/a ({bits} bits in {window_s * 1e3:g} ms: more than a {bitrate_bps / 1e6:g} Mbit/s bus "
+                      "carries; the timestamps are not a live recording's)")
+    return load, f"{load:.1f} % over {window_s:g} s (worst-case stuffing at {bitrate_bps / 1e6:g} Mbit/s)"
 
 
 def play(trace: str, port, speed: float, gap_s: float, skip_s: float | None, ids: set[int] | None,
@@ -363,87 +382,102 @@ def play(trace: str, port, speed: float, gap_s: float, skip_s: float | None, ids
             "timing_p99_us": p99, "timing_max_us": errors_us[-1] if errors_us else 0.0}
 
 
-def _ids(text: str | None) -> set[int] | None:
-    """Identifiers in hex, comma separated; argparse turns a ValueError into one line."""
-    return None if not text else {int(x, 16) for x in text.split(",") if x}
+#: the largest identifier there is (29 bits, extended); standard ones end at 0x7FF
+MAX_ID = 0x1FFFFFFF
 
 
-def _tolerance(text: str) -> float:
-    value = float(text)
-    if not 0 <= value < float("inf"):
-        raise ValueError(text)
-    return value
+def _ids(text: str) -> set[int]:
+    """Identifiers in hex, comma separated (``180,181``, ``0x1A0``)."""
+    try:
+        ids = {int(x, 16) for x in text.split(",") if x.strip()}
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be identifiers in hex, comma separated (180,181)") from None
+    if not ids or not all(0 <= i <= MAX_ID for i in ids):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be identifiers in hex, 0 to {MAX_ID:X}, comma separated")
+    return ids
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="crane-replay", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+def _parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="crane-replay", description=__doc__,
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("offline", help="run a trace through the firmware's cycle and compare")
     p.add_argument("trace")
     p.add_argument("--config", help="firmware configuration (default: the shipped one)")
-    p.add_argument("--out-trace", help="write the commands computed here as a trace")
-    p.add_argument("--signals", help="write the per-cycle internal signals as CSV")
-    p.add_argument("--tolerance", type=_tolerance, default=1e-4,
-                   help="largest command difference accepted, m/s (default 1e-4, one LSB)")
-    p.add_argument("--json", help="write the comparison as JSON")
+    p.add_argument("--out-trace", type=output_trace, help="write the commands computed here as a trace "
+                                                          "(.log .asc .blf .trc .csv, .gz but for .blf)")
+    p.add_argument("--signals", type=output_file, help="write the per-cycle internal signals as CSV")
+    p.add_argument("--tolerance", type=non_negative_number, default=1e-4,
+                   help="largest command difference accepted, m/s, finite, 0 or more (default 1e-4, one LSB)")
+    p.add_argument("--json", type=output_file, help="write the comparison as JSON")
     p = sub.add_parser("play", help="put a trace on a live bus with its timing")
     p.add_argument("trace")
     add_bus_arguments(p)
-    p.add_argument("--speed", type=positive_number, default=1.0, help="speed factor (2: twice as fast)")
-    p.add_argument("--gap", type=float, default=0.0, help="minimum gap between frames, s")
-    p.add_argument("--skip", type=float, help="gaps longer than this (s) shrink to --gap")
+    p.add_argument("--speed", type=positive_number, default=1.0, help="speed factor, above 0 (2: twice as fast)")
+    p.add_argument("--gap", type=non_negative_number, default=0.0, help="minimum gap between frames, s")
+    p.add_argument("--skip", type=non_negative_number, help="gaps longer than this (s) shrink to --gap")
     p.add_argument("--ids", type=_ids, help="only these identifiers (hex, comma separated)")
     p.add_argument("--exclude-ids", type=_ids, help="never these identifiers (hex, comma separated)")
-    p.add_argument("--loop", type=int, default=1, help="play it this many times")
-    p.add_argument("--json", help="write the send-timing statistics as JSON")
+    p.add_argument("--loop", type=int_in(1, 1_000_000), default=1, help="play it this many times")
+    p.add_argument("--json", type=output_file, help="write the send-timing statistics as JSON")
     p = sub.add_parser("inspect", help="decode and summarise a trace")
     p.add_argument("trace")
     p.add_argument("--decode", action="store_true", help="print every decoded frame")
-    p.add_argument("--bitrate", type=lambda t: int(positive_number(t)), default=1_000_000)
-    args = parser.parse_args(argv)
+    p.add_argument("--bitrate", type=bitrate, default=1_000_000,
+                   help="bit/s of the bus, for its load: 10000 to 1000000 (default 1000000)")
+    return parser
+
+
+def _play(args) -> int:
+    try:
+        cfg = cfgmod.load(None)
+        port = open_bus(bus_from_arguments(args, cfg.bus.bus_config()))
+    except BusUnavailable as exc:
+        print(f"crane-replay: {exc}", file=sys.stderr)
+        return 2
+    with port:
+        res = play(args.trace, port, args.speed, args.gap, args.skip, args.ids,
+                   args.exclude_ids or set(), args.loop)
+    print(f"crane-replay: sent {res['sent']} frames, timing error p50 {res['timing_p50_us']:.0f} us, "
+          f"p99 {res['timing_p99_us']:.0f} us")
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=2))
+    return 0
+
+
+def _offline(args) -> int:
+    config = cfgmod.load(args.config)
+    t0 = time.perf_counter()
+    cmp, _ = offline(args.trace, config, args.out_trace, args.signals, args.tolerance)
+    elapsed = time.perf_counter() - t0
+    print(f"replay: {cmp.cycles} cycles in {elapsed:.2f} s ({cmp.cycles / max(elapsed, 1e-9):.0f} cycles/s, "
+          f"{cmp.cycles * PERIOD_S / max(elapsed, 1e-9):.1f} x real time), {cmp.compared} compared")
+    for sig in COMPARED:
+        first = cmp.first_divergence.get(sig)
+        print(f"  {sig:7} largest difference {cmp.max_diff[sig]:.6g}"
+              + (f", first diverging cycle {first}" if first is not None else ""))
+    if args.json:
+        Path(args.json).write_text(json.dumps({"cycles": cmp.cycles, "compared": cmp.compared,
+                                               "max_diff": cmp.max_diff, "first_divergence": cmp.first_divergence,
+                                               "seconds": elapsed}, indent=2))
+    if cmp.compared == 0:
+        print("replay: no recorded commands in the trace to compare with", file=sys.stderr)
+        return 1
+    if cmp.diverged(args.tolerance):
+        first = min(cmp.first_divergence.values())
+        print(f"replay: DIVERGES from cycle {first} (tolerance {args.tolerance:g})")
+        return 1
+    print("replay: matches the recording")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
     try:
         if args.cmd == "inspect":
             inspect(args.trace, args.decode, args.bitrate)
             return 0
-        if args.cmd == "play":
-            try:
-                cfg = cfgmod.load(None)
-                port = open_bus(bus_from_arguments(args, cfg.bus.bus_config()))
-            except BusUnavailable as exc:
-                print(f"crane-replay: {exc}", file=sys.stderr)
-                return 2
-            with port:
-                res = play(args.trace, port, args.speed, args.gap, args.skip, args.ids,
-                           args.exclude_ids or set(), args.loop)
-            print(f"crane-replay: sent {res['sent']} frames, timing error p50 {res['timing_p50_us']:.0f} us, "
-                  f"p99 {res['timing_p99_us']:.0f} us")
-            if args.json:
-                Path(args.json).write_text(json.dumps(res, indent=2))
-            return 0
-        config = cfgmod.load(args.config)
-        t0 = time.perf_counter()
-        cmp, _ = offline(args.trace, config, args.out_trace, args.signals, args.tolerance)
-        elapsed = time.perf_counter() - t0
-        print(f"replay: {cmp.cycles} cycles in {elapsed:.2f} s ({cmp.cycles / max(elapsed, 1e-9):.0f} cycles/s, "
-              f"{cmp.cycles * PERIOD_S / max(elapsed, 1e-9):.1f} x real time), {cmp.compared} compared")
-        for sig in COMPARED:
-            first = cmp.first_divergence.get(sig)
-            print(f"  {sig:7} largest difference {cmp.max_diff[sig]:.6g}"
-                  + (f", first diverging cycle {first}" if first is not None else ""))
-        if args.json:
-            Path(args.json).write_text(json.dumps({"cycles": cmp.cycles, "compared": cmp.compared,
-                                                   "max_diff": cmp.max_diff, "first_divergence": cmp.first_divergence,
-                                                   "seconds": elapsed}, indent=2))
-        if cmp.compared == 0:
-            print("replay: no recorded commands in the trace to compare with", file=sys.stderr)
-            return 1
-        if cmp.diverged(args.tolerance):
-            first = min(cmp.first_divergence.values())
-            print(f"replay: DIVERGES from cycle {first} (tolerance {args.tolerance:g})")
-            return 1
-        print("replay: matches the recording")
-        return 0
+        return _play(args) if args.cmd == "play" else _offline(args)
     except (TraceError, cfgmod.ConfigError) as exc:
         print(f"crane-replay: {exc}", file=sys.stderr)
         return 2

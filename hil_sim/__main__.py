@@ -14,8 +14,9 @@ import signal
 import sys
 
 from drivers.bus import BusConfig, BusUnavailable, add_bus_arguments, bus_from_arguments, open_bus
+from drivers.cli import ArgumentParser, int_in, output_file, output_trace, positive_number
 from drivers.schema import ConfigError
-from drivers.tracelog import TraceWriter
+from drivers.tracelog import TraceError, TraceWriter
 from firmware import realtime
 
 from . import scenario as scenario_mod
@@ -23,24 +24,29 @@ from .runner import TruthWriter, run
 from .sim import Simulator
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m hil_sim", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+def _parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="python -m hil_sim", description=__doc__,
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenario", required=True,
                         help="scenario TOML file, or the name of a shipped one: "
                              + ", ".join(p.stem for p in scenario_mod.shipped()))
     add_bus_arguments(parser)
     parser.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
-    parser.add_argument("--duration", type=float, help="seconds (default: the scenario's)")
-    parser.add_argument("--truth", help="write the true state of every period to this CSV")
-    parser.add_argument("--frames", help="log every frame sent and every one received but SYNC "
-                                         "(suffix picks the format)")
-    parser.add_argument("--realtime-priority", type=int, default=0,
-                        help="run under SCHED_FIFO at this priority (the bench: one below the firmware's)")
-    parser.add_argument("--idle-timeout", type=float, default=10.0,
+    parser.add_argument("--duration", type=positive_number, help="seconds (default: the scenario's)")
+    parser.add_argument("--truth", type=output_file, help="write the true state of every period to this CSV")
+    parser.add_argument("--frames", type=output_trace, help="log every frame sent and every one received but SYNC "
+                                                            "(suffix picks the format)")
+    parser.add_argument("--realtime-priority", type=int_in(0, 99), default=0,
+                        help="run under SCHED_FIFO at this priority, 1 to 99; 0 (the default): the normal "
+                             "scheduler (the bench: one below the firmware's)")
+    parser.add_argument("--idle-timeout", type=positive_number, default=10.0,
                         help="lockstep: give up after this long without a SYNC (default 10 s; the "
                              "first SYNC is awaited at least 60 s, a bus master may be slow to start)")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
     try:
         sc = scenario_mod.load(args.scenario)
     except ConfigError as exc:
@@ -58,12 +64,12 @@ def main(argv: list[str] | None = None) -> int:
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stopping.append(True))
     sim = Simulator(sc)
-    try:
+    try:  # (both checked by their argument types: this is what is left, a race)
         truth = TruthWriter(args.truth)
         frames = TraceWriter(args.frames) if args.frames else None
-    except (OSError, ValueError) as exc:
+    except (OSError, TraceError) as exc:
         port.close()
-        print(f"hil_sim: cannot write {args.truth if 'truth' not in locals() else args.frames}: "
+        print(f"hil_sim: cannot write {getattr(exc, 'filename', None) or args.frames}: "
               f"{getattr(exc, 'strerror', None) or exc}", file=sys.stderr)
         return 2
     print(f"hil_sim: {sc.run.name} on {port.config.describe()}, {args.clock}", flush=True)

@@ -27,6 +27,7 @@ from pathlib import Path
 
 from drivers import netns
 from drivers.bus import UDP_MULTICAST_GROUP, BusConfig, open_bus
+from drivers.cli import ArgumentParser
 from drivers.tracelog import TraceWriter
 from firmware import config as cfgmod
 from firmware import service
@@ -224,8 +225,8 @@ def _as_deployed(out: Path) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m hil_sim.bench", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = ArgumentParser(prog="python -m hil_sim.bench", description=__doc__,
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenario", default="demo")
     parser.add_argument("--out", default="build/run")
     parser.add_argument("--bus", choices=("auto", "vcan0", "netns", "virtual"), default="auto")
@@ -235,9 +236,12 @@ def main(argv: list[str] | None = None) -> int:
     except scmod.ConfigError as exc:
         print(f"bench: {exc}", file=sys.stderr)
         return 2
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        print(f"bench: --out {out}: not a directory", file=sys.stderr)
+        return 2
     how, why = netns.best_bus() if args.bus == "auto" else (args.bus, args.bus)
     print(f"bench: {why}", flush=True)
-    out = Path(args.out)
     deployed = _as_deployed(out)
     if how == "virtual":
         result = run_threads_virtual(args.scenario, out, status_line=True)

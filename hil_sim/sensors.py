@@ -2,6 +2,9 @@
 
 Quantisation happens where the hardware does it: the encoders count whole
 counts here; ADC codes come from the DBC's scaling when the frame is packed.
+The rails too: every value saturates at its DBC signal's range when the
+simulator packs the frame (``Simulator.saturated``), so a Hall at its end stop,
+a length beyond the Hall's range or a drifting sensor reads its rail.
 """
 from __future__ import annotations
 
@@ -16,13 +19,8 @@ from .scenario import Scenario
 
 COUNT_RAD = 2 * math.pi / 4000     # cable angle encoders, 4000 counts/rev
 WINCH_COUNT_M = 0.2 / 4000         # drum encoder: 0.2 m circumference, 4000 counts/rev
-HALL_RANGE_RAD = 0.8
 LOAD_CELL_RATING_N = 889.6         # 200 lbf
 UG = G * 1e-6  # one micro-g, m/s^2
-
-
-def _clamp(v: float, lo: float, hi: float) -> float:
-    return min(max(v, lo), hi)
 
 
 class Sensors:
@@ -56,20 +54,18 @@ class Sensors:
         k = s.hall_cubic_per_rad2
         hall1 = s.hall_offset1_rad + s.hall_gain1 * th1 * (1 + k * th1 * th1) + rng.gauss(0, noise)
         hall2 = s.hall_offset2_rad + s.hall_gain2 * th2 * (1 + k * th2 * th2) + rng.gauss(0, noise)
-        lim = HALL_RANGE_RAD - 1e-6
-        return CableAngle(_clamp(enc1, -2000, 2000) * COUNT_RAD, _clamp(enc2, -2000, 2000) * COUNT_RAD,
-                          _clamp(hall1 + hall_drift_rad, -HALL_RANGE_RAD, lim), _clamp(hall2, -HALL_RANGE_RAD, lim))
+        return CableAngle(enc1 * COUNT_RAD, enc2 * COUNT_RAD, hall1 + hall_drift_rad, hall2)
 
     def winch(self, hall_drift_m: float = 0.0) -> WinchSensor:
         s = self.sc.winch_sensor
         cable = self.plant.s.length_m - self.sc.payload.cm_offset_m  # L_c, pivot to attachment
         enc = round((self.plant.s.length_m - self._winch0) / WINCH_COUNT_M) * WINCH_COUNT_M
         hall = cable + s.hall_offset_m + self.rng.gauss(0, s.hall_noise_m) + hall_drift_m
-        return WinchSensor(_clamp(enc, -10.0, 10.0), _clamp(hall, 0.0, 4.095))
+        return WinchSensor(enc, hall)
 
     def load_cell(self, drift_N: float = 0.0) -> LoadCell:
         t = self.plant.acc.tension_N + self.rng.gauss(0, self.sc.load_cell.noise_N) + drift_N
-        return LoadCell(_clamp(t, -100.0, 980.0), int(t > LOAD_CELL_RATING_N))
+        return LoadCell(t, int(t > LOAD_CELL_RATING_N))
 
     def accelerometer(self, drift_mps2: float = 0.0) -> Accelerometer:
         """Specific force at L_a along the cable, in the sensor's frame (z along e)."""
@@ -106,11 +102,9 @@ class Sensors:
         ty = fx * vx + fy * vy + fz * vz
         self.bias += self.rng.gauss(0, self.bias_step)
         rng = self.rng
-        lim = 32.76
-        return Accelerometer(_clamp(tx + rng.gauss(0, self.sigma_xy), -lim, lim),
-                             _clamp(ty + rng.gauss(0, self.sigma_xy), -lim, lim),
-                             _clamp(axial + self.bias + drift_mps2 + rng.gauss(0, self.sigma_z), -lim, lim))
+        return Accelerometer(tx + rng.gauss(0, self.sigma_xy), ty + rng.gauss(0, self.sigma_xy),
+                             axial + self.bias + drift_mps2 + rng.gauss(0, self.sigma_z))
 
 
 def drive_status(status_word: int, position_m: float, velocity_mps: float) -> DriveStatus:
-    return DriveStatus(status_word, _clamp(position_m, -5.24288, 5.24287), _clamp(velocity_mps, -3.2768, 3.2767))
+    return DriveStatus(status_word, position_m, velocity_mps)

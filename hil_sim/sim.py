@@ -7,6 +7,7 @@ loop in ``runner`` puts this on a bus, in lockstep or in real time.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 from collections import deque
@@ -14,7 +15,7 @@ from dataclasses import dataclass
 
 import can
 
-from drivers.codec import Codec, Packer
+from drivers.codec import Codec, Packer, signal_range
 from drivers.dbc import PERIOD_S
 from drivers.frames import DRIVE_COMMANDS, ModeRequest, Pendant
 from drivers.receiver import Receiver
@@ -40,6 +41,12 @@ class PendantState:
     stop: bool = False
     target_x_m: float = 1.65
     target_y_m: float = 1.075
+
+
+def rails(codec: Codec) -> dict[str, tuple[tuple[str, float, float], ...]]:
+    """(field, lowest, highest) of every signal of every frame: its DBC range."""
+    return {name: tuple((f, *signal_range(spec.message.get_signal_by_name(f))) for f in spec.fields)
+            for name, spec in codec.specs.items()}
 
 
 class Simulator:
@@ -75,6 +82,7 @@ class Simulator:
         self._last_sent: dict[str, can.Message] = {}
         self._delayed: deque = deque()
         self._stuck: dict[str, object] = {}
+        self._rails = rails(self.codec)
         self.frames_sent = 0
         self.frames_dropped = 0
 
@@ -153,8 +161,7 @@ class Simulator:
         if spec.schedule.due(self.syncs - 1):
             p = self.pendant
             frames["PENDANT"] = Pendant(int(p.deadman), int(p.mode), int(p.float_on), int(p.fault_reset),
-                                        int(p.stop), min(max(p.target_x_m, 0.0), 6.5535),
-                                        min(max(p.target_y_m, 0.0), 6.5535))
+                                        int(p.stop), p.target_x_m, p.target_y_m)
         stuck_now = {f.source for f in self._active("stuck")}
         for name in list(self._stuck):
             if name not in stuck_now:
@@ -175,7 +182,7 @@ class Simulator:
         self._apply_pendant_events()
         out = []
         for name, frame in self._frame_contents().items():
-            msg = self.packer.pack(name, frame)
+            msg = self.packer.pack(name, self.saturated(name, frame))
             msg = self._frame_faults(name, msg)
             if msg is not None:
                 out.append(msg)
@@ -183,6 +190,13 @@ class Simulator:
             out.append(self._delayed.popleft()[1])
         self.frames_sent += len(out)
         return out
+
+    def saturated(self, name: str, frame):
+        """The frame with every value inside its DBC signal's range: a node's ADC, counter
+        or converter saturates at its rail (what it can put on the wire), it does not fail."""
+        changes = {f: min(max(v, lo), hi) for f, lo, hi in self._rails[name]
+                   if not lo <= (v := getattr(frame, f)) <= hi}
+        return dataclasses.replace(frame, **changes) if changes else frame
 
     def _frame_faults(self, name: str, msg: can.Message) -> can.Message | None:
         for f in self.sc.faults:
