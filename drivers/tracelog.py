@@ -85,6 +85,39 @@ def read_trace(path: str | Path) -> list[can.Message]:
     return frames
 
 
+class _CandumpLog:
+    """The candump .log lines python-can's writer makes, for classic CAN frames, at a
+    tenth of its cost: the black box runs beside the live loop and shares its GIL
+    (python-can's writer costs the loop periods on a busy machine). Rotates like
+    ``can.SizedRotatingLogger``: files of at most ``max_bytes``, numbered."""
+
+    def __init__(self, path: Path, max_bytes: int):
+        self.path, self.max_bytes = path, max_bytes
+        self.rollover_count = 0
+        self._open(path)
+
+    def _open(self, path: Path) -> None:
+        self._file = open(path, "w", buffering=1 << 16)
+        self._size = 0
+
+    def __call__(self, msg: can.Message, timestamp_s: float, is_rx: bool) -> None:
+        if msg.is_error_frame:
+            line = f"({timestamp_s:f}) can0 20000080#\n"
+        else:
+            ident = f"{msg.arbitration_id:08X}" if msg.is_extended_id else f"{msg.arbitration_id:03X}"
+            data = "R" if msg.is_remote_frame else msg.data.hex().upper()
+            line = f"({timestamp_s:f}) can0 {ident}#{data} {'R' if is_rx else 'T'}\n"
+        if self._size + len(line) > self.max_bytes:
+            self._file.close()
+            self.rollover_count += 1
+            self._open(self.path.with_name(f"{self.path.stem}_{self.rollover_count:06d}{self.path.suffix}"))
+        self._file.write(line)
+        self._size += len(line)
+
+    def stop(self) -> None:
+        self._file.close()
+
+
 class BlackBox:
     """A rotating recording of every frame seen and sent, bounded in size.
 
@@ -96,17 +129,27 @@ class BlackBox:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.keep_files = keep_files
-        self._logger = can.SizedRotatingLogger(str(self.path), max_bytes=max_bytes)
+        self._fast = self.path.suffix == ".log"  # candump text: our own cheap writer
+        self._logger = _CandumpLog(self.path, max_bytes) if self._fast else \
+            can.SizedRotatingLogger(str(self.path), max_bytes=max_bytes)
 
     def record(self, msg: can.Message, timestamp_s: float, is_rx: bool = True) -> None:
-        """One frame; ``is_rx`` False for a frame this node sent (ASC and BLF keep it)."""
-        out = can.Message(timestamp=timestamp_s, arbitration_id=msg.arbitration_id, data=msg.data,
-                          is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
-                          is_error_frame=msg.is_error_frame, is_rx=is_rx, channel="can0", check=False)
+        """One frame; ``is_rx`` False for a frame this node sent."""
         before = self._logger.rollover_count
-        self._logger(out)
+        if self._fast:
+            self._logger(msg, timestamp_s, is_rx)
+        else:
+            self._logger(can.Message(timestamp=timestamp_s, arbitration_id=msg.arbitration_id, data=msg.data,
+                                     is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                                     is_error_frame=msg.is_error_frame, is_rx=is_rx, channel="can0",
+                                     check=False))
         if self._logger.rollover_count != before:
             self._prune()
+
+    def record_many(self, frames: list[tuple[can.Message, float, bool]]) -> None:
+        """Frames as (message, timestamp, is_rx), in order."""
+        for msg, t, rx in frames:
+            self.record(msg, t, rx)
 
     def files(self) -> list[Path]:
         stem, suffix = self.path.stem, "".join(self.path.suffixes)

@@ -28,6 +28,8 @@ from .outbox import Outbox
 from .safety import describe
 from .service import FirmwareLoop, LoopHooks, SignalsCsv, status_line
 
+#: how soon another thread must hand the GIL to the loop (see main)
+GIL_SWITCH_INTERVAL_S = 1e-4
 
 def _parser() -> ArgumentParser:
     parser = ArgumentParser(prog="crane-firmware", description=__doc__,
@@ -106,14 +108,20 @@ def _hooks(args, config: cfgmod.Config, blackbox: BlackBox | None, log: Outbox, 
         signals.on_close(csv_file.close)
         outboxes.append(signals)
     recorder = None
+    pending: list = []  # this period's frames for the black box
     if blackbox is not None:
-        box = Outbox("black box", maxsize=65536)
+        box = Outbox("black box", maxsize=4096)
         box.on_close(blackbox.close)
         outboxes.append(box)
-        # the time of the frame is taken here, in the loop; the writing and rotating there
-        recorder = lambda msg, sent: box.put(blackbox.record, msg, time.time(), not sent)
+        # the time of the frame is taken here, in the loop; the frames of a period go to
+        # the writer's thread at once (one queue operation, one wake-up of the thread a
+        # period, not one a frame), the writing and rotating there
+        recorder = lambda msg, sent: pending.append((msg, time.time(), not sent))
 
     def on_cycle(cycle, out):
+        if pending:
+            box.put(blackbox.record_many, pending.copy())
+            pending.clear()
         if signals is not None and cycle % csv_file.every == 0:
             signals.put(csv_file.write, cycle, out)
         if args.status_line and cycle % 50 == 0:
@@ -185,6 +193,10 @@ def main(argv: list[str] | None = None) -> int:
     for problem in realtime.apply(svc.realtime_priority, svc.cpu, svc.lock_memory):
         print(f"crane-firmware: {problem}", file=sys.stderr)
 
+    # the outboxes' threads (log, signals, black box) share the GIL with the loop: at
+    # Python's default 5 ms switch interval a writer holding it can delay a period past
+    # its deadline; at 100 us it hands the GIL over within a fraction of the period
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     stopping: list[int] = []
     log = Outbox("log")  # every print of the running loop goes through here
     loop_ref: list[FirmwareLoop] = []

@@ -151,12 +151,23 @@ class FirmwareLoop:
         self._reason = "duration reached"
         self._events: list[tuple[int, str]] = []
         self._out: CycleOutputs | None = None
+        self._warm_up()
         self._notifier.notify("READY=1")
         gc.collect()
         gc.freeze()  # what exists now is never scanned again
         gc.disable()  # collections run in the slack after a cycle, never inside one
         self._t_start = time.monotonic()
         self._deadline = self._t_start + PERIOD_S
+
+    WARM_UP_PERIODS = 300
+
+    def _warm_up(self) -> None:
+        """Run the cycle on a throwaway state before the first SYNC: the first periods of
+        a cold process (first calls, caches, pages) take several times a period's work,
+        and five of them in a row are a loop fault."""
+        scratch = initial_state(self.config)
+        for k in range(self.WARM_UP_PERIODS):
+            step(scratch, CycleInputs(k), self.config)
 
     def _wait_for_deadline(self) -> tuple[float, int]:
         """Sleep to just before the deadline, then spin the last stretch (a plain sleep

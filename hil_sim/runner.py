@@ -68,6 +68,11 @@ def run(sim: Simulator, port, clock: str, duration_s: float, truth: TruthWriter,
         if frames is not None:  # the firmware's commands and status, for the record
             frames.write(msg, time.time())
 
+    def synced(msg):
+        if frames is not None:  # the whole bus is on the record: SYNC too
+            frames.write(msg, time.time())
+        send(sim.answer_sync())
+
     if clock == "lockstep":
         last = time.monotonic()
         started = False  # the bus master may take a while to come up: wait longer for it
@@ -82,6 +87,8 @@ def run(sim: Simulator, port, clock: str, duration_s: float, truth: TruthWriter,
             if msg.arbitration_id == sync_id and not msg.is_extended_id:
                 if sim.syncs == 0:
                     print(FIRST_SYNC, flush=True)  # the scenario's time starts now (benches watch for it)
+                if frames is not None:
+                    frames.write(msg, time.time())
                 send(sim.period())
                 truth.write(sim.truth())
                 if sim.t_s >= duration_s:
@@ -96,7 +103,7 @@ def run(sim: Simulator, port, clock: str, duration_s: float, truth: TruthWriter,
         if msg is None:
             continue
         if msg.arbitration_id == sync_id and not msg.is_extended_id:
-            send(sim.answer_sync())
+            synced(msg)
             print(FIRST_SYNC, flush=True)  # the scenario's time starts now (benches watch for it)
             break
         received(msg)
@@ -118,7 +125,7 @@ def run(sim: Simulator, port, clock: str, duration_s: float, truth: TruthWriter,
         if msg is None:
             continue
         if msg.arbitration_id == sync_id and not msg.is_extended_id:
-            send(sim.answer_sync())
+            synced(msg)
         else:
             received(msg)
     return "stopped"
