@@ -236,7 +236,7 @@ def test_the_lift_inhibit_ramps_the_winch_down():
 def _float_hold(extra_kg, seconds=8.0, at=4.0):
     scn = scenario("payload change", 1.25, seconds, 9,
                    pendant_events=[{"at_s": COOPERATION_AT_S, "mode": "cooperation"},
-                                   {"at_s": 1.6, "float_on": "on"}],
+                                   {"at_s": 1.6, "float_on": "on"}, {"at_s": seconds - 1.0, "float_on": "off"}],
                    operator=[person("z", 0.15, 2.0, 1.0, max_force_N=60.0)],
                    faults=[{"kind": "overload", "extra_mass_kg": extra_kg, "start_s": at}])
     ls = Lockstep(scn, config())
@@ -263,6 +263,10 @@ def test_a_payload_change_in_float_holds_and_weighs_again(extra_kg):
     if 45.0 + extra_kg > CFG.mass.rating_kg * (1 + CFG.mass.overload_margin):
         assert ls.state.faults & Fault.OVERLOAD
     assert not ls.state.float_active
+    # weighed again and float released: the hold is over (not latched), a press floats again
+    assert not ls.state.faults & Fault.PAYLOAD_CHANGE
+    held = [s.fault_bits & Fault.PAYLOAD_CHANGE for s in rec.status]
+    assert any(held)
 
 
 def test_a_hand_on_the_load_is_not_learned_as_mass():
