@@ -196,8 +196,11 @@ class PlausibilityConfig:
 
     frozen_time_s: float = num(0.1, 0.004, 10.0, doc="a noisy signal (Hall angle or length, tension, "
                                "acceleration) repeating the same code this long with a live counter is frozen")
-    nis_limit: float = num(30.0, 2.0, 1e6, doc="mean Kalman innovation ratio (2 dof, expected 2) beyond this is "
-                           "implausible (a Hall offset step, lost encoder counts)")
+    nis_limit: float = num(1000.0, 2.0, 1e6, doc="mean Kalman innovation ratio (2 dof, expected 2 at rest) beyond "
+                           "this is implausible; a brisk push on a light load on a short cable reaches 30 (the model "
+                           "does not know the hand), lost encoder counts or a jump far more")
+    pair_limit: float = num(20.0, 1.0, 1e6, doc="mean (encoder - Hall)^2 over their noise variance (expected 1) "
+                            "beyond this is a sensor fault: a Hall offset step, a noisy or a stuck sensor")
     nis_window_s: float = num(0.1, 0.004, 10.0, doc="averaging time of the innovation ratio")
     position_error_m: float = num(0.01, 0.0005, 1.0, doc="a drive's position against its integrated velocity "
                                   "(a leaky sum over position_window_s)")
@@ -207,10 +210,11 @@ class PlausibilityConfig:
     follow_time_s: float = num(0.1, 0.004, 10.0, doc="see follow_error_mps")
     drive_lag_s: float = num(0.012, 0.0, 1.0, doc="first-order lag of the drives' velocity loops, for the "
                              "following check")
-    tension_residual_N: float = num(120.0, 5.0, 5000.0, doc="tension against m (g - a), rms over "
-                                    "residual_time_s, beyond this (more than a person's force)")
-    accel_residual_mps2: float = num(2.0, 0.05, 100.0, doc="the accelerometer against the model's payload "
-                                     "acceleration, rms over residual_time_s, beyond this")
+    tension_noise_N: float = num(20.0, 1.0, 5000.0, doc="the tension's change from one period to the next, rms "
+                                 "over residual_time_s, beyond this is a noisy load cell (healthy: about 1 N)")
+    accel_residual_mps2: float = num(0.6, 0.05, 100.0, doc="the accelerometer against the model's payload "
+                                     "acceleration, rms over residual_time_s, beyond this (healthy runs: 0.27 at "
+                                     "most, a light load on a short cable pushed briskly)")
     residual_time_s: float = num(0.3, 0.004, 10.0, doc="averaging time of the residuals; also how long the "
                                  "winch drive may disagree")
     winch_drive_disagreement_m: float = num(0.05, 0.001, 2.0, doc="the winch drive's position against the "

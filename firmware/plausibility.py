@@ -13,7 +13,9 @@ phase every period; its state is fixed-size (no history grows with run time).
                   accelerations) repeating the same code: its ADC noise floor
                   makes that impossible for a live sensor
     innovation    the angle Kalman filter's innovation ratio (NIS), averaged,
-                  against its chi-square expectation
+                  against a limit above what pushes give; the encoder against
+                  the Hall, normalised by their noise (a chi-square of one dof:
+                  both see the same angle, so no push moves it)
     position      a drive's position against its own integrated velocity, and
                   its position code unchanged while it moves or should
     following     a drive's velocity against the command it was sent (through
@@ -21,7 +23,9 @@ phase every period; its state is fixed-size (no history grows with run time).
     winch         the winch drive's travel against the cable the winch sensor
                   measured (redundant length); the Hall length against the
                   drum encoder (rms: a noisy Hall)
-    tension       the load cell against m (g - a): more than a person's force
+    tension       the load cell's change from one period to the next (rms): a
+                  noise burst (a level off m (g - a) is a payload change as far
+                  as physics can tell: the mass watch weighs the load again)
     accelerometer the accelerometer against the model's payload acceleration
 
 The residuals are leaky mean squares over ``residual_time_s``: a step, a
@@ -47,18 +51,23 @@ def _cycles(seconds: float) -> int:
 
 
 class Frozen:
-    """Identical codes from a noisy signal, frame after frame (fresh frames only)."""
+    """Identical codes from a noisy signal (fresh frames only): a leaky count, up one
+    for a repeated code and down ``LEAK`` for a new one, so a sensor frozen most of
+    the time (it comes back for a frame now and then) trips too, and a live one,
+    whose noise repeats a code now and then, never does."""
 
-    __slots__ = ("same", "last")
+    __slots__ = ("cycles", "count", "last")
+    LEAK = 5
 
     def __init__(self, cycles: int):
-        self.same = Persist(cycles)
+        self.cycles = cycles
+        self.count = 0
         self.last = math.nan
 
     def step(self, value: float) -> bool:
-        tripped = self.same.step(value == self.last)
+        self.count = self.count + 1 if value == self.last else max(0, self.count - self.LEAK)
         self.last = value
-        return tripped
+        return self.count >= self.cycles
 
 
 class DriveCheck:
@@ -119,6 +128,9 @@ class Plausibility:
             "acceleration x", "acceleration y", "acceleration z")}
         self.nis_alpha = min(1.0, PERIOD_S / p.nis_window_s)
         self.nis_mean = [0.0, 0.0]
+        k = config.kalman
+        self.pair_sigma_rad = math.hypot(k.encoder_noise_deg, k.hall_noise_deg) * math.pi / 180
+        self.pair_mean = [0.0, 0.0]
         self.drives = {axis: DriveCheck(p, _cycles(p.position_window_s), _cycles(p.follow_time_s), frozen)
                        for axis in "XYZ"}
         #: X, Y, Z as the state's axes: each drive's status frame and its check
@@ -126,6 +138,7 @@ class Plausibility:
         # residuals as leaky mean squares: a step, a drift and a noise burst all raise them
         self.residual_alpha = min(1.0, PERIOD_S / p.residual_time_s)
         self.tension_ms = 0.0
+        self._last_tension = math.nan
         self.accelerometer_ms = 0.0
         self.hall_length_ms = 0.0
         self.winch = Persist(_cycles(p.residual_time_s))
@@ -139,6 +152,7 @@ class Plausibility:
             d.reset()
         self.winch_reference_m = math.nan
         self.nis_mean = [0.0, 0.0]
+        self.pair_mean = [0.0, 0.0]
         self.tension_ms = self.accelerometer_ms = self.hall_length_ms = 0.0
 
     def _frozen(self, inp: CycleInputs) -> list[str]:
@@ -163,13 +177,20 @@ class Plausibility:
         return out
 
     def _innovation(self, s, inp: CycleInputs, est: Estimates) -> list[str]:
+        """The Kalman innovation ratio (a push the model does not know raises it too:
+        its limit is set above what pushes give), and the encoder against the Hall
+        normalised by their noise (both see the same angle: only a sensor moves it)."""
         if "CABLE_ANGLE" not in inp.fresh or not est.angle_ready:
             return []
-        out = []
+        out, p, a = [], self.config, self.nis_alpha
         for i, ax in enumerate(s.carts):
-            m = self.nis_mean[i] = self.nis_mean[i] + self.nis_alpha * (ax.kalman.nis - self.nis_mean[i])
-            if m > self.config.nis_limit:
+            m = self.nis_mean[i] = self.nis_mean[i] + a * (ax.kalman.nis - self.nis_mean[i])
+            if m > p.nis_limit:
                 out.append(f"theta{i + 1} innovation ratio {m:.0f}")
+            d = est.enc_hall_rad[i] / self.pair_sigma_rad
+            c = self.pair_mean[i] = self.pair_mean[i] + a * (d * d - self.pair_mean[i])
+            if c > p.pair_limit:
+                out.append(f"theta{i + 1} encoder against Hall: {c:.0f} times their noise")
         return out
 
     def _drives(self, s, inp: CycleInputs, enabled: bool) -> tuple[list[str], list[str]]:
@@ -209,10 +230,15 @@ class Plausibility:
         p = self.config
         # (in float the force estimate is the operator's: the payload-change watch and the
         # tension limit judge it there)
-        residual = est.mass_valid and inp.load_cell is not None and est.loaded and not s.float_active
-        f = self._mean_square("tension_ms", est.operator_force_N if residual else None)
-        if f > p.tension_residual_N ** 2:
-            out.append(f"tension {est.tension_N:.0f} N against m (g - a): {math.sqrt(f):.0f} N rms off")
+        # the tension's change from one period to the next: its noise and the load's
+        # dynamics are a few N; a noise burst is far more, and a step (a payload change,
+        # which the mass watch handles) is one period's worth over the whole window
+        lc = inp.load_cell
+        step = lc.tension_N - self._last_tension if lc is not None and "LOAD_CELL" in inp.fresh else None
+        self._last_tension = lc.tension_N if lc is not None else math.nan
+        f = self._mean_square("tension_ms", step)
+        if f > p.tension_noise_N ** 2:
+            out.append(f"tension noisy: {math.sqrt(f):.0f} N rms from one period to the next")
         by = est.payload_accel_by_method
         acc = inp.accelerometer is not None and est.angle_ready and est.length_ok
         a = self._mean_square("accelerometer_ms", by["accelerometer"] - by["individual"] if acc else None)

@@ -123,6 +123,9 @@ def payload_faults(s, est: Estimates) -> tuple[int, list[str]]:
         s.mass.reset()
         events.append(f"payload change in float ({est.operator_force_N:+.0f} N): lifting held, "
                       "the mass is estimated again")
+    if w.changed_at_start:
+        w.changed_at_start = False
+        events.append("payload change before float: float refused, lifting held, the mass is estimated again")
     if est.mass_relearned:
         events.append(f"payload changed ({est.mass_instant_kg:.1f} kg hang now): the mass is estimated again")
     return (F.PAYLOAD_CHANGE if w.hold else 0), events

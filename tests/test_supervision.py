@@ -77,9 +77,10 @@ def test_every_failure_of_every_source_is_detected_in_its_time_and_ends_at_rest(
             slow.append((key, o.detected_s))
         # a payload change or an overload holds lifting (a load-cell offset is a payload
         # change as far as physics can tell); everything else stops the crane, disabled
+        # (a lift inhibit leaves the horizontal assistance on: the winch must be at rest)
         inhibit_only = "payload change" in o.fault or o.fault == "fault: overload"
         stopped = o.mode_at_end in ("FAULT", "CONTROLLED_STOP")
-        if not o.at_rest or not (stopped or inhibit_only):
+        if not (o.winch_at_rest if inhibit_only else o.at_rest and stopped):
             moving.append((key, o.mode_at_end, o.fault))
     assert not missed, missed
     assert not slow, slow
@@ -355,3 +356,44 @@ def test_persistent_low_rate_errors_trip_the_slow_bucket(every_s, trips):
     if trips:
         # each error raises the level; below one per leak time none leaks away
         assert n * PERIOD_S <= (limit + 1) * every_s
+
+
+# --- found by a break test: each was broken before ---------------------------------------
+
+@pytest.mark.parametrize("mass,length,speed,seed", [(10.0, 0.8, 0.8, 3), (10.0, 0.8, 0.8, 7), (15.0, 0.8, 0.8, 3),
+                                                    (10.0, 1.0, 0.8, 3)])
+def test_a_brisk_push_on_a_light_load_on_a_short_cable_is_no_fault(mass, length, speed, seed):
+    """The hand is not in the pendulum model: its innovations are large, the
+    encoder and the Hall still agree. No plausibility fault (was: NIS tripped)."""
+    scn = scenario("brisk", length, 5.0, seed, payload={"mass_kg": mass}, gantry={"x_m": 0.8},
+                   pendant_events=[{"at_s": COOPERATION_AT_S, "mode": "cooperation"}],
+                   operator=[person("x", speed, 1.2, 2.0)])
+    ls = Lockstep(scn, config())
+    rec = ls.run(5.0)
+    assert not [e for _, e in rec.events if e.startswith("fault:")], rec.events
+
+
+@pytest.mark.parametrize("extra_kg", [10.0, -10.0])
+def test_a_payload_changed_just_before_float_is_weighed_before_it_floats(extra_kg):
+    """A part added (or taken off) in cooperation, float pressed half a second later,
+    before the quiet load was weighed again: float is refused and the load does not
+    move (was: 206 mm before the hold)."""
+    scn = scenario("change before float", 1.25, 5.0, 13, payload={"mass_kg": 30.0},
+                   pendant_events=[{"at_s": COOPERATION_AT_S, "mode": "cooperation"},
+                                   {"at_s": 2.5, "float_on": "on"}],
+                   faults=[{"kind": "overload", "extra_mass_kg": extra_kg, "start_s": 2.0}])
+    ls = Lockstep(scn, config())
+    rec = ls.run(5.0)
+    pz = np.array([r["pz_m"] for r in rec.truth])
+    assert np.ptp(pz[round(2.0 / PERIOD_S):]) < 0.003
+    assert any("payload change before float" in e for _, e in rec.events)
+    assert not [e for _, e in rec.events if e.startswith("fault:") and "payload_change" not in e]
+
+
+def test_a_sensor_frozen_most_of_the_time_is_frozen():
+    """Frozen 90 ms of every 100 ms, live for a frame or two between: still frozen."""
+    faults = [{"kind": "stuck", "source": "CABLE_ANGLE", "start_s": 2.0 + 0.1 * k, "duration_s": 0.09}
+              for k in range(20)]
+    ls, rec = _coop(4.5, [], faults=faults)
+    first = next((k for k, e in rec.events if "Hall frozen" in e), None)
+    assert first is not None and (first - round(2.0 / PERIOD_S)) * PERIOD_S < 0.5

@@ -80,6 +80,11 @@ def _winch(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config: Con
         watch.hold = False  # weighed again, and float released: a new press floats again
     floating = (mode in ACTIVE_MODES and req.float_on and est.mass_valid and inp.load_cell is not None
                 and est.length_ok and not watch.hold)
+    if floating and not s.float_active and abs(est.operator_force_N) > 0.5 * config.mass.payload_change_N:
+        # float would start on a force no hand gives a still load: the payload changed
+        # since it was weighed (a part added or taken off): weigh it again first
+        watch.hold, watch.changed_at_start, floating = True, True, False
+        s.mass.reset()
     if floating and not s.float_active:
         w.float_ctl.reset(w.commanded)
     s.float_active = floating

@@ -115,12 +115,14 @@ class MassWatch:
         self.quiet_force_N = quiet_force_N
         self.change_N = change_N
         self.change_cycles = max(1, change_cycles)
-        self._beyond = 0
+        self._beyond = self._far_beyond = 0
         self.off_cycles = 0
         self.alpha = 1.0 - math.exp(-2 * math.pi * self.INSTANT_LOWPASS_HZ * dt_s)
         self.instant_kg = math.nan
         #: lifting held after a payload change in float, until the mass is estimated again
         self.hold = False
+        #: the control phase found the payload changed when float was asked for (for the event)
+        self.changed_at_start = False
 
     def instant(self, tension_N: float, payload_accel_mps2: float) -> float:
         m = tension_N / -payload_accel_mps2 if payload_accel_mps2 < -1.0 else math.nan
@@ -151,8 +153,12 @@ class MassWatch:
 
     def float_change(self, floating: bool, force_N: float) -> bool:
         """In float: is the force estimate a payload change rather than a person? A
-        force beyond ``change_N`` for ``change_cycles``: a person needs B_v v_max
+        force beyond ``change_N`` for ``change_cycles`` (twice that for a third of the
+        time): a person needs B_v v_max
         to hold the fastest float and more only while the admittance accelerates
         (its time constant M_v / B_v); a change of the payload's weight stays."""
-        self._beyond = self._beyond + 1 if floating and abs(force_N) > self.change_N else 0
-        return self._beyond >= self.change_cycles
+        f = abs(force_N) if floating else 0.0
+        self._beyond = self._beyond + 1 if f > self.change_N else 0
+        # twice that force is a change sooner (a third of the time): the payload moves less
+        self._far_beyond = self._far_beyond + 1 if f > 2.0 * self.change_N else 0
+        return self._beyond >= self.change_cycles or 3 * self._far_beyond >= self.change_cycles

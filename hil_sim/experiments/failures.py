@@ -96,6 +96,7 @@ class Outcome:
     fault: str                    # what was raised
     moved_after_m: float          # payload travel from the detection to the end of the run
     at_rest: bool                 # every axis at rest at the end
+    winch_at_rest: bool           # the winch at rest at the end (what a lift inhibit must give)
     mode_at_end: str
     violations: int               # SPEC 14 invariants broken by the firmware's commands
 
@@ -122,7 +123,8 @@ def run_case(failure: str, source: str, mode: str, seed: int = 21) -> tuple[Outc
     last = rec.truth[-1]
     at_rest = max(abs(last["vx_mps"]), abs(last["vy_mps"]), abs(last["length_rate_mps"])) < 0.01
     return Outcome(failure, source, mode, None if first is None else (first[0] - start) * PERIOD_S,
-                   "" if first is None else first[1], moved, at_rest, FirmwareMode(ls.state.mode).name,
+                   "" if first is None else first[1], moved, at_rest, abs(last["length_rate_mps"]) < 0.01,
+                   FirmwareMode(ls.state.mode).name,
                    len(ls.violations)), ls
 
 
