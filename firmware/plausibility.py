@@ -236,6 +236,8 @@ class Plausibility:
         lc = inp.load_cell
         step = lc.tension_N - self._last_tension if lc is not None and "LOAD_CELL" in inp.fresh else None
         self._last_tension = lc.tension_N if lc is not None else math.nan
+        if step is not None:  # one step counts at most three times the limit: a load hooked on is no noise
+            step = min(abs(step), 3.0 * p.tension_noise_N)
         f = self._mean_square("tension_ms", step)
         if f > p.tension_noise_N ** 2:
             out.append(f"tension noisy: {math.sqrt(f):.0f} N rms from one period to the next")

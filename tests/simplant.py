@@ -59,6 +59,7 @@ class SimplePlant:
         self._enc0 = [self.theta[i] for i in range(2)]
         self._length0 = self.length_m
         self.winch_v = 0.0  # cable paid out, m/s (the winch drive follows its command with the same lag)
+        self.winch_a = 0.0
 
     def push(self, amplitude_rad: tuple[float, float]) -> None:
         """A hit on the payload: a step of its swing rate that makes a swing of
@@ -77,7 +78,8 @@ class SimplePlant:
                 th_dd = -(G * self.theta[i] + acc) / self.length_m + self.force_N[i] / (self.mass_kg * self.length_m)
                 self.theta_dot[i] += th_dd * h
                 self.theta[i] += self.theta_dot[i] * h
-            self.winch_v += (v_cmd[2] - self.winch_v) / self.drive_tau_s * h
+            self.winch_a = (v_cmd[2] - self.winch_v) / self.drive_tau_s  # + pays out: the payload drops
+            self.winch_v += self.winch_a * h
             self.length_m += self.winch_v * h
         self.cycle += 1
 
@@ -91,11 +93,12 @@ class SimplePlant:
         # every analogue sensor has its noise (a frozen one is a fault)
         winch = WinchSensor(round((self.length_m - self._length0) / 5e-5) * 5e-5,
                             round(self.length_m - 0.1 + rng.gauss(0, 0.003), 3))
-        tension = self.mass_kg * G
+        tension = self.mass_kg * (G - self.winch_a)  # the winch accelerating the payload down pulls less
         return CycleInputs(
             cycle=self.cycle, cable_angle=ca, winch=winch,
             load_cell=LoadCell(tension + rng.gauss(0, 0.3), 0),
-            accelerometer=Accelerometer(rng.gauss(0, 0.05), rng.gauss(0, 0.05), -G + rng.gauss(0, 0.05)),
+            accelerometer=Accelerometer(rng.gauss(0, 0.05), rng.gauss(0, 0.05),
+                                        -G + self.winch_a + rng.gauss(0, 0.05)),
             drive_x=DriveStatus(ENABLED, self.x[0], self.v[0]),
             drive_y=DriveStatus(ENABLED, self.x[1], self.v[1]),
             drive_z=DriveStatus(ENABLED, self.length_m - 0.1, self.winch_v),
