@@ -70,6 +70,20 @@ class Frozen:
         return self.count >= self.cycles
 
 
+class LeakyMean:
+    """A first-order running mean over about ``window`` periods; None resets it."""
+
+    __slots__ = ("alpha", "value")
+
+    def __init__(self, window_cycles: float):
+        self.alpha = min(1.0, 1.0 / window_cycles)
+        self.value = 0.0
+
+    def step(self, x: float | None) -> float:
+        self.value = 0.0 if x is None or x != x else self.value + self.alpha * (x - self.value)
+        return self.value
+
+
 class DriveCheck:
     """One drive: position against integrated velocity, velocity against command."""
 
@@ -126,21 +140,19 @@ class Plausibility:
         self.frozen = {name: Frozen(frozen) for name in (
             "theta1 Hall", "theta2 Hall", "cable Hall length", "tension",
             "acceleration x", "acceleration y", "acceleration z")}
-        self.nis_alpha = min(1.0, PERIOD_S / p.nis_window_s)
-        self.nis_mean = [0.0, 0.0]
+        window = p.nis_window_s / PERIOD_S
+        self.nis_mean = (LeakyMean(window), LeakyMean(window))
         k = config.kalman
         self.pair_sigma_rad = math.hypot(k.encoder_noise_deg, k.hall_noise_deg) * math.pi / 180
-        self.pair_mean = [0.0, 0.0]
-        self.drives = {axis: DriveCheck(p, _cycles(p.position_window_s), _cycles(p.follow_time_s), frozen)
-                       for axis in "XYZ"}
+        self.pair_mean = (LeakyMean(window), LeakyMean(window))
         #: X, Y, Z as the state's axes: each drive's status frame and its check
-        self._drive_checks = tuple((f"DRIVE_{axis}_STATUS", self.drives[axis]) for axis in "XYZ")
+        self.drives = tuple((f"DRIVE_{axis}_STATUS", DriveCheck(p, _cycles(p.position_window_s),
+                                                                _cycles(p.follow_time_s), frozen))
+                            for axis in "XYZ")
         # residuals as leaky mean squares: a step, a drift and a noise burst all raise them
-        self.residual_alpha = min(1.0, PERIOD_S / p.residual_time_s)
-        self.tension_ms = 0.0
+        residual = p.residual_time_s / PERIOD_S
+        self.tension_ms, self.accelerometer_ms, self.hall_length_ms = (LeakyMean(residual) for _ in range(3))
         self._last_tension = math.nan
-        self.accelerometer_ms = 0.0
-        self.hall_length_ms = 0.0
         self.winch = Persist(_cycles(p.residual_time_s))
         self.winch_reference_m = math.nan
         #: what tripped last (for the event that names the fault)
@@ -148,12 +160,11 @@ class Plausibility:
 
     def reset(self) -> None:
         """After a fault reset: the redundant references are taken again."""
-        for d in self.drives.values():
+        for _, d in self.drives:
             d.reset()
         self.winch_reference_m = math.nan
-        self.nis_mean = [0.0, 0.0]
-        self.pair_mean = [0.0, 0.0]
-        self.tension_ms = self.accelerometer_ms = self.hall_length_ms = 0.0
+        for mean in (*self.nis_mean, *self.pair_mean, self.tension_ms, self.accelerometer_ms, self.hall_length_ms):
+            mean.step(None)
 
     def _frozen(self, inp: CycleInputs) -> list[str]:
         fz, fresh, out = self.frozen, inp.fresh, []
@@ -182,13 +193,13 @@ class Plausibility:
         normalised by their noise (both see the same angle: only a sensor moves it)."""
         if "CABLE_ANGLE" not in inp.fresh or not est.angle_ready:
             return []
-        out, p, a = [], self.config, self.nis_alpha
+        out, p = [], self.config
         for i, ax in enumerate(s.carts):
-            m = self.nis_mean[i] = self.nis_mean[i] + a * (ax.kalman.nis - self.nis_mean[i])
+            m = self.nis_mean[i].step(ax.kalman.nis)
             if m > p.nis_limit:
                 out.append(f"theta{i + 1} innovation ratio {m:.0f}")
             d = est.enc_hall_rad[i] / self.pair_sigma_rad
-            c = self.pair_mean[i] = self.pair_mean[i] + a * (d * d - self.pair_mean[i])
+            c = self.pair_mean[i].step(d * d)
             if c > p.pair_limit:
                 out.append(f"theta{i + 1} encoder against Hall: {c:.0f} times their noise")
         return out
@@ -196,7 +207,7 @@ class Plausibility:
     def _drives(self, s, inp: CycleInputs, enabled: bool) -> tuple[list[str], list[str]]:
         physics, following = [], []
         fresh = inp.fresh
-        for ax, (frame, check) in zip(s.axes, self._drive_checks):
+        for ax, (frame, check) in zip(s.axes, self.drives):
             d = getattr(inp, ax.drive_field)
             if d is None:
                 continue
@@ -218,13 +229,6 @@ class Plausibility:
         off = dz.position_m - est.cable_length_m - self.winch_reference_m
         return self.winch.step(abs(off) > self.config.winch_drive_disagreement_m)
 
-    def _mean_square(self, name: str, residual: float | None) -> float:
-        """The leaky mean square of a residual (reset while it cannot be computed)."""
-        ms = 0.0 if residual is None or residual != residual else \
-            getattr(self, name) + self.residual_alpha * (residual * residual - getattr(self, name))
-        setattr(self, name, ms)
-        return ms
-
     def _vertical(self, s, inp: CycleInputs, est: Estimates) -> list[str]:
         out = []
         p = self.config
@@ -238,16 +242,17 @@ class Plausibility:
         self._last_tension = lc.tension_N if lc is not None else math.nan
         if step is not None:  # one step counts at most three times the limit: a load hooked on is no noise
             step = min(abs(step), 3.0 * p.tension_noise_N)
-        f = self._mean_square("tension_ms", step)
+        f = self.tension_ms.step(None if step is None else step * step)
         if f > p.tension_noise_N ** 2:
             out.append(f"tension noisy: {math.sqrt(f):.0f} N rms from one period to the next")
         by = est.payload_accel_by_method
         acc = inp.accelerometer is not None and est.angle_ready and est.length_ok
-        a = self._mean_square("accelerometer_ms", by["accelerometer"] - by["individual"] if acc else None)
+        r = by["accelerometer"] - by["individual"] if acc else None
+        a = self.accelerometer_ms.step(None if r is None else r * r)
         if a > p.accel_residual_mps2 ** 2:
             out.append(f"accelerometer against the model's payload acceleration: {math.sqrt(a):.2f} m/s^2 rms off")
         hall = inp.winch.cable_hall_m - est.cable_length_m if inp.winch is not None and est.length_ok else None
-        h = self._mean_square("hall_length_ms", hall)
+        h = self.hall_length_ms.step(None if hall is None else hall * hall)
         if h > s.winch.monitor.limit ** 2:
             out.append(f"cable Hall length against the drum encoder: {math.sqrt(h) * 1e3:.0f} mm rms off")
         return out
