@@ -14,10 +14,12 @@ from drivers.dbc import PERIOD_S
 from drivers.frames import CableAngle
 
 from .config import Config, HallCalibration
+from .control.cooperation import CooperationAdmittance
 from .control.horizontal import AxisController
 from .control.limits import AxisLimits
 from .control.vertical import FloatAdmittance
 from .estimation.cable_angle import ControlAngle, DisagreementMonitor, EncoderHoming, angle_filter, hall_angle
+from .estimation.intent import IntentObserver
 from .estimation.motion import AccelerationFusion, CableLength
 from .units import DEG
 
@@ -51,6 +53,10 @@ class CartAxis:
         self.control_angle = ControlAngle(p.deadband_deg * DEG, p.rate_rise_degps * DEG,
                                           p.rate_fall_degps * DEG, p.sway_path, p.sway_highpass_hz, dt)
         self.accel = AccelerationFusion(config.cart.accel_blend_hz, dt)
+        c = config.cooperation
+        self.intent = IntentObserver(c.observer_hz, dt, nominal_length_m(config))
+        self.admittance = CooperationAdmittance(c.damping_Nspm, c.brake_decel_mps2, c.stop_time_ratio,
+                                                c.brake_force_N, c.force_deadband_N, dt)
         self.limits = AxisLimits(lim.velocity_max_mps, lim.acceleration_max_mps2, lim.wall_margin_m,
                                  workspace_m - lim.wall_margin_m, config.safety.stop_deceleration_mps2,
                                  lim.reaction_time_s)
@@ -106,9 +112,11 @@ class CartAxis:
                 disagreement = encoder - hall
                 tripped = self.monitor.step(encoder, hall)
         if not self.homing.done:
+            self.intent.reset(0.0)
             return 0.0, 0.0, disagreement, tripped
         kf = self.kalman
         kf.step(encoder, hall, cart_accel_mps2, length_m)
+        self.intent.step(kf.angle_rad, cart_accel_mps2, length_m)
         return kf.angle_rad, kf.rate_radps, disagreement, tripped
 
 

@@ -101,6 +101,32 @@ class HorizontalConfig:
 
 
 @dataclass(frozen=True)
+class CooperationConfig:
+    """Cooperation mode: the operator's force estimated from the cable dynamics, followed by an
+    admittance, while the state feedback damps the sway he did not cause."""
+
+    law: str = choice("intent", ("intent", "paper"),
+                      doc="intent: admittance on the estimated operator force, the sway damped around "
+                          "the angle that force holds; paper: the paper's two-gain law on the deadbanded "
+                          "angle ([angle_processing], [horizontal] cooperation_*)")
+    observer_hz: float = num(1.0, 0.05, 20.0, doc="the force observer's three poles (rad/s / 2 pi): how fast a "
+                             "push is seen against how much angle noise reaches the force")
+    damping_Nspm: float = num(22.0, 1.0, 1000.0, doc="B_h: the force per speed a person needs at steady speed")
+    brake_decel_mps2: float = num(0.8, 0.05, 5.0, doc="the stop after a release decelerates at most this much (the "
+                                  "cable leans a / g while it does): faster payloads take longer")
+    stop_time_ratio: float = num(2.5, 0.5, 20.0, doc="the stop after a release takes this times sqrt(L/g) (at "
+                                 "least): a minimum-jerk stop this slow ends at rest with no swing and the cart "
+                                 "never backing up (2.5 and more)")
+    brake_force_N: float = num(1.2, 0.0, 100.0, doc="below this estimated force the operator has let go")
+    force_deadband_N: float = num(1.0, 0.0, 50.0, doc="force taken as nobody pushing (estimate noise, "
+                                  "calibration residual)")
+    min_mass_kg: float = num(5.0, 0.1, 100.0, doc="the force is scaled by the estimated mass, at least this "
+                             "(an empty hook still follows a hand)")
+    omega_ratio: float = num(1.5, 1.0, 10.0, lo_open=True, doc="sway poles: omega_n / sqrt(g/L), all three "
+                             "placed (p1 = omega_n, with the angle rate)")
+
+
+@dataclass(frozen=True)
 class LimitsConfig:
     velocity_max_mps: float = num(1.0, 0.01, 1.6, doc="cart speed, each axis (wire limit 1.64 m/s)")
     acceleration_max_mps2: float = num(2.0, 0.05, 20.0, doc="cart acceleration, each axis")
@@ -261,6 +287,7 @@ class Config:
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
     angle_processing: AngleProcessingConfig = field(default_factory=AngleProcessingConfig)
     horizontal: HorizontalConfig = field(default_factory=HorizontalConfig)
+    cooperation: CooperationConfig = field(default_factory=CooperationConfig)
     limits: LimitsConfig = field(default_factory=LimitsConfig)
     cart: CartConfig = field(default_factory=CartConfig)
     winch: WinchConfig = field(default_factory=WinchConfig)

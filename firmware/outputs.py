@@ -91,6 +91,7 @@ def _signals(est: Estimates, ctl: Control, nis1: float, nis2: float, mode: int, 
         "a_individual_mps2": a["individual"], "a_fusion_mps2": a["fusion"],
         "a_payload_mps2": est.payload_accel_mps2, "tension_N": est.tension_N,
         "operator_force_N": est.operator_force_N, "mass_kg": est.mass_kg,
+        "operator_force_x_N": est.operator_force_xy_N[0], "operator_force_y_N": est.operator_force_xy_N[1],
         "mode": float(mode), "faults": float(faults), "ref_x_m": ref_x, "ref_y_m": ref_y,
         "v_cmd_x_mps": v_x, "v_cmd_y_mps": v_y, "v_cmd_z_mps": v_z}
 

@@ -17,6 +17,7 @@ from ..estimation.cable_angle import deadband
 from ..inputs import CycleInputs
 from ..modes import PendantRequest, lift_inhibited
 from ..safety import ACTIVE_MODES
+from ..units import G
 from .gains import Gains, autonomous_gains, baseline_gain, cooperation_gains
 from .horizontal import AUTONOMOUS, COOPERATION
 from .limits import ramp_to_zero, stop_step
@@ -36,7 +37,10 @@ def gains(length_m: float, config: Config) -> tuple[Gains, Gains]:
     """(cooperation, autonomous) gains for the measured length (eq. 21, eq. 26)."""
     h = config.horizontal
     L = length_m * h.gain_length_factor
-    coop = cooperation_gains(L, h.zeta, h.cooperation_omega_ratio, h.cooperation_angle_rate_gain)
+    if config.cooperation.law == "intent":  # the sway damped with all three poles placed
+        coop = cooperation_gains(L, h.zeta, config.cooperation.omega_ratio, True)
+    else:
+        coop = cooperation_gains(L, h.zeta, h.cooperation_omega_ratio, h.cooperation_angle_rate_gain)
     auto = autonomous_gains(L, h.zeta, h.autonomous_omega_ratio)
     if not h.autonomous_angle_feedback:
         auto = Gains(auto.k_x, auto.k_v, 0.0, 0.0)
@@ -57,19 +61,36 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
             if mode == FirmwareMode.COOPERATION and h.controller == "fixed_gain":
                 cmd[i] = ctl.step_fixed_gain(baseline_gain(h.baseline_tuned_length_m, h.baseline_zeta),
                                              theta, positions[i])
+            elif mode == FirmwareMode.COOPERATION and config.cooperation.law == "intent":
+                lo, hi = ax.limits.wall_speed(positions[i], PERIOD_S)
+                adm, L = ax.admittance, est.control_length_m
+                rate, f = est.theta_dot_radps[i], ax.intent.force_mps2
+                # the payload's motion now (p = x + L theta, p_dd = f - g theta)
+                payload = (speeds[i] + L * rate, f - G * theta, -G * rate)
+                v_a, a_a = adm.step(est.operator_force_xy_N[i], est.force_mass_kg, L, lo, hi, payload)
+                # the cable angle that moves the payload as the reference does (flatness of the
+                # pendulum: p_dd = f - g theta), and the cart speed and acceleration that give it
+                lean = (ax.intent.force_mps2 - a_a) / G
+                lean_rate, lean_acc = -adm.jerk_mps3 / G, -adm.snap_mps4 / G
+                cmd[i] = ctl.step(COOPERATION, coop, auto, theta - lean, est.theta_dot_radps[i] - lean_rate,
+                                  positions[i], speeds[i], targets[i], L, v_a - L * lean_rate, a_a - L * lean_acc)
             else:
                 law = AUTONOMOUS if mode == FirmwareMode.AUTONOMOUS else COOPERATION
                 intent = h.assist_gain_mps_per_rad * deadband(theta, ax.control_angle.width)
                 cmd[i] = ctl.step(law, coop, auto, theta_ctl[i], est.theta_dot_radps[i], positions[i],
                                   speeds[i], targets[i], est.control_length_m, intent)
+            if not (mode == FirmwareMode.COOPERATION and config.cooperation.law == "intent"):
+                ax.admittance.reset(speeds[i])
         elif mode == FirmwareMode.CONTROLLED_STOP or (mode in ACTIVE_MODES and drive is None):
             decel = config.safety.stop_deceleration_mps2
             # (a silent drive's position is unknown: its ramp alone)
             cmd[i] = stop_step(ax.commanded, decel, positions[i], ax.limits, PERIOD_S) if drive is not None \
                 else ramp_to_zero(ax.commanded, decel, PERIOD_S)
             ctl.hold(positions[i], cmd[i])
+            ax.admittance.reset(cmd[i])
         else:
             ctl.hold(positions[i], 0.0)
+            ax.admittance.reset(0.0)
     return cmd
 
 

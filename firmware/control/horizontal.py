@@ -35,6 +35,7 @@ class AxisController:
         self.k_p = position_gain_per_s
         self.ref_alpha = 1.0 if reference_tau_s <= 0 else 1.0 - math.exp(-dt_s / reference_tau_s)
         self.intent_mps = 0.0
+        self.feedforward_mps2 = 0.0
         self.law: str | None = None
         self._law_from: str | None = None
         self._blend = 1.0
@@ -70,16 +71,18 @@ class AxisController:
         if law == AUTONOMOUS:
             return auto.acceleration(self.reference_m - x, v, theta, theta_dot)
         # cooperation: the cart speed is pulled towards the operator's intent, not to zero
-        return coop.acceleration(0.0, v - self.intent_mps, theta, theta_dot)
+        return self.feedforward_mps2 + coop.acceleration(0.0, v - self.intent_mps, theta, theta_dot)
 
     def step(self, law: str, coop: Gains, auto: Gains, theta_rad: float, theta_dot_radps: float,
              position_m: float, velocity_mps: float, target_m: float, length_m: float = 1.25,
-             intent_mps: float = 0.0) -> float:
+             intent_mps: float = 0.0, feedforward_mps2: float = 0.0) -> float:
         """One cycle of the adaptive controller; returns the limited velocity command.
 
         ``intent_mps``: in cooperation, the speed the operator asks for (0 in the
-        paper's law, where the cart speed is damped towards zero)."""
+        paper's law, where the cart speed is damped towards zero), and
+        ``feedforward_mps2`` its acceleration."""
         self.intent_mps = intent_mps
+        self.feedforward_mps2 = feedforward_mps2
         if self.law is None:
             self.law, self._blend = law, 1.0
         elif law != self.law:

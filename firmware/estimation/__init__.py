@@ -54,6 +54,9 @@ class Estimates:
     operator_force_N: float    # f_H, positive lifting; 0 before there is a mass
     mass_instant_kg: float     # T / (-a), low-passed: what hangs now (NaN before a load-cell frame)
     mass_relearned: bool       # the payload was found changed this period: the mass is estimated again
+    # the operator's horizontal force on the payload (N, X and Y), from the cable dynamics
+    operator_force_xy_N: tuple[float, float]
+    force_mass_kg: float       # the mass that scales it (the estimate, at least cooperation.min_mass_kg)
 
 
 def _velocity(drive) -> float | None:
@@ -122,5 +125,10 @@ def estimate(s, inp: CycleInputs, config: Config) -> Estimates:
     thetas, rates = (th1, th2), (rate1, rate2)
     beta = beta1(th1, th2)
     vertical = _vertical(s, inp, config, thetas, rates, beta, cart_acc, winch_acc, L_p, length_ok)
+    mass, mass_valid, instant = vertical[3], vertical[4], vertical[7]
+    scale = mass if mass_valid else (instant if finite(instant) else 0.0)
+    scale = max(scale, config.cooperation.min_mass_kg)
+    forces = (scale * x.intent.force_mps2, scale * y.intent.force_mps2)
     return Estimates(length_ok, L_c, L_p, L_ctl, winch_tripped, positions, speeds, cart_acc, winch_acc,
-                     angle_ready, thetas, rates, (enc_hall1, enc_hall2), tripped1 or tripped2, beta, *vertical)
+                     angle_ready, thetas, rates, (enc_hall1, enc_hall2), tripped1 or tripped2, beta, *vertical,
+                     forces, scale)

@@ -1,0 +1,105 @@
+"""Cooperation by intent: an admittance on the operator's estimated force (one axis).
+
+The operator's force F^ (estimation.intent: f^ from the cable dynamics, times
+the payload mass) drives a virtual mass and damper,
+
+    M_h v_a' + B v_a = db(F^)
+
+whose velocity v_a is the speed the operator asks for. At steady speed he
+pushes F = F_db + B v whatever the cable length and the payload; a push feels
+the inertia M_h. Once he lets go (|F^| below ``brake_force_N``) the damping
+blends into B_r = M_h / T_r, so the payload comes to rest in a few T_r where
+it was left, instead of coasting on B alone.
+
+The cart does not follow v_a alone: the main controller's state feedback damps
+the sway around the angle the push holds. With the admittance's acceleration
+a_r = v_a', the cable leans at theta_eq = (f - a_r) / g when the cart follows
+v_a exactly (L theta_dd = -g theta - u + f with u = a_r), so
+
+    u = a_r + K_v (v_a - x_dot) + K_theta (theta - theta_eq) + K_theta_p theta_dot
+
+In the coordinates w = x_dot - v_a, phi = theta - theta_eq this is the
+cooperation law of SPEC 5 with all three poles placed: the sway is damped as
+fast as the poles say, and the operator's force does not appear as sway (so the
+cart does not fight him), nor sway as his force (so it does not walk back
+after a release: there is no learned zero to undo).
+"""
+from __future__ import annotations
+
+import math
+
+from ..estimation.cable_angle import deadband
+from ..units import G
+
+
+def stop_plan(v0: float, a0: float, j0: float, duration_s: float) -> tuple[float, ...]:
+    """Coefficients of v(tau) = sum c_k tau^k, tau = t / T: from (v0, a0, j0) to rest
+    (speed, acceleration and jerk 0) in T, the minimum-jerk quintic."""
+    T = duration_s
+    c0, c1, c2 = v0, a0 * T, 0.5 * j0 * T * T
+    s, d, e = -(c0 + c1 + c2), -(c1 + 2 * c2), -2 * c2
+    return c0, c1, c2, 10 * s - 4 * d + 0.5 * e, -15 * s + 7 * d - e, 6 * s - 3 * d + 0.5 * e
+
+
+class CooperationAdmittance:
+    """The operator's force in, the reference the cart controller tracks out."""
+
+    def __init__(self, damping_Nspm: float, brake_decel_mps2: float, stop_time_ratio: float,
+                 brake_force_N: float, force_deadband_N: float, dt_s: float):
+        self.damping = damping_Nspm
+        self.brake_decel = brake_decel_mps2
+        self.stop_time_ratio = stop_time_ratio
+        self.brake_force = brake_force_N
+        self.force_deadband = force_deadband_N
+        self.dt_s = dt_s
+        self.reset(0.0)
+
+    def reset(self, velocity_mps: float) -> None:
+        self.velocity_mps = velocity_mps
+        self.accel_mps2 = 0.0
+        self.jerk_mps3 = 0.0
+        self.snap_mps4 = 0.0
+        self._plan: tuple | None = None
+        self._t = self._duration = 0.0
+
+    @property
+    def stopping(self) -> bool:
+        return self._plan is not None
+
+    def step(self, force_N: float, mass_kg: float, length_m: float, lo_mps: float, hi_mps: float,
+             payload: tuple[float, float, float]) -> tuple[float, float]:
+        """One period: (v_a, a_a), the payload's reference speed and acceleration for the
+        operator's force on a payload of ``mass_kg``. v_a stays inside the speeds the limits
+        allow here (walls, speed limit), so it never winds up against them.
+
+        ``payload``: its speed, acceleration and jerk as measured now, where a stop starts
+        from (not from the admittance's state, which has run on the late force estimate
+        since the operator let go)."""
+        v, dt = self.velocity_mps, self.dt_s
+        if abs(force_N) >= self.brake_force or v == 0.0:
+            self._plan = None
+        elif self._plan is None:  # let go: a stop to rest in the time the pendulum needs
+            v0, a0, j0 = payload
+            T = max(self.stop_time_ratio * math.sqrt(length_m / G), 1.875 * abs(v0) / self.brake_decel)
+            self._plan, self._t, self._duration = stop_plan(v0, a0, j0, T), 0.0, T
+        if self._plan is None:
+            a = (deadband(force_N, self.force_deadband) - self.damping * v) / mass_kg
+            v_next = v + a * dt
+            jerk, snap = self.damping * a / mass_kg * -1.0, 0.0
+        else:
+            self._t += dt
+            T, c = self._duration, self._plan
+            tau = min(self._t / T, 1.0)
+            v_next = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
+            a = (c[1] + tau * (2 * c[2] + tau * (3 * c[3] + tau * (4 * c[4] + tau * 5 * c[5])))) / T
+            jerk = (2 * c[2] + tau * (6 * c[3] + tau * (12 * c[4] + tau * 20 * c[5]))) / T ** 2
+            snap = (6 * c[3] + tau * (24 * c[4] + tau * 60 * c[5])) / T ** 3
+            if tau >= 1.0:
+                v_next = a = jerk = snap = 0.0
+                self._plan = None
+        if v_next > hi_mps or v_next < lo_mps:  # held back by a limit: no acceleration past it
+            v_next = min(max(v_next, lo_mps), hi_mps)
+            a, jerk, snap = (v_next - v) / dt, 0.0, 0.0
+            self._plan = None
+        self.velocity_mps, self.accel_mps2, self.jerk_mps3, self.snap_mps4 = v_next, a, jerk, snap
+        return v_next, a

@@ -1,0 +1,66 @@
+"""The operator's horizontal force, estimated from the cable dynamics (one axis).
+
+The payload hangs on the cable below the cart. Per axis, with the cart
+acceleration u, the operator's force F on the payload and its mass m, the
+linearised pendulum is
+
+    L theta_dd = -g theta - u + F / m                  (SPEC 4, paper eq. 8 with F)
+
+so the operator's specific force f = F / m = g theta + u + L theta_dd: a free
+swing has f = 0 whatever its size, a push has f != 0 whatever the sway. The
+observer carries f as a third state next to theta and theta_dot (a constant
+disturbance, as in a disturbance observer) and corrects all three from the
+fused angle:
+
+    e = theta_meas - theta^
+    theta^'     = theta_dot^ + l1 e
+    theta_dot^' = (-g theta^ - u + f^) / L + l2 e
+    f^'         = l3 e
+
+Its error dynamics have the characteristic polynomial
+s^3 + l1 s^2 + (g/L + l2) s + l3/L; the gains place all three poles at
+-w_o: l1 = 3 w_o, l2 = 3 w_o^2 - g/L, l3 = L w_o^3, recomputed when the length
+changes. w_o sets how fast a push is seen against how much of the angle
+noise and the cable's vibration reaches the estimate (it falls as
+(w_o / w)^3 above w_o).
+"""
+from __future__ import annotations
+
+import math
+
+from ..units import G
+
+
+class IntentObserver:
+    """theta, theta_dot and the operator's specific force f = F / m of one axis."""
+
+    def __init__(self, bandwidth_hz: float, dt_s: float, length_m: float):
+        self.w_o = 2 * math.pi * bandwidth_hz
+        self.dt_s = dt_s
+        self._length_m = -1.0
+        self.set_length(length_m)
+        self.reset(0.0)
+
+    def set_length(self, length_m: float) -> None:
+        if abs(length_m - self._length_m) < 1e-3:
+            return
+        w, L = self.w_o, length_m
+        self._length_m = L
+        self.l1, self.l2, self.l3 = 3 * w, 3 * w * w - G / L, L * w ** 3
+        self._inv_l = 1.0 / L
+
+    def reset(self, theta_rad: float) -> None:
+        """No force, the cable at rest at ``theta_rad``."""
+        self.theta = theta_rad
+        self.rate = 0.0
+        self.force_mps2 = 0.0
+
+    def step(self, theta_meas_rad: float, cart_accel_mps2: float, length_m: float) -> float:
+        """One period; returns f^ (m/s^2, the operator's force per kg of payload)."""
+        self.set_length(length_m)
+        dt, e = self.dt_s, theta_meas_rad - self.theta
+        th, rate, f = self.theta, self.rate, self.force_mps2
+        self.theta = th + dt * (rate + self.l1 * e)
+        self.rate = rate + dt * ((f - G * th - cart_accel_mps2) * self._inv_l + self.l2 * e)
+        self.force_mps2 = f + dt * self.l3 * e
+        return self.force_mps2
