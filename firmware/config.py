@@ -158,7 +158,9 @@ class MassConfig:
 
 @dataclass(frozen=True)
 class FloatConfig:
-    virtual_mass_kg: float = num(15.0, 0.1, 1000.0, doc="M_v of the admittance")
+    virtual_mass_kg: float = num(6.0, 0.1, 1000.0, doc="M_v of the admittance: with the stiffness k of the "
+                                 "operator's arm it makes a resonance damped by (B_v + c) / (2 sqrt(k M_v)); "
+                                 "light enough for a stiff arm (firmware/control/vertical.py)")
     virtual_damping_Nspm: float = num(50.0, 1.0, 1e4, doc="B_v of the admittance")
     force_deadband_N: float = num(3.0, 0.0, 100.0)
     force_filter_hz: float = num(8.0, 0.5, 250.0, doc="low-pass on the operator-force estimate before the admittance")

@@ -128,7 +128,9 @@ class PendantEvent:
 
 @dataclass(frozen=True)
 class OperatorAction:
-    kind: str = choice("steady", ("impulse", "steady", "hold_speed"))
+    kind: str = choice("steady", ("impulse", "steady", "hold_speed", "arm"),
+                       doc="hold_speed: a force source (force from the delayed speed error); arm: a "
+                           "person holding the payload through a compliant arm (hil_sim/operator_model.py)")
     start_s: float = num(0.0, 0.0, 1e6)
     duration_s: float = num(0.1, 0.0, 1e6)
     force_x_N: float = num(0.0, -2000.0, 2000.0)
@@ -143,6 +145,12 @@ class OperatorAction:
                                               "who keeps pushing harder until he gets the speed)")
     max_force_N: float = num(80.0, 0.0, 2000.0)
     delay_s: float = num(0.15, 0.0, 2.0, doc="human reaction delay")
+    arm_stiffness_Npm: float = num(400.0, 1.0, 1e5, doc="arm: stiffness between hand and payload")
+    arm_damping_Nspm: float = num(25.0, 0.0, 1e4, doc="arm: damping between hand and payload")
+    hand_bandwidth_hz: float = num(0.8, 0.05, 20.0, doc="arm: how briskly the person brings his hand "
+                                                        "to the speed he wants (critically damped)")
+    correction_gain: float = num(0.1, 0.0, 10.0, doc="arm: hand speed added per m/s of payload speed "
+                                                      "error seen a reaction delay ago")
 
 
 #: the frames the nodes send: those the firmware listens to

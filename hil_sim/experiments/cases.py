@@ -137,8 +137,18 @@ def e2(short: bool = False):
 
 # --- E3 ---------------------------------------------------------------------------------
 
-def person(axis: str, speed: float, start_s: float, duration_s: float, max_force_N: float = 90.0) -> dict:
-    """A person who pushes to get and hold a speed (proportional and integral)."""
+def person(axis: str, speed: float, start_s: float, duration_s: float, max_force_N: float = 90.0,
+           arm: bool = False) -> dict:
+    """A person who pushes to get and hold a speed: by default a force source
+    (proportional and integral on the speed error he saw 0.15 s ago); with ``arm``
+    he moves the payload through a compliant arm (hil_sim/operator_model.py ``arm``:
+    400 N/m, 25 N s/m, hand brought to the speed at 0.8 Hz, a small correction 0.15 s
+    late). Float (E5) uses the arm; the horizontal cases and tests still the force
+    source (the arm along X overshoots against the cooperation controller: not
+    settled there yet)."""
+    if arm:
+        return {"kind": "arm", "start_s": start_s, "duration_s": duration_s,
+                f"speed_{axis}_mps": speed, "max_force_N": max_force_N, "delay_s": 0.15}
     return {"kind": "hold_speed", "start_s": start_s, "duration_s": duration_s,
             f"speed_{axis}_mps": speed, "gain_Nspm": 50.0, "integral_gain_Nspm_per_s": 120.0,
             "max_force_N": max_force_N, "delay_s": 0.15}
@@ -348,7 +358,7 @@ E5_PHASES = ((0.2, 3.5, 2.2), (-0.6, 7.0, 2.0), (0.6, 10.5, 1.9), (-0.2, 13.5, 2
 
 def e5_run(short: bool = False, cfg_over: dict | None = None, seed: int = 16) -> Trace:
     phases = E5_PHASES[:3] if short else E5_PHASES
-    ops = [person("z", v, start, dur, max_force_N=120.0) for v, start, dur in phases]
+    ops = [person("z", v, start, dur, max_force_N=120.0, arm=True) for v, start, dur in phases]
     end = phases[-1][1] + phases[-1][2] + 1.0
     scn = scenario("float", 1.25, end, seed, operator=ops,
                    pendant_events=[{"at_s": COOPERATION_AT_S, "mode": "cooperation"},
@@ -376,7 +386,7 @@ def e5(short: bool = False, trace: Trace | None = None):
                                rms(err[active & touching])))
     discussion = [
         "Float mode, 45 kg, the mass estimated while nobody touches; a person lifts and lowers the "
-        "payload, pushing to get and hold 0.2 and 0.6 m/s (as in E3). The force is the simulator's "
+        "payload through a compliant arm, to get and hold 0.2 and 0.6 m/s. The force is the simulator's "
         "true operator force along the cable, averaged while the payload holds the speed within 10 %.",
     ]
     return Result("E5", "Float mode: operator force for steady vertical motion", "45 kg, L_p = 1.25 m",
