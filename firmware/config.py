@@ -117,7 +117,10 @@ class CooperationConfig:
     stop_time_ratio: float = num(2.5, 0.5, 20.0, doc="the stop after a release takes this times sqrt(L/g) (at "
                                  "least): a minimum-jerk stop this slow ends at rest with no swing and the cart "
                                  "never backing up (2.5 and more)")
-    brake_force_N: float = num(1.2, 0.0, 100.0, doc="below this estimated force the operator has let go")
+    brake_force_N: float = num(1.2, 0.0, 100.0, doc="below this estimated force for release_time_s the operator "
+                               "has let go")
+    release_time_s: float = num(0.2, 0.0, 5.0, doc="see brake_force_N: a hand easing off for a moment while "
+                                "it holds a speed has not let go")
     force_deadband_N: float = num(1.0, 0.0, 50.0, doc="force taken as nobody pushing (estimate noise, "
                                   "calibration residual)")
     min_mass_kg: float = num(5.0, 0.1, 100.0, doc="the force is scaled by the estimated mass, at least this "

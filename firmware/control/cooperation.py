@@ -45,13 +45,14 @@ class CooperationAdmittance:
     """The operator's force in, the reference the cart controller tracks out."""
 
     def __init__(self, damping_Nspm: float, brake_decel_mps2: float, stop_time_ratio: float,
-                 brake_force_N: float, force_deadband_N: float, dt_s: float):
+                 brake_force_N: float, force_deadband_N: float, dt_s: float, release_time_s: float = 0.0):
         self.damping = damping_Nspm
         self.brake_decel = brake_decel_mps2
         self.stop_time_ratio = stop_time_ratio
         self.brake_force = brake_force_N
         self.force_deadband = force_deadband_N
         self.dt_s = dt_s
+        self.release_cycles = round(release_time_s / dt_s)
         self.reset(0.0)
 
     def reset(self, velocity_mps: float) -> None:
@@ -61,6 +62,7 @@ class CooperationAdmittance:
         self.snap_mps4 = 0.0
         self._plan: tuple | None = None
         self._t = self._duration = 0.0
+        self._released = 0  # periods the force has stayed below brake_force_N
 
     @property
     def stopping(self) -> bool:
@@ -76,9 +78,10 @@ class CooperationAdmittance:
         from (not from the admittance's state, which has run on the late force estimate
         since the operator let go)."""
         v, dt = self.velocity_mps, self.dt_s
-        if abs(force_N) >= self.brake_force or v == 0.0:
+        self._released = self._released + 1 if abs(force_N) < self.brake_force else 0
+        if self._released == 0 or v == 0.0:
             self._plan = None
-        elif self._plan is None:  # let go: a stop to rest in the time the pendulum needs
+        elif self._plan is None and self._released > self.release_cycles:  # let go: a stop to rest in the time the pendulum needs
             v0, a0, j0 = payload
             T = max(self.stop_time_ratio * math.sqrt(length_m / G), 1.875 * abs(v0) / self.brake_decel)
             self._plan, self._t, self._duration = stop_plan(v0, a0, j0, T), 0.0, T
