@@ -121,6 +121,8 @@ class WinchConfig:
     disagreement_limit_m: float = num(0.05, 0.001, 1.0, doc="drum encoder vs Hall length")
     disagreement_time_s: float = num(0.5, 0.0, 10.0, doc="how long a disagreement must last to be a fault")
     accel_blend_hz: float = num(5.0, 0.1, 100.0, doc="measured correction of the commanded winch acceleration")
+    hall_offset_m: float = num(0.0, -0.1, 0.1, doc="Hall length reading less the true length (pivot to "
+                               "attachment): taken off every Hall length; commissioning measures it (crane-calibrate)")
 
 
 @dataclass(frozen=True)

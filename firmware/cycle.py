@@ -11,7 +11,7 @@ from: the per-axis objects keep their parameters).
 
 One period is a list of phases, each in the module named for it:
 
-    sanitise   inputs.py          frames with a non-finite number dropped
+    sanitise   inputs.py          frames with a non-finite number dropped; the Hall length calibrated
     estimate   estimation/        length, accelerations, angles, payload acceleration, mass, force
     pendant    modes.py           what the operator asks (edges, dead-man)
     supervise  supervision.py     faults detected and latched
@@ -35,7 +35,7 @@ from .control import control
 from .control.limits import limit_commands
 from .estimation import estimate
 from .estimation.vertical import MassEstimator, MassWatch
-from .inputs import CycleInputs, sanitise
+from .inputs import CycleInputs, hall_length_calibrated, sanitise
 from .modes import read_pendant, update_mode
 from .outputs import CycleOutputs, outputs
 from .plausibility import Plausibility
@@ -109,6 +109,7 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config) -> tuple[FirmwareSt
 
 def _period(s: FirmwareState, inp: CycleInputs, config: Config) -> CycleOutputs:
     inp, insane = sanitise(inp)
+    inp = hall_length_calibrated(inp, config.winch.hall_offset_m)
     est = estimate(s, inp, config)
     req = read_pendant(s, inp.pendant, inp.shutdown)
     events = supervise(s, inp, est, insane, req.reset, config)

@@ -113,6 +113,16 @@ def _sane(frame) -> bool:
     return math.isfinite(sum(getter(frame)))
 
 
+def hall_length_calibrated(inp: CycleInputs, offset_m: float) -> CycleInputs:
+    """The winch frame with the site's Hall length offset ([winch] hall_offset_m)
+    taken off, so every user of the Hall length (the length's reference and its
+    tracking, the drum/Hall monitor, the plausibility residual) sees the calibrated one."""
+    w = inp.winch
+    if w is None or offset_m == 0.0:
+        return inp
+    return dataclasses.replace(inp, winch=WinchSensor(w.cable_enc_m, w.cable_hall_m - offset_m))
+
+
 def sanitise(inp: CycleInputs) -> tuple[CycleInputs, bool]:
     """Drop any frame carrying a non-finite number; True if one was dropped.
 

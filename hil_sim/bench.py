@@ -8,8 +8,10 @@ in the simulator's package: the firmware never imports the simulator.
 What ``make run`` does: picks the best bus the machine has (vcan0 if present,
 else udp_multicast in a private loopback-only namespace when root, else
 python-can's virtual bus with both in one process on two threads, saying
-so), runs the scenario in real time with a live one-line status, ends with a
-summary and writes a PNG plot. The tests and benchmarks use ``run_pair``.
+so), commissions the crane first as a site would (crane-calibrate's measurement
+on the simulated sensors, into the firmware's configuration; --uncalibrated
+leaves it out), runs the scenario in real time with a live one-line status,
+ends with a summary and writes a PNG plot. The tests and benchmarks use ``run_pair``.
 """
 from __future__ import annotations
 
@@ -31,10 +33,12 @@ from drivers.cli import ArgumentParser
 from drivers.tracelog import TraceWriter
 from firmware import config as cfgmod
 from firmware import service
+from firmware.calibrate_cli import rounded, updated_toml
 from firmware.service import FirmwareLoop, LoopHooks, SignalsCsv
 from firmware.units import DEG
 
 from . import scenario as scmod
+from .commissioning import run_calibration
 from .runner import FIRST_SYNC, TruthWriter
 from .runner import run as sim_run
 from .sim import Simulator
@@ -162,7 +166,7 @@ def run_pair_on(how: str, scenario: str, workdir: Path, namespace: str = "crane-
     raise ValueError(f"two processes on one bus need vcan0 or a namespace, not {how!r}")
 
 
-def run_threads_virtual(scenario_name: str, workdir: Path, status_line: bool) -> PairResult:
+def run_threads_virtual(scenario_name: str, workdir: Path, status_line: bool, config: str | None = None) -> PairResult:
     """No kernel bus and no root: both programs in this process, two threads."""
     workdir.mkdir(parents=True, exist_ok=True)
     cfg_bus = BusConfig("virtual", "crane-bench")
@@ -182,7 +186,7 @@ def run_threads_virtual(scenario_name: str, workdir: Path, status_line: bool) ->
         if status_line and cycle % 50 == 0:
             sys.stderr.write(service.status_line(cycle, out))
 
-    loop = FirmwareLoop(fw_port, cfgmod.load(), hooks=LoopHooks(on_cycle=on_cycle, should_stop=lambda: bool(done)))
+    loop = FirmwareLoop(fw_port, cfgmod.load(config), hooks=LoopHooks(on_cycle=on_cycle, should_stop=lambda: bool(done)))
     result = loop.run()
     t.join()
     for x in (truth, frames, sim_port, fw_port, sig_file):
@@ -224,12 +228,31 @@ def _as_deployed(out: Path) -> dict:
     return {"config": str(cfg), "sim_priority": 79}
 
 
+def _commissioned(out: Path, scenario_name: str, deployed: dict) -> dict:
+    """As on a site, the crane commissioned before the firmware starts: crane-calibrate's
+    measurement, on the scenario's sensors in the simulator, written into the firmware's
+    configuration (the bench's own, or a new one beside the run)."""
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = Path(deployed.get("config") or out / "firmware.toml")
+    text = cfg.read_text() if "config" in deployed else "# the bench: the product's configuration, commissioned\n"
+    sc = scmod.load(scenario_name)
+    result = run_calibration(sc, sc.run.seed)
+    if not result.ok:
+        raise RuntimeError("commissioning in the simulator failed: " + "; ".join(result.problems))
+    for line in result.table():
+        print(f"bench: commissioning: {line}")
+    cfg.write_text(updated_toml(text, rounded(result.overrides()), "crane-calibrate, in the simulator"))
+    return {**deployed, "config": str(cfg)}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = ArgumentParser(prog="python -m hil_sim.bench", description=__doc__,
                             formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenario", default="demo")
     parser.add_argument("--out", default="build/run")
     parser.add_argument("--bus", choices=("auto", "vcan0", "netns", "virtual"), default="auto")
+    parser.add_argument("--uncalibrated", action="store_true",
+                        help="no commissioning first: the shipped Hall calibration (offset 0, gain 1)")
     args = parser.parse_args(argv)
     try:
         scmod.load(args.scenario)
@@ -243,8 +266,10 @@ def main(argv: list[str] | None = None) -> int:
     how, why = netns.best_bus() if args.bus == "auto" else (args.bus, args.bus)
     print(f"bench: {why}", flush=True)
     deployed = _as_deployed(out)
+    if not args.uncalibrated:
+        deployed = _commissioned(out, args.scenario, deployed)
     if how == "virtual":
-        result = run_threads_virtual(args.scenario, out, status_line=True)
+        result = run_threads_virtual(args.scenario, out, status_line=True, config=deployed.get("config"))
     else:
         result = run_pair_on(how, args.scenario, out, status_line=True, **deployed)
     sys.stderr.write("\n")

@@ -13,6 +13,7 @@ import numpy as np
 from drivers.dbc import PERIOD_S
 from firmware import config as fwconfig
 from hil_sim import scenario as sc
+from hil_sim.commissioning import COMMISSIONING_SEED, cached_overrides
 from hil_sim.lockstep import Lockstep
 
 MASS_KG = 45.0
@@ -39,9 +40,18 @@ def scenario(name: str, payload_length_m: float, seconds: float, seed: int, **se
     return sc.from_dict(merge(data, sections), f"experiment {name}")
 
 
-def config(over: dict | None = None) -> fwconfig.Config:
-    """The product's configuration with some keys changed (nested dict)."""
-    return fwconfig.from_dict(over or {}, "experiment")
+def config(over: dict | None = None, *, calibrated: bool = True, sensors=None,
+           seed: int = COMMISSIONING_SEED) -> fwconfig.Config:
+    """The product's configuration as a site has it after commissioning, with some keys
+    changed (nested dict; they win over the calibration).
+
+    The Hall calibration (offsets, gains, the Hall length offset) is what crane-calibrate
+    measures on the simulated sensors (``sensors``: a scenario or its sensor sections;
+    None: the datasheet's, which every experiment's scenario has), computed once per
+    sensor specification and seed. ``calibrated=False``: the shipped calibration
+    (offset 0, gain 1), a crane never commissioned."""
+    base = cached_overrides(sensors, seed) if calibrated else {}
+    return fwconfig.from_dict(merge(base, over), "experiment")
 
 
 @dataclass
