@@ -23,7 +23,9 @@ def settle_time(history, start, plant_angles, limit=0.25 * DEG):
 @pytest.mark.parametrize("length,lo,hi", [(0.8, 0.5, 2.0), (1.25, 0.6, 2.2), (2.0, 0.8, 2.6),
                                           (2.5, 0.9, 3.0)])
 def test_initial_angle_returns_below_a_quarter_degree(length, lo, hi):
-    h = Harness(length_m=length)
+    """The paper's law (the law by intent takes a displacement as a push: tests/test_cooperation.py)."""
+    from firmware.config import Config
+    h = Harness(config=Config().with_(cooperation={"law": "paper"}), length_m=length)
     h.start(ModeRequest.COOPERATION)
     h.displace((3 * DEG, -2 * DEG))
     angles = []
@@ -40,7 +42,7 @@ def test_initial_angle_returns_below_a_quarter_degree(length, lo, hi):
 
 def test_without_the_sway_path_a_plain_deadband_leaves_sway_undamped():
     from firmware.config import Config
-    cfg = Config().with_(angle_processing={"sway_path": False})
+    cfg = Config().with_(angle_processing={"sway_path": False}, cooperation={"law": "paper"})
     h = Harness(config=cfg, length_m=1.25)
     h.start(ModeRequest.COOPERATION)
     h.displace((3 * DEG, 0.0))
@@ -50,8 +52,9 @@ def test_without_the_sway_path_a_plain_deadband_leaves_sway_undamped():
 
 
 def test_no_creep_with_an_angle_offset_nobody_touching():
-    """A 0.5 deg zero error inside the deadband must not make the cart drift."""
-    h = Harness(length_m=1.25)
+    """The paper's law: a 0.5 deg zero error inside the deadband must not make the cart drift."""
+    from firmware.config import Config
+    h = Harness(config=Config().with_(cooperation={"law": "paper"}), length_m=1.25)
     h.start(ModeRequest.COOPERATION)
     x0 = h.plant.x[0]
     h.tamper = lambda inp: __import__("dataclasses").replace(inp, cable_angle=__import__("dataclasses").replace(
@@ -92,8 +95,10 @@ def test_autonomous_move_reaches_the_target_without_overshoot():
     assert max(angles) < 4 * DEG
 
 
-def test_switching_modes_is_bumpless():
-    h = Harness(length_m=1.25)
+@pytest.mark.parametrize("law", ["intent", "paper"])
+def test_switching_modes_is_bumpless(law):
+    from firmware.config import Config
+    h = Harness(config=Config().with_(cooperation={"law": law}), length_m=1.25)
     h.start(ModeRequest.COOPERATION)
     h.displace((3 * DEG, 0.0))
     h.run(200)
@@ -113,8 +118,10 @@ def test_switching_modes_is_bumpless():
     switches = [k for k in range(1, len(h.history) - start + 4)
                 if h.history[start - 5 + k][0] != h.history[start - 5 + k - 1][0]]
     assert len(switches) >= 2
+    # (a step of 0.5 m/s^2 in one period would be 250 m/s^3; the law by intent's
+    # feedforward of the admittance's acceleration moves it more than the paper's law)
     for k in switches:
-        assert np.max(np.abs(jerk[max(0, k - 25):k + 25])) < 50.0, k
+        assert np.max(np.abs(jerk[max(0, k - 25):k + 25])) < (50.0 if law == "paper" else 100.0), k
     # elsewhere the angle's rate limiter puts kinks in K_theta theta (it is clipped,
     # then not), larger with the autonomous gains; still no step
     assert np.max(np.abs(jerk)) < 120.0

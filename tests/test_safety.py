@@ -72,6 +72,10 @@ def pulse_reset(h, rehome=True):
     h.run(30)
     if rehome and h.mode == FirmwareMode.STARTUP:
         h.run(round(h.config.angle_sensor.homing_time_s / DT) + 20)
+        for _ in range(40):  # (homing waits for the cable to be still: a swing left by the stop)
+            if h.mode != FirmwareMode.STARTUP:
+                break
+            h.run(50)
 
 
 def _check_controlled_stop(h, start, limit):

@@ -38,6 +38,7 @@ class AxisController:
         self.feedforward_mps2 = 0.0
         self.law: str | None = None
         self._law_from: str | None = None
+        self._u_from = 0.0
         self._blend = 1.0
         self.reference_m = 0.0
         self.reset(0.0, 0.0)
@@ -86,7 +87,7 @@ class AxisController:
         if self.law is None:
             self.law, self._blend = law, 1.0
         elif law != self.law:
-            self._law_from, self.law, self._blend = self.law, law, 0.0
+            self._law_from, self.law, self._blend, self._u_from = self.law, law, 0.0, self.a_d
         if law == AUTONOMOUS or (self._blend < 1.0 and self._law_from == AUTONOMOUS):
             # (the autonomous law is still blended out on its own reference)
             self._lowpassed_m += self.ref_alpha * (target_m - self._lowpassed_m)
@@ -98,8 +99,9 @@ class AxisController:
         u = self._law_accel(self.law, coop, auto, theta_rad, theta_dot_radps, position_m, velocity_mps)
         if self._blend < 1.0:
             self._blend = min(1.0, self._blend + self.dt_s / BLEND_TIME_S)
-            u_from = self._law_accel(self._law_from, coop, auto, theta_rad, theta_dot_radps,
-                                     position_m, velocity_mps)
+            # the law left is not evaluated on the new law's inputs (the two see different
+            # angles): the blend starts from the acceleration it last asked for
+            u_from = self._u_from
             u = (1.0 - self._blend) * u_from + self._blend * u
         a_max = self.limits.a_max_mps2
         a_d = min(max(u, -a_max), a_max) if math.isfinite(u) else 0.0
