@@ -173,7 +173,8 @@ def untouched_drift(deadband_deg: float, seconds: float, seed: int = 14) -> dict
     """Nobody touches the payload: how far the cart creeps and how much it and the
     cable move, with this deadband on the fused angle."""
     scn = scenario("untouched", 1.25, seconds, seed, **_cooperation())
-    tr = run(scn, config({"angle_processing": {"deadband_deg": deadband_deg}}))
+    # uncalibrated: what the deadband must cover without commissioning (the Hall offsets)
+    tr = run(scn, config({"angle_processing": {"deadband_deg": deadband_deg}}, calibrated=False))
     after = tr.t >= COOPERATION_AT_S + 1.0
     x = tr.truth["x_m"][after]
     return {"deadband_deg": deadband_deg, "drift_m": float(abs(x[-1] - x[0])),

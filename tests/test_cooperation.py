@@ -1,0 +1,128 @@
+"""Cooperation by intent (``cooperation.law = "intent"``): the operator's force from the
+cable dynamics, an admittance on it, a stop to rest after a release. Lockstep runs on
+the simulator with its datasheet sensors, commissioned as a site would (seeded)."""
+import math
+
+import numpy as np
+import pytest
+
+from firmware.control.cooperation import CooperationAdmittance, stop_plan
+from firmware.estimation.intent import IntentObserver
+from firmware.units import G
+from hil_sim.experiments import common
+
+INTENT = {"cooperation": {"law": "intent"}}
+DT = 0.002
+
+
+def _run(length_m, operator, seconds, mass_kg=45.0, x0=0.6, seed=5):
+    scn = common.scenario("coop", length_m, seconds, seed, payload={"mass_kg": mass_kg},
+                          gantry={"x_m": x0}, operator=operator,
+                          pendant_events=[{"at_s": 0.8, "mode": "cooperation"}])
+    return common.run(scn, common.config(INTENT))
+
+
+def _after(tr, t0):
+    return tr.t >= t0
+
+
+def _smoothed(v, n=100):  # 0.2 s average: the cart's jitter is not motion
+    return np.convolve(v, np.ones(n) / n, mode="same")
+
+
+def test_observer_sees_a_push_and_not_a_free_swing():
+    """The pendulum L th'' = -g th - u + f: a free swing gives f^ = 0, a steady push f."""
+    L, obs = 1.25, IntentObserver(1.0, DT, 1.25)
+    th, rate = 3 * math.pi / 180, 0.0
+    worst = 0.0
+    for k in range(int(10 / DT)):  # free swing, cart still
+        rate += DT * (-G * th / L)
+        th += DT * rate
+        f = obs.step(th, 0.0, L)
+        if k > 2 / DT:
+            worst = max(worst, abs(f))
+    assert worst < 0.02 * G * 3 * math.pi / 180  # under 2 % of the swing's g theta
+    f_push = 0.2  # m/s^2: 9 N on 45 kg, the cable held at f / g
+    obs.reset(0.0)
+    for _ in range(int(6 / DT)):
+        f = obs.step(f_push / G, 0.0, L)
+    assert f == pytest.approx(f_push, rel=0.01)
+
+
+def test_stop_plan_ends_at_rest_from_any_state():
+    for v0, a0, j0 in ((0.6, -0.1, 0.0), (0.2, 0.3, -2.0), (-0.4, 0.0, 1.0)):
+        c = stop_plan(v0, a0, j0, 1.3)
+        assert c[0] == v0 and c[1] == pytest.approx(a0 * 1.3) and c[2] == pytest.approx(0.5 * j0 * 1.3 ** 2)
+        assert sum(c) == pytest.approx(0.0, abs=1e-12)                                   # v(T) = 0
+        assert sum(k * ck for k, ck in enumerate(c)) == pytest.approx(0.0, abs=1e-12)   # a(T) = 0
+        assert sum(k * (k - 1) * ck for k, ck in enumerate(c)) == pytest.approx(0.0, abs=1e-12)  # jerk(T) = 0
+
+
+def test_admittance_force_per_speed_and_release():
+    adm = CooperationAdmittance(22.0, 0.8, 2.5, 1.2, 1.0, DT, release_time_s=0.2)
+    for _ in range(int(20 / DT)):
+        v, _ = adm.step(12.0, 45.0, 1.25, -1.0, 1.0, (0.0, 0.0, 0.0))
+    assert v == pytest.approx((12.0 - 1.0) / 22.0, rel=1e-3)  # F = F_db + B v
+    for _ in range(round(0.2 / DT)):  # easing off for release_time_s: no stop yet
+        adm.step(0.0, 45.0, 1.25, -1.0, 1.0, (v, 0.0, 0.0))
+    assert not adm.stopping
+    adm.step(0.0, 45.0, 1.25, -1.0, 1.0, (v, 0.0, 0.0))
+    assert adm.stopping
+    for _ in range(int(2 / DT)):
+        v2, _ = adm.step(0.0, 45.0, 1.25, -1.0, 1.0, (0.0, 0.0, 0.0))
+    assert v2 == 0.0 and not adm.stopping
+
+
+KNOWN = pytest.mark.xfail(strict=True, reason="walks back 7-8 mm: the target (5 mm) is not met here yet")
+
+
+@pytest.mark.parametrize("length_m,force_N", [(1.25, 6.0), (1.25, 15.0), (2.5, 6.0),
+                                              pytest.param(2.5, 15.0, marks=KNOWN)])
+def test_push_and_release_no_walk_back(length_m, force_N):
+    tr = _run(length_m, [{"kind": "steady", "start_s": 2.0, "duration_s": 4.0, "force_x_N": force_N}], 11.0,
+              x0=0.5)
+    rel = _after(tr, 6.0)
+    px, vpx = tr.truth["px_m"][rel], _smoothed(tr.truth["vpx_mps"])[rel]
+    x = tr.truth["x_m"][rel]
+    assert px[-1] - px[0] > 0.1                       # it went on his way, then stopped
+    assert np.max(px) - px[-1] <= 0.005               # the payload does not walk back
+    assert np.max(x) - x[-1] <= 0.006                 # nor the cart
+    moving = np.nonzero(np.abs(vpx[:-60]) > 0.005)[0]
+    assert len(moving) and 0.5 < tr.t[rel][moving[-1]] - 6.0 < 4.5  # at rest in a few seconds
+
+
+@pytest.mark.parametrize("mass_kg,length_m", [pytest.param(10.0, 0.8, marks=KNOWN), (25.0, 1.6), (45.0, 2.8)])
+def test_push_release_over_payloads_and_lengths(mass_kg, length_m):
+    tr = _run(length_m, [{"kind": "steady", "start_s": 2.0, "duration_s": 3.0, "force_x_N": 8.0}], 10.0, mass_kg,
+              x0=0.5)
+    rel = _after(tr, 5.0)
+    px = tr.truth["px_m"][rel]
+    assert px[-1] - px[0] > 0.05
+    assert np.max(px) - px[-1] <= 0.005
+    assert np.max(np.abs(tr.truth["theta1_rad"][tr.t > 9.0])) < 0.25 * math.pi / 180
+
+
+def test_force_per_speed_does_not_depend_on_the_cable_length():
+    speeds = []
+    for L in (1.25, 2.5):
+        tr = _run(L, [{"kind": "steady", "start_s": 2.0, "duration_s": 6.0, "force_x_N": 8.0}], 8.0, x0=0.3)
+        speeds.append(float(np.mean(tr.truth["vpx_mps"][(tr.t > 7.5) & (tr.t < 8.0)])))
+    expected = (8.0 - 1.0) / 22.0 * (1 - math.exp(-5.5 * 22.0 / 45.0))  # F = F_db + B v, time constant m / B
+    for v in speeds:
+        assert 0.85 * expected < v < 1.05 * expected, speeds
+    assert abs(speeds[0] - speeds[1]) < 0.08 * expected
+
+
+def test_untouched_with_calibrated_sensors_it_stays():
+    tr = _run(1.25, [], 20.0)
+    x = tr.truth["x_m"][_after(tr, 2.0)]
+    assert abs(x[-1] - x[0]) / 18.0 <= 0.0005   # drift at most 0.5 mm/s
+    assert np.max(np.abs(x - x[0])) < 0.01
+
+
+def test_a_slow_push_of_2N_moves_the_payload_and_it_stays():
+    tr = _run(1.25, [{"kind": "steady", "start_s": 2.0, "duration_s": 20.0, "force_x_N": 2.0}], 26.0, x0=0.5)
+    px = tr.truth["px_m"]
+    end_push = int(22.0 / DT)
+    assert px[end_push] - px[int(2.0 / DT)] > 0.1   # his way
+    assert np.max(px[end_push:]) - px[-1] <= 0.005  # and it stays where it was left
