@@ -54,9 +54,10 @@ class CartAxis:
                                           p.rate_fall_degps * DEG, p.sway_path, p.sway_highpass_hz, dt)
         self.accel = AccelerationFusion(config.cart.accel_blend_hz, dt)
         c = config.cooperation
-        self.intent = IntentObserver(c.observer_hz, dt, nominal_length_m(config))
+        self.intent = IntentObserver(c.observer_hz, dt, nominal_length_m(config), c.prefilter_hz)
         self.admittance = CooperationAdmittance(c.damping_Nspm, c.brake_decel_mps2, c.stop_time_ratio,
-                                                c.brake_force_N, c.force_deadband_N, dt, c.release_time_s)
+                                                c.brake_force_N, c.force_deadband_N, dt, c.release_time_s,
+                                                c.repush_force_N)
         self.limits = AxisLimits(lim.velocity_max_mps, lim.acceleration_max_mps2, lim.wall_margin_m,
                                  workspace_m - lim.wall_margin_m, config.safety.stop_deceleration_mps2,
                                  lim.reaction_time_s)

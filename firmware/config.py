@@ -111,6 +111,8 @@ class CooperationConfig:
                           "two-gain law on the deadbanded angle ([angle_processing], [horizontal] cooperation_*)")
     observer_hz: float = num(1.0, 0.05, 20.0, doc="the force observer's three poles (rad/s / 2 pi): how fast a "
                              "push is seen against how much angle noise reaches the force")
+    prefilter_hz: float = num(0.0, 0.0, 50.0, doc="two first-order low-passes on the angle before the observer "
+                              "(the cable's fast vibration); 0: none")
     damping_Nspm: float = num(22.0, 1.0, 1000.0, doc="B_h: the force per speed a person needs at steady speed")
     brake_decel_mps2: float = num(0.8, 0.05, 5.0, doc="the stop after a release decelerates at most this much (the "
                                   "cable leans a / g while it does): faster payloads take longer")
@@ -119,6 +121,8 @@ class CooperationConfig:
                                  "never backing up (2.5 and more)")
     brake_force_N: float = num(1.2, 0.0, 100.0, doc="below this estimated force for release_time_s the operator "
                                "has let go")
+    repush_force_N: float = num(3.0, 0.0, 100.0, doc="a stop under way is given up for the admittance only when "
+                                "the force estimate passes this (hysteresis against its noise)")
     release_time_s: float = num(0.2, 0.0, 5.0, doc="see brake_force_N: a hand easing off for a moment while "
                                 "it holds a speed has not let go")
     force_deadband_N: float = num(1.0, 0.0, 50.0, doc="force taken as nobody pushing (estimate noise, "

@@ -45,11 +45,13 @@ class CooperationAdmittance:
     """The operator's force in, the reference the cart controller tracks out."""
 
     def __init__(self, damping_Nspm: float, brake_decel_mps2: float, stop_time_ratio: float,
-                 brake_force_N: float, force_deadband_N: float, dt_s: float, release_time_s: float = 0.0):
+                 brake_force_N: float, force_deadband_N: float, dt_s: float, release_time_s: float = 0.0,
+                 repush_force_N: float | None = None):
         self.damping = damping_Nspm
         self.brake_decel = brake_decel_mps2
         self.stop_time_ratio = stop_time_ratio
         self.brake_force = brake_force_N
+        self.repush_force = brake_force_N if repush_force_N is None else max(repush_force_N, brake_force_N)
         self.force_deadband = force_deadband_N
         self.dt_s = dt_s
         self.release_cycles = round(release_time_s / dt_s)
@@ -79,8 +81,8 @@ class CooperationAdmittance:
         since the operator let go)."""
         v, dt = self.velocity_mps, self.dt_s
         self._released = self._released + 1 if abs(force_N) < self.brake_force else 0
-        if self._released == 0 or v == 0.0:
-            self._plan = None
+        if (self._plan is None and self._released == 0) or abs(force_N) >= self.repush_force or v == 0.0:
+            self._plan = None  # (a stop under way ends only on a clear push: hysteresis)
         elif self._plan is None and self._released > self.release_cycles:  # let go: a stop to rest in the time the pendulum needs
             v0, a0, j0 = payload
             T = max(self.stop_time_ratio * math.sqrt(length_m / G), 1.875 * abs(v0) / self.brake_decel)

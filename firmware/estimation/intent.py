@@ -34,9 +34,12 @@ from ..units import G
 class IntentObserver:
     """theta, theta_dot and the operator's specific force f = F / m of one axis."""
 
-    def __init__(self, bandwidth_hz: float, dt_s: float, length_m: float):
+    def __init__(self, bandwidth_hz: float, dt_s: float, length_m: float, prefilter_hz: float = 0.0):
         self.w_o = 2 * math.pi * bandwidth_hz
         self.dt_s = dt_s
+        # two first-order low-passes on the angle in front (0: none): the cable's own fast
+        # vibration is an angle the payload does not have, and L theta_dd amplifies it
+        self._alpha = 1.0 - math.exp(-2 * math.pi * prefilter_hz * dt_s) if prefilter_hz > 0 else 1.0
         self._length_m = -1.0
         self.set_length(length_m)
         self.reset(0.0)
@@ -54,11 +57,15 @@ class IntentObserver:
         self.theta = theta_rad
         self.rate = 0.0
         self.force_mps2 = 0.0
+        self._lp = [theta_rad, theta_rad]
 
     def step(self, theta_meas_rad: float, cart_accel_mps2: float, length_m: float) -> float:
         """One period; returns f^ (m/s^2, the operator's force per kg of payload)."""
         self.set_length(length_m)
-        dt, e = self.dt_s, theta_meas_rad - self.theta
+        lp, a = self._lp, self._alpha
+        lp[0] += a * (theta_meas_rad - lp[0])
+        lp[1] += a * (lp[0] - lp[1])
+        dt, e = self.dt_s, lp[1] - self.theta
         th, rate, f = self.theta, self.rate, self.force_mps2
         self.theta = th + dt * (rate + self.l1 * e)
         self.rate = rate + dt * ((f - G * th - cart_accel_mps2) * self._inv_l + self.l2 * e)
