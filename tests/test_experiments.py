@@ -24,11 +24,17 @@ def test_e1_adaptive_settles_within_the_paper_at_both_lengths(e1):
     assert 1.0 < e1["adaptive@1.2"]["peak_deg"] < 6.0
 
 
+def test_e1_law_by_intent_moves_the_payload_and_settles_later(e1):
+    # an impulse is a push for it: the payload goes on its way, then a pendulum-paced stop
+    for L in ("2.5", "1.2"):
+        m = e1[f"intent@{L}"]
+        assert 0.1 < m["moved_m"] < 1.0 and 1.5 < m["settle_s"] < 4.0
+
+
 def test_e1_fixed_gains_tuned_long_swing_on_a_short_cable(e1):
     fixed, adaptive = e1["fixed_gain@1.2"], e1["adaptive@1.2"]
     assert fixed["half_swings"] >= 3 and adaptive["half_swings"] <= 2
-    # (commissioned sensors since issue 14 left the baseline at 0.38 on this seed: the
-    # experiment's own 'below 0.3' criterion then reports it, see the REPORT)
+    # (commissioned sensors since issue 14: 0.38 on this seed; 0.2-0.3 uncalibrated)
     assert 0.05 < fixed["damping"] < 0.45
     assert fixed["settle_s"] > adaptive["settle_s"]
 
@@ -123,3 +129,13 @@ def test_experiments_command_writes_the_report(tmp_path):
     data = json.loads((tmp_path / "results.json").read_text())
     assert data["E7"]["metrics"] and all("ours" in m and "paper" in m for m in data["E7"]["metrics"])
     assert experiments_main(["--only", "E9", "--out", str(tmp_path)]) == 2
+
+
+def test_e3_force_per_speed_of_both_laws():
+    """The constant force that holds 0.2 m/s: the paper's law needs more on a shorter
+    cable, the law by intent F_db + B v (1 + 22 x 0.2 = 5.4 N) at both lengths."""
+    paper = {L: cases.force_for_speed(None, L, 0.2, (55.0, 100.0))[0] for L in (1.25, 2.5)}
+    intent = {L: cases.force_for_speed(cases.INTENT, L, 0.2, (15.0, 30.0))[0] for L in (1.25, 2.5)}
+    assert 15.0 < paper[1.25] < 21.0 and 10.0 < paper[2.5] < 16.0 and paper[1.25] > paper[2.5] + 2.0
+    for f in intent.values():
+        assert 4.9 < f < 6.0

@@ -63,7 +63,11 @@ def fig_e2(traces, path: Path) -> str:
 
 def fig_e3(traces, path: Path) -> str:
     plt = _plt()
+    traces = dict(traces)
+    characteristic = traces.pop("characteristic", None)
     fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    if characteristic:
+        _fig_e3_characteristic(characteristic, path.with_name(path.stem + "_force_speed" + path.suffix))
     for key, tr in traces.items():
         label = (f"{key[1]} m/s, smallest deadband" if isinstance(key, tuple) else f"{key} m/s, deadband 1 deg")
         style = "--" if isinstance(key, tuple) else "-"
@@ -77,6 +81,26 @@ def fig_e3(traces, path: Path) -> str:
     ax[0].legend(fontsize=8)
     for a in ax:
         a.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def _fig_e3_characteristic(characteristic: dict, path: Path) -> str:
+    """Force against speed: the constant force each law needs to hold a speed, per length."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 5))
+    lines: dict = {}
+    for (law, length, _speed), val in characteristic.items():
+        lines.setdefault((law, length), []).extend(val["points"])
+    for (law, length), pts in sorted(lines.items()):
+        pts = sorted(pts, key=lambda p: p[1])
+        ax.plot([p[1] for p in pts], [p[0] for p in pts], "o-" if law == "intent" else "s--",
+                label=f"{law} law, L = {length} m")
+    ax.plot([0.2, 0.6], [6.0, 18.0], "k*", markersize=12, label="targets (6 N, 18 N)")
+    ax.plot([0.2, 0.6], [11.0, 35.0], "kx", markersize=10, label="paper (11 N, 35 N)")
+    ax.set_xlabel("speed the force holds (m/s)")
+    ax.set_ylabel("constant operator force (N)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
     return _save(fig, path)
 
 
