@@ -288,7 +288,7 @@ def e3(short: bool = False, cfg_over: dict | None = None, name: str = "E3"):
         "default keeps the paper's law (E1 met against the paper's figures, E3 not).",
         "Both laws at both lengths (beyond the paper): a constant force on the payload for 4 s, the "
         "speed it holds (extrapolated as a first-order response from three windows 1 s apart), "
-        "two forces interpolated at each speed. The paper's law needs m g K_v / K_theta per m/s, "
+        "two forces interpolated at each speed (figure E3_force_speed.png). The paper's law needs m g K_v / K_theta per m/s, "
         "more on a short cable: its 11 / 35 N fit about 2.5 m. The law by intent "
         "([cooperation] law = \"intent\": an observer of the operator's force from the cable "
         "dynamics, an admittance m v' + B v = F on it, the sway damped around the lean the push "
