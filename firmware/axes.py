@@ -10,6 +10,8 @@ fusion and the float admittance. Built once from the configuration by
 """
 from __future__ import annotations
 
+import math
+
 from drivers.dbc import PERIOD_S
 from drivers.frames import CableAngle
 
@@ -55,6 +57,9 @@ class CartAxis:
         self.accel = AccelerationFusion(config.cart.accel_blend_hz, dt)
         c = config.cooperation
         self.intent = IntentObserver(c.observer_hz, dt, nominal_length_m(config), c.prefilter_hz)
+        self._lag_alpha = 1.0 - math.exp(-dt / (config.plausibility.drive_lag_s + dt))
+        self.accel_seen = 0.0
+        self.intent_from_command = c.observer_input == "command"
         self.admittance = CooperationAdmittance(c.damping_Nspm, c.brake_decel_mps2, c.stop_time_ratio,
                                                 c.brake_force_N, c.force_deadband_N, dt, c.release_time_s,
                                                 c.repush_force_N)
@@ -117,7 +122,11 @@ class CartAxis:
             return 0.0, 0.0, disagreement, tripped
         kf = self.kalman
         kf.step(encoder, hall, cart_accel_mps2, length_m)
-        self.intent.step(kf.angle_rad, cart_accel_mps2, length_m)
+        # the intent observer is fed the commanded acceleration through the drive's lag: the
+        # measured one (a difference of drive speeds) is noise the force estimate would carry
+        self.accel_seen += self._lag_alpha * (self.commanded_accel - self.accel_seen)
+        self.intent.step(kf.angle_rad, self.accel_seen if self.intent_from_command else cart_accel_mps2,
+                         length_m)
         return kf.angle_rad, kf.rate_radps, disagreement, tripped
 
 

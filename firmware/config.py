@@ -113,6 +113,9 @@ class CooperationConfig:
                              "push is seen against how much angle noise reaches the force")
     prefilter_hz: float = num(0.0, 0.0, 50.0, doc="two first-order low-passes on the angle before the observer "
                               "(the cable's fast vibration); 0: none")
+    observer_input: str = choice("command", ("command", "fused"), doc="the cart acceleration the observer is fed: "
+                                 "the commanded one through the drive's lag, or the fused one (commanded corrected by "
+                                 "the measured, whose noise the force then carries)")
     damping_Nspm: float = num(22.0, 1.0, 1000.0, doc="B_h: the force per speed a person needs at steady speed")
     brake_decel_mps2: float = num(0.8, 0.05, 5.0, doc="the stop after a release decelerates at most this much (the "
                                   "cable leans a / g while it does): faster payloads take longer")

@@ -64,15 +64,19 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
             elif mode == FirmwareMode.COOPERATION and config.cooperation.law == "intent":
                 lo, hi = ax.limits.wall_speed(positions[i], PERIOD_S)
                 adm, L = ax.admittance, est.control_length_m
-                rate, f = est.theta_dot_radps[i], ax.intent.force_mps2
+                # the observer's angle rate: the pendulum model with the operator's force in it
+                # follows the swing with far less noise than the angle filter's
+                rate, f = ax.intent.rate, ax.intent.force_mps2
                 # the payload's motion now (p = x + L theta, p_dd = f - g theta)
-                payload = (speeds[i] + L * rate, f - G * theta, -G * rate)
+                # (a stop starts once he has let go: no force on it then, whatever the late
+                # estimate still says)
+                payload = (speeds[i] + L * rate, -G * theta, -G * rate)
                 v_a, a_a = adm.step(est.operator_force_xy_N[i], est.force_mass_kg, L, lo, hi, payload)
                 # the cable angle that moves the payload as the reference does (flatness of the
                 # pendulum: p_dd = f - g theta), and the cart speed and acceleration that give it
-                lean = (ax.intent.force_mps2 - a_a) / G
+                lean = ((0.0 if adm.stopping else ax.intent.force_mps2) - a_a) / G
                 lean_rate, lean_acc = -adm.jerk_mps3 / G, -adm.snap_mps4 / G
-                cmd[i] = ctl.step(COOPERATION, coop, auto, theta - lean, est.theta_dot_radps[i] - lean_rate,
+                cmd[i] = ctl.step(COOPERATION, coop, auto, theta - lean, rate - lean_rate,
                                   positions[i], speeds[i], targets[i], L, v_a - L * lean_rate, a_a - L * lean_acc)
             else:
                 law = AUTONOMOUS if mode == FirmwareMode.AUTONOMOUS else COOPERATION
