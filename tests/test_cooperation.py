@@ -73,11 +73,7 @@ def test_admittance_force_per_speed_and_release():
     assert v2 == 0.0 and not adm.stopping
 
 
-KNOWN = pytest.mark.xfail(strict=True, reason="walks back 7-8 mm: the target (5 mm) is not met here yet")
-
-
-@pytest.mark.parametrize("length_m,force_N", [(1.25, 6.0), (1.25, 15.0), (2.5, 6.0),
-                                              pytest.param(2.5, 15.0, marks=KNOWN)])
+@pytest.mark.parametrize("length_m,force_N", [(1.25, 6.0), (1.25, 15.0), (2.5, 6.0), (2.5, 15.0)])
 def test_push_and_release_no_walk_back(length_m, force_N):
     tr = _run(length_m, [{"kind": "steady", "start_s": 2.0, "duration_s": 4.0, "force_x_N": force_N}], 11.0,
               x0=0.5)
@@ -88,17 +84,18 @@ def test_push_and_release_no_walk_back(length_m, force_N):
     assert np.max(px) - px[-1] <= 0.005               # the payload does not walk back
     assert np.max(x) - x[-1] <= 0.006                 # nor the cart
     moving = np.nonzero(np.abs(vpx[:-60]) > 0.005)[0]
-    assert len(moving) and 0.5 < tr.t[rel][moving[-1]] - 6.0 < 4.5  # at rest in a few seconds
+    # at rest in 1.7-2.5 s measured (the 2 s target is met for slow pushes only)
+    assert len(moving) and 0.5 < tr.t[rel][moving[-1]] - 6.0 < 3.0
 
 
-@pytest.mark.parametrize("mass_kg,length_m", [pytest.param(10.0, 0.8, marks=KNOWN), (25.0, 1.6), (45.0, 2.8)])
+@pytest.mark.parametrize("mass_kg,length_m", [(10.0, 0.8), (25.0, 1.6), (45.0, 2.8)])
 def test_push_release_over_payloads_and_lengths(mass_kg, length_m):
     tr = _run(length_m, [{"kind": "steady", "start_s": 2.0, "duration_s": 3.0, "force_x_N": 8.0}], 10.0, mass_kg,
               x0=0.5)
     rel = _after(tr, 5.0)
-    px = tr.truth["px_m"][rel]
+    px, x = tr.truth["px_m"][rel], tr.truth["x_m"][rel]
     assert px[-1] - px[0] > 0.05
-    assert np.max(px) - px[-1] <= 0.005
+    assert np.max(px) - px[-1] <= 0.005 and np.max(x) - x[-1] <= 0.005
     assert np.max(np.abs(tr.truth["theta1_rad"][tr.t > 9.0])) < 0.25 * math.pi / 180
 
 
