@@ -105,9 +105,9 @@ class CooperationConfig:
     """Cooperation mode: the operator's force estimated from the cable dynamics, followed by an
     admittance, while the state feedback damps the sway he did not cause."""
 
-    law: str = choice("paper", ("paper", "intent"),
+    law: str = choice("intent", ("intent", "paper"),
                       doc="intent: admittance on the estimated operator force, the sway damped around "
-                          "the angle that force holds (not yet the shipped default: see the README); paper: the paper's "
+                          "the angle that force holds; paper: the paper's "
                           "two-gain law on the deadbanded angle ([angle_processing], [horizontal] cooperation_*)")
     observer_hz: float = num(1.0, 0.05, 20.0, doc="the force observer's three poles (rad/s / 2 pi): how fast a "
                              "push is seen against how much angle noise reaches the force")

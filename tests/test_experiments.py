@@ -134,7 +134,7 @@ def test_experiments_command_writes_the_report(tmp_path):
 def test_e3_force_per_speed_of_both_laws():
     """The constant force that holds 0.2 m/s: the paper's law needs more on a shorter
     cable, the law by intent F_db + B v (1 + 22 x 0.2 = 5.4 N) at both lengths."""
-    paper = {L: cases.force_for_speed(None, L, 0.2, (55.0, 100.0))[0] for L in (1.25, 2.5)}
+    paper = {L: cases.force_for_speed(cases.PAPER, L, 0.2, (55.0, 100.0))[0] for L in (1.25, 2.5)}
     intent = {L: cases.force_for_speed(cases.INTENT, L, 0.2, (15.0, 30.0))[0] for L in (1.25, 2.5)}
     assert 15.0 < paper[1.25] < 21.0 and 10.0 < paper[2.5] < 16.0 and paper[1.25] > paper[2.5] + 2.0
     for f in intent.values():

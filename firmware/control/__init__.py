@@ -63,7 +63,7 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                                              theta, positions[i])
             elif mode == FirmwareMode.COOPERATION and config.cooperation.law == "intent":
                 lo, hi = ax.limits.wall_speed(positions[i], PERIOD_S)
-                adm, L = ax.admittance, est.control_length_m
+                adm, L = ax.admittance, est.control_length_m * h.gain_length_factor
                 # the observer's angle rate: the pendulum model with the operator's force in it
                 # follows the swing with far less noise than the angle filter's
                 rate, f = ax.intent.rate, ax.intent.force_mps2
@@ -78,6 +78,14 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                 lean_rate, lean_acc = -adm.jerk_mps3 / G, -adm.snap_mps4 / G
                 cmd[i] = ctl.step(COOPERATION, coop, auto, theta - lean, rate - lean_rate,
                                   positions[i], speeds[i], targets[i], L, v_a - L * lean_rate, a_a - L * lean_acc)
+                # pushed into a wall: the cart stays at it (it does not back away to damp the
+                # swing his push keeps up there; his hands hold the payload)
+                push = est.operator_force_xy_N[i]
+                v_max = ax.limits.v_max_mps
+                if push > 0.0 and v_a >= hi - 1e-9 and hi < v_max and cmd[i] < 0.0:
+                    cmd[i] = ctl.hold_command(0.0, positions[i])
+                elif push < 0.0 and v_a <= lo + 1e-9 and -lo < v_max and cmd[i] > 0.0:
+                    cmd[i] = ctl.hold_command(0.0, positions[i])
             else:
                 law = AUTONOMOUS if mode == FirmwareMode.AUTONOMOUS else COOPERATION
                 intent = h.assist_gain_mps_per_rad * deadband(theta, ax.control_angle.width)

@@ -36,6 +36,7 @@ class AxisController:
         self.ref_alpha = 1.0 if reference_tau_s <= 0 else 1.0 - math.exp(-dt_s / reference_tau_s)
         self.intent_mps = 0.0
         self.feedforward_mps2 = 0.0
+        self._v_prev_cmd = 0.0
         self.law: str | None = None
         self._law_from: str | None = None
         self._u_from = 0.0
@@ -109,7 +110,15 @@ class AxisController:
         self.x_d += self.v_d * dt + 0.5 * a_d * dt * dt  # eq. 16
         self.v_d += a_d * dt                              # eq. 15
         self.a_d = a_d
+        self._v_prev_cmd = self.v_cmd
         return self._command(self.v_d + self.k_p * (self.x_d - position_m), position_m)
+
+    def hold_command(self, v_request_mps: float, position_m: float) -> float:
+        """Replace this period's command by ``v_request_mps`` (limited as any command), the
+        integrators following it."""
+        v = limit_velocity(v_request_mps, self._v_prev_cmd, position_m, self.limits, self.dt_s)
+        self.v_d, self.x_d, self.v_cmd = v, position_m, v
+        return v
 
     def step_fixed_gain(self, gain_mps_per_rad: float, theta_rad: float, position_m: float) -> float:
         """The literature's baseline: velocity proportional to the cable angle, the

@@ -32,6 +32,10 @@ IMPULSE_START_S = 2.0
 COOPERATION_AT_S = 0.8
 
 
+#: the paper's cooperation law (the product ships the law by intent, [cooperation] law)
+PAPER = {"cooperation": {"law": "paper"}}
+
+
 def _cooperation(**sections) -> dict:
     return merge({"pendant_events": [{"at_s": COOPERATION_AT_S, "mode": "cooperation"}]}, sections)
 
@@ -61,7 +65,7 @@ def e1(short: bool = False):
     traces, m = {}, {}
     for ctl in ("adaptive", "fixed_gain"):
         for L in (2.5, 1.2):
-            tr = impulse_run(L, {"horizontal": {"controller": ctl}}, seconds)
+            tr = impulse_run(L, merge(PAPER, {"horizontal": {"controller": ctl}}), seconds)
             traces[(ctl, L)] = tr
             m[(ctl, L)] = impulse_measures(tr)
     metrics = [
@@ -185,7 +189,7 @@ def untouched_drift(deadband_deg: float, seconds: float, seed: int = 14) -> dict
     cable move, with this deadband on the fused angle."""
     scn = scenario("untouched", 1.25, seconds, seed, **_cooperation())
     # uncalibrated: what the deadband must cover without commissioning (the Hall offsets)
-    tr = run(scn, config({"angle_processing": {"deadband_deg": deadband_deg}}, calibrated=False))
+    tr = run(scn, config(merge(PAPER, {"angle_processing": {"deadband_deg": deadband_deg}}), calibrated=False))
     after = tr.t >= COOPERATION_AT_S + 1.0
     x = tr.truth["x_m"][after]
     return {"deadband_deg": deadband_deg, "drift_m": float(abs(x[-1] - x[0])),
@@ -228,6 +232,8 @@ SPEED_RMS_LIMIT_MPS = 0.003  # a cart that jitters visibly
 
 def e3(short: bool = False, cfg_over: dict | None = None, name: str = "E3"):
     traces, forces = {}, {}
+    shipped = cfg_over
+    cfg_over = merge(PAPER, cfg_over or {})  # the paper's experiment: its law
     for v in (0.2, 0.6):
         traces[v], forces[v] = steady_push(v, cfg_over, short)
     candidates = (1.0, 0.5, 0.25, 0.1) if short else (1.0, 0.75, 0.5, 0.35, 0.25, 0.15, 0.1, 0.05, 0.0)
@@ -262,10 +268,10 @@ def e3(short: bool = False, cfg_over: dict | None = None, name: str = "E3"):
     # 6 N at 0.2 m/s and 18 N at 0.6 m/s)
     characteristic = {}
     if not short:
-        for law, over, per_speed in (("paper", None, (55.0, 100.0)), ("intent", INTENT, (15.0, 30.0))):
+        for law, over, per_speed in (("paper", PAPER, (55.0, 100.0)), ("intent", INTENT, (15.0, 30.0))):
             for L in (1.25, 2.5):
                 for v in (0.2, 0.6):
-                    f, pts = force_for_speed(merge(cfg_over or {}, over or {}), L, v, per_speed)
+                    f, pts = force_for_speed(merge(shipped or {}, over), L, v, per_speed)
                     characteristic[(law, L, v)] = {"force_N": f, "points": pts}
                     target = 6.0 if v < 0.4 else 18.0
                     metrics.append(figure_only(f"constant force holding {v} m/s, {law} law, L = {L} m", "N", f,
@@ -678,7 +684,7 @@ def kalman_models(short: bool = False, e1_traces=None):
     rows = {}
     traces = {}
     for model in ("pendulum", "kinematic3"):
-        over = {"kalman": {"model": model}}
+        over = merge(PAPER, {"kalman": {"model": model}})  # (on the paper's law: E1 and E3 as the paper ran them)
         tr = impulse_run(1.2, over, 8.0 if short else 10.0)
         truth_th = tr.truth["theta1_rad"]
         truth_rate = np.gradient(truth_th, tr.t)

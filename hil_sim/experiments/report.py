@@ -34,10 +34,13 @@ def fig_e1(traces, path: Path) -> str:
     plt = _plt()
     fig, ax = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
     for k, L in enumerate((2.5, 1.2)):
-        for ctl, style in (("adaptive", "-"), ("fixed_gain", "--")):
+        names = {"adaptive": "paper's adaptive law, zeta 0.9", "fixed_gain": "fixed gains tuned for 2.5 m",
+                 "intent": "law by intent (shipped)"}
+        for ctl, style in (("adaptive", "-"), ("fixed_gain", "--"), ("intent", ":")):
+            if (ctl, L) not in traces:
+                continue
             tr = traces[(ctl, L)]
-            ax[k].plot(tr.t, tr.truth["theta1_rad"] * RAD2DEG, style,
-                       label="adaptive, zeta 0.9" if ctl == "adaptive" else "fixed gains tuned for 2.5 m")
+            ax[k].plot(tr.t, tr.truth["theta1_rad"] * RAD2DEG, style, label=names[ctl])
         ax[k].axhspan(-0.25, 0.25, color="0.9")
         ax[k].set_title(f"L_p = L_c = {L} m")
         ax[k].set_ylabel("cable angle (deg)")
