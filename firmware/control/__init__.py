@@ -66,7 +66,7 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                 adm, L = ax.admittance, est.control_length_m * h.gain_length_factor
                 # the observer's angle rate: the pendulum model with the operator's force in it
                 # follows the swing with far less noise than the angle filter's
-                rate, f = ax.intent.rate, ax.intent.force_mps2
+                rate = ax.intent.rate
                 # the payload's motion now (p = x + L theta, p_dd = f - g theta)
                 # (a stop starts once he has let go: no force on it then, whatever the late
                 # estimate still says)

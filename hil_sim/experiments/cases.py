@@ -89,8 +89,10 @@ def e1(short: bool = False):
         m[("intent", L)] = meas = impulse_measures(tr)
         x = tr.truth["x_m"]
         meas["moved_m"] = float(x[-1] - x[0])
-        metrics.append(figure_only(f"settle, law by intent, L = {L} m", "s", meas["settle_s"],
-                                   note=f"target 1.5 s: not met; the payload moved {meas['moved_m']:.2f} m"))
+        metrics.append(Metric(f"settle, law by intent (shipped), L = {L} m", "s", meas["settle_s"], 1.5, "<=",
+                              bool(meas["settle_s"] <= 1.5),
+                              f"the product's target, not a figure of the paper; the payload moved "
+                              f"{meas['moved_m']:.2f} m"))
     fixed_short, adaptive_short = m[("fixed_gain", 1.2)], m[("adaptive", 1.2)]
     oscillatory = (fixed_short["half_swings"] >= 3 and adaptive_short["half_swings"] <= 2
                    and fixed_short["settle_s"] > adaptive_short["settle_s"])
@@ -108,6 +110,12 @@ def e1(short: bool = False):
         "ours or faster; at 1.2 m the pendulum is faster, the filter's lag eats its damping and it "
         "swings on, the paper's finding. The adaptive controller recomputes its gains from the "
         "measured length and keeps its damping.",
+        "'adaptive' is the paper's law. The shipped law by intent takes the impulse as a push: the "
+        "payload moves on (about 0.4 m) and is brought to rest by a minimum-jerk stop of "
+        "2.5 sqrt(L/g) once the force observer (1 Hz) has seen the release, about 0.8 s after the "
+        "shove ends; the cable stays above 0.25 deg while the stop leans it. Neither law meets the "
+        "1.5 s target at 2.5 m; the paper's law walks the cart back after a push, the law by "
+        "intent does not (README).",
     ]
     return Result("E1", "Cooperation: impulse on the payload, adaptive against fixed gains",
                   "L_p = 2.5 m and 1.2 m, zeta = 0.9, omega = 1.5 sqrt(g/L)", metrics, discussion,
@@ -274,8 +282,12 @@ def e3(short: bool = False, cfg_over: dict | None = None, name: str = "E3"):
                     f, pts = force_for_speed(merge(shipped or {}, over), L, v, per_speed)
                     characteristic[(law, L, v)] = {"force_N": f, "points": pts}
                     target = 6.0 if v < 0.4 else 18.0
-                    metrics.append(figure_only(f"constant force holding {v} m/s, {law} law, L = {L} m", "N", f,
-                                               note=f"target {target:g} N: " + ("met" if f <= target else "not met")))
+                    name_ = f"constant force holding {v} m/s, {law} law, L = {L} m"
+                    if law == "intent":  # the shipped law, held to the product's targets
+                        metrics.append(Metric(name_, "N", f, target, "<=", bool(f <= target),
+                                              "the product's target, not a figure of the paper"))
+                    else:
+                        metrics.append(figure_only(name_, "N", f, note=f"against the product's {target:g} N"))
         traces["characteristic"] = characteristic
     discussion = [
         "A person pushes the 45 kg payload along X to reach and hold the speed (proportional and "
@@ -290,18 +302,17 @@ def e3(short: bool = False, cfg_over: dict | None = None, name: str = "E3"):
         "the gains that settle E1, which is 20 N on 45 kg. Adding the operator's intent as a speed "
         "(assist gain times the deadbanded angle, the cart pulled towards it instead of towards "
         "zero) cuts the force, but after an impulse the cart coasts on that intent and the cable "
-        "settles later: the figures above with the assist gain show both sides. The shipped "
-        "default keeps the paper's law (E1 met against the paper's figures, E3 not).",
+        "settles later: the figures above with the assist gain show both sides. The person-based "
+        "figures and the deadband search are the paper's law's (the paper's experiment).",
         "Both laws at both lengths (beyond the paper): a constant force on the payload for 4 s, the "
         "speed it holds (extrapolated as a first-order response from three windows 1 s apart), "
         "two forces interpolated at each speed (figure E3_force_speed.png). The paper's law needs m g K_v / K_theta per m/s, "
         "more on a short cable: its 11 / 35 N fit about 2.5 m. The law by intent "
         "([cooperation] law = \"intent\": an observer of the operator's force from the cable "
         "dynamics, an admittance m v' + B v = F on it, the sway damped around the lean the push "
-        "holds) needs F_db + B v at every length and meets the 6 / 18 N targets; it is not the "
-        "default because E1 with it is not met (E1's figures: an impulse is a push, the payload "
-        "moves and is stopped at the pace the pendulum allows) and the simulated person does not "
-        "settle against it (README).",
+        "holds) needs F_db + B v at every length and meets the 6 / 18 N targets. It is the shipped "
+        "law. Its E1 is in E1; the simulated person does not settle against it (he oscillates about "
+        "his speed: README), which is why its E3 is measured with constant forces.",
     ]
     return Result(name, "Cooperation: operator force for steady motion", "45 kg, L_p = 1.25 m",
                   metrics, discussion, extra={"deadband_search": search,
