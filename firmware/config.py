@@ -111,6 +111,9 @@ class CooperationConfig:
                           "two-gain law on the deadbanded angle ([angle_processing], [horizontal] cooperation_*)")
     observer_hz: float = num(1.0, 0.05, 20.0, doc="the force observer's three poles (rad/s / 2 pi): how fast a "
                              "push is seen against how much angle noise reaches the force")
+    observer_mass_kg: float = num(45.0, 1.0, 1000.0, doc="observer_hz holds for this payload; a lighter one m gets "
+                                  "observer_hz (observer_mass_kg / m)^0.75, at most observer_speedup_max times")
+    observer_speedup_max: float = num(3.0, 1.0, 10.0, doc="see observer_mass_kg")
     prefilter_hz: float = num(0.0, 0.0, 50.0, doc="two first-order low-passes on the angle before the observer "
                               "(the cable's fast vibration); 0: none")
     observer_input: str = choice("command", ("command", "fused"), doc="the cart acceleration the observer is fed: "

@@ -88,13 +88,16 @@ def test_push_and_release_no_walk_back(length_m, force_N):
     assert len(moving) and 0.5 < tr.t[rel][moving[-1]] - 6.0 < 3.0
 
 
-@pytest.mark.parametrize("mass_kg,length_m", [(10.0, 0.8), (25.0, 1.6), (45.0, 2.8)])
-def test_push_release_over_payloads_and_lengths(mass_kg, length_m):
-    tr = _run(length_m, [{"kind": "steady", "start_s": 2.0, "duration_s": 3.0, "force_x_N": 8.0}], 10.0, mass_kg,
-              x0=0.5)
+@pytest.mark.parametrize("mass_kg,length_m,force_N", [(10.0, 0.8, 8.0), (25.0, 1.6, 8.0), (45.0, 2.8, 8.0),
+                                                     (10.0, 2.0, 5.0), (12.0, 2.0, 10.0), (10.0, 1.25, 5.0)])
+def test_push_release_over_payloads_and_lengths(mass_kg, length_m, force_N):
+    """(A light payload leans its cable further per newton and swings back sooner after a
+    release: its force observer runs faster, observer_mass_kg.)"""
+    tr = _run(length_m, [{"kind": "steady", "start_s": 2.0, "duration_s": 3.0, "force_x_N": force_N}], 10.0,
+              mass_kg, x0=0.5)
     rel = _after(tr, 5.0)
     px, x = tr.truth["px_m"][rel], tr.truth["x_m"][rel]
-    assert px[-1] - px[0] > 0.05
+    assert px[-1] - tr.truth["px_m"][int(2.0 / DT)] > 0.1  # it went his way
     assert np.max(px) - px[-1] <= 0.005 and np.max(x) - x[-1] <= 0.005
     assert np.max(np.abs(tr.truth["theta1_rad"][tr.t > 9.0])) < 0.25 * math.pi / 180
 

@@ -129,6 +129,13 @@ def estimate(s, inp: CycleInputs, config: Config) -> Estimates:
     scale = mass if mass_valid else (instant if finite(instant) else 0.0)
     scale = max(scale, config.cooperation.min_mass_kg)
     forces = (scale * x.intent.force_mps2, scale * y.intent.force_mps2)
+    # the observer's noise is in m/s^2, the deadband and the release in N: a lighter payload
+    # affords a faster observer for the same noise in N (and needs it: a newton leans its
+    # cable further, so a release swings it back sooner)
+    c = config.cooperation
+    hz = c.observer_hz * min(max((c.observer_mass_kg / scale) ** 0.75, 1.0), c.observer_speedup_max)
+    x.intent.set_bandwidth(hz)
+    y.intent.set_bandwidth(hz)
     return Estimates(length_ok, L_c, L_p, L_ctl, winch_tripped, positions, speeds, cart_acc, winch_acc,
                      angle_ready, thetas, rates, (enc_hall1, enc_hall2), tripped1 or tripped2, beta, *vertical,
                      forces, scale)

@@ -44,6 +44,12 @@ class IntentObserver:
         self.set_length(length_m)
         self.reset(0.0)
 
+    def set_bandwidth(self, bandwidth_hz: float) -> None:
+        """A new observer bandwidth (the gains follow at the next step)."""
+        w = 2 * math.pi * bandwidth_hz
+        if abs(w - self.w_o) > 1e-9:
+            self.w_o, self._length_m = w, -1.0
+
     def set_length(self, length_m: float) -> None:
         if abs(length_m - self._length_m) < 1e-3:
             return
