@@ -113,6 +113,7 @@ class CartAxis:
                 homing.add(raw, hall)
                 if homing.done:
                     self.kalman.initialise(raw + homing.zero_rad)
+                    self.intent.reset(raw + homing.zero_rad, at_rest=True)
             if homing.done:
                 encoder = raw + homing.zero_rad
                 disagreement = encoder - hall

@@ -62,6 +62,8 @@ class FirmwareState:
     faults: int = NO_FAULT  # latched, bits of safety.Fault
     cycles_in_mode: int = 0
     float_active: bool = False
+    #: why the mode phase refused a request this period (an event), or None
+    refusal: str | None = None
     previous_reset: bool = False
     previous_request: int = 0
     was_valid: set[str] = field(default_factory=set)

@@ -80,6 +80,14 @@ def _next_mode(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config:
         if inp.shutdown or not homed(s):
             return mode
         if req.mode == ModeRequest.COOPERATION:
+            c = config.cooperation
+            push = max(abs(f) for f in est.operator_force_xy_N)
+            if c.law == "intent" and push > c.start_force_N:
+                # the law would follow it: a hand on the load, or (uncommissioned) a Hall
+                # offset that reads as one
+                s.refusal = (f"cooperation refused: {push:.1f} N on the payload before it starts (a hand "
+                             f"on it, or the angle zero off: commission with crane-calibrate)")
+                return mode
             return FirmwareMode.COOPERATION
         if req.mode == ModeRequest.AUTONOMOUS:
             return FirmwareMode.AUTONOMOUS
@@ -106,10 +114,11 @@ def update_mode(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config
     """The mode phase: one transition at most; entering an active mode takes over the
     carts' controllers from where the carts are (bumpless)."""
     mode = s.mode
+    s.refusal = None
     new = _next_mode(s, inp, est, req, config)
     if new == mode:
         s.cycles_in_mode += 1
-        return []
+        return [s.refusal] if s.refusal else []
     if new in ACTIVE_MODES and mode not in ACTIVE_MODES:
         for ax, x, v in zip(s.carts, est.cart_position_m, est.cart_velocity_mps):
             ax.controller.reset(x, v)

@@ -42,7 +42,8 @@ def _same_row(a: str, b: str) -> bool:
 def test_golden_trace_replays_exactly(tmp_path):
     signals = tmp_path / "signals.csv"
     out_trace = tmp_path / "commands.log"
-    proc = crane_replay("offline", TRACE, "--tolerance", "0", "--signals", signals, "--out-trace", out_trace)
+    proc = crane_replay("offline", TRACE, "--config", GOLDEN / "site.toml", "--tolerance", "0", "--signals", signals,
+                        "--out-trace", out_trace)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "matches the recording" in proc.stdout
     assert "another configuration" not in proc.stdout

@@ -58,11 +58,12 @@ class IntentObserver:
         self.l1, self.l2, self.l3 = 3 * w, 3 * w * w - G / L, L * w ** 3
         self._inv_l = 1.0 / L
 
-    def reset(self, theta_rad: float) -> None:
-        """No force, the cable at rest at ``theta_rad``."""
+    def reset(self, theta_rad: float, at_rest: bool = False) -> None:
+        """The cable at ``theta_rad``; ``at_rest``: still there (homed on a still cable), so
+        something holds it there: f = g theta. Otherwise no force."""
         self.theta = theta_rad
         self.rate = 0.0
-        self.force_mps2 = 0.0
+        self.force_mps2 = G * theta_rad if at_rest else 0.0
         self._lp = [theta_rad, theta_rad]
 
     def step(self, theta_meas_rad: float, cart_accel_mps2: float, length_m: float) -> float:

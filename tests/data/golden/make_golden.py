@@ -5,7 +5,8 @@
 1. a HIL run (hil_coop, simulator and firmware as two processes, real time over
    udp_multicast in a private namespace; root needed) with the firmware's black box on:
    hil_coop.log.gz and its hil_coop.meta.json;
-2. the offline replay of that trace with the shipped configuration:
+2. the offline replay of that trace with the site configuration it ran (site.toml: the
+   shipped one, commissioned):
    hil_coop.signals.csv.gz, the golden per-cycle signals.
 """
 import gzip
@@ -29,7 +30,8 @@ def main() -> int:
         tmp = Path(tmp)
         cfg = tmp / "record.toml"
         trace = tmp / "hil_coop.log"
-        cfg.write_text(f'[blackbox]\nenabled = true\npath = "{trace}"\nmax_bytes = 100000000\n')
+        cfg.write_text((HERE / "site.toml").read_text()
+                       + f'\n[blackbox]\nenabled = true\npath = "{trace}"\nmax_bytes = 100000000\n')
         with netns.namespace("crane-golden") as ns:
             run_pair(str(ROOT / "tests/data/scenarios/hil_coop.toml"), tmp / "run", "udp_multicast",
                      UDP_MULTICAST_GROUP, config=str(cfg), prefix=netns.exec_argv(ns, []))
@@ -38,7 +40,8 @@ def main() -> int:
         shutil.copy(tmp / "hil_coop.meta.json", HERE / "hil_coop.meta.json")
     signals = HERE / "hil_coop.signals.csv"
     rc = subprocess.call([sys.executable, "-m", "firmware.replay", "offline", str(HERE / "hil_coop.log.gz"),
-                          "--signals", str(signals), "--tolerance", "0"], cwd=ROOT)
+                          "--config", str(HERE / "site.toml"), "--signals", str(signals), "--tolerance", "0"],
+                         cwd=ROOT)
     with open(signals, "rb") as src, gzip.GzipFile(str(signals) + ".gz", "wb", mtime=0) as dst:
         shutil.copyfileobj(src, dst)
     signals.unlink()
