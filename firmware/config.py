@@ -131,7 +131,7 @@ class CooperationConfig:
                                 "the force estimate passes this (hysteresis against its noise)")
     release_time_s: float = num(0.2, 0.0, 5.0, doc="see brake_force_N: a hand easing off for a moment while "
                                 "it holds a speed has not let go")
-    start_force_N: float = num(0.8, 0.0, 50.0, doc="cooperation is refused while the force estimate on the "
+    start_force_N: float = num(0.6, 0.0, 50.0, doc="cooperation is refused while the force estimate on the "
                                "payload is above this when it is asked for (a hand on it, or an uncommissioned "
                                "angle zero the law would follow)")
     force_deadband_N: float = num(1.0, 0.0, 50.0, doc="force taken as nobody pushing (estimate noise, "
