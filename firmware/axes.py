@@ -56,6 +56,9 @@ class CartAxis:
                                           p.rate_fall_degps * DEG, p.sway_path, p.sway_highpass_hz, dt)
         self.accel = AccelerationFusion(config.cart.accel_blend_hz, dt)
         c = config.cooperation
+        self.wall_hold_m: float | None = None  # let go pushing into a wall: the cart is held here
+        self.hold_push = 0  # periods of a clear push while held at a wall
+        self.pinned = 0  # pushed into a wall (+1 upper, -1 lower): the cart does not back away
         self.intent = IntentObserver(c.observer_hz, dt, nominal_length_m(config), c.prefilter_hz)
         self._lag_alpha = 1.0 - math.exp(-dt / (config.plausibility.drive_lag_s + dt))
         self.accel_seen = 0.0

@@ -155,3 +155,24 @@ def test_a_hand_on_the_payload_when_cooperation_is_asked_refuses_it():
     rec = Lockstep(scn, common.config(INTENT)).run(4.0)
     refused = [float(e.split(":")[1].split("N")[0]) for _, e in rec.events if e.startswith("cooperation refused")]
     assert refused and 2.4 < refused[0] < 3.6, rec.events
+
+
+@pytest.mark.parametrize("mass_kg,length_m,operator", [
+    (45.0, 0.8, {"kind": "steady", "start_s": 2.0, "duration_s": 5.0, "force_x_N": 20.0}),
+    (10.0, 2.8, {"kind": "steady", "start_s": 2.0, "duration_s": 5.0, "force_x_N": 20.0}),
+    (25.0, 1.25, {"kind": "hold_speed", "start_s": 2.0, "duration_s": 5.0, "speed_x_mps": 0.3,
+                  "gain_Nspm": 50.0, "integral_gain_Nspm_per_s": 120.0, "max_force_N": 30.0, "delay_s": 0.15})])
+def test_pushed_into_a_wall_and_let_go_the_cart_stays_at_it(mass_kg, length_m, operator):
+    """Pushed into the +X wall and let go: the cart does not back away (it did 0.1-1 m,
+    following the swing the push left and the force the swing reads as)."""
+    scn = common.scenario("wall", length_m, 16.0, 1, payload={"mass_kg": mass_kg}, gantry={"x_m": 2.3, "y_m": 1.0},
+                          operator=[operator], pendant_events=[{"at_s": 0.8, "mode": "cooperation"}])
+    ls = Lockstep(scn, common.config(INTENT))
+    rec = ls.run(16.0)
+    t = np.array([r["t_s"] for r in rec.truth])
+    x = np.array([r["x_m"] for r in rec.truth])
+    wall = common.config().geometry.workspace_x_m - common.config().limits.wall_margin_m
+    after = x[t >= 7.0]
+    assert abs(after.max() - wall) < 0.002          # it got there
+    assert after.max() - after[-1] <= 0.005          # and stays
+    assert np.max(np.abs(np.array([r["theta1_rad"] for r in rec.truth])[t > 14.0])) < 0.25 * math.pi / 180

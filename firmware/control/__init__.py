@@ -64,14 +64,29 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
             elif mode == FirmwareMode.COOPERATION and config.cooperation.law == "intent":
                 lo, hi = ax.limits.wall_speed(positions[i], PERIOD_S)
                 adm, L = ax.admittance, est.control_length_m * h.gain_length_factor
+                push, v_max = est.operator_force_xy_N[i], ax.limits.v_max_mps
                 # the observer's angle rate: the pendulum model with the operator's force in it
                 # follows the swing with far less noise than the angle filter's
                 rate = ax.intent.rate
+                at_wall = (push > 0.0 and hi < v_max and ax.admittance.velocity_mps >= hi - 1e-9) or \
+                    (push < 0.0 and -lo < v_max and ax.admittance.velocity_mps <= lo + 1e-9)
+                if ax.wall_hold_m is not None:
+                    # he pushes again, for a while (not the swing's reading as a force): his again
+                    ax.hold_push = ax.hold_push + 1 if abs(push) >= config.cooperation.repush_force_N else 0
+                    if ax.hold_push * PERIOD_S >= 2.5 * config.cooperation.release_time_s:
+                        ax.wall_hold_m, ax.hold_push = None, 0
+                if ax.wall_hold_m is not None:
+                    # let go at a wall: held there (the autonomous law on the cart's position)
+                    # while the swing his push left dies out, instead of following it away
+                    cmd[i] = ctl.step(AUTONOMOUS, coop, auto, theta, rate, positions[i], speeds[i],
+                                      ax.wall_hold_m, L)
+                    adm.reset(0.0)
+                    continue
                 # the payload's motion now (p = x + L theta, p_dd = f - g theta)
                 # (a stop starts once he has let go: no force on it then, whatever the late
                 # estimate still says)
                 payload = (speeds[i] + L * rate, -G * theta, -G * rate)
-                v_a, a_a = adm.step(est.operator_force_xy_N[i], est.force_mass_kg, L, lo, hi, payload)
+                v_a, a_a = adm.step(push, est.force_mass_kg, L, lo, hi, payload)
                 # the cable angle that moves the payload as the reference does (flatness of the
                 # pendulum: p_dd = f - g theta), and the cart speed and acceleration that give it
                 lean = ((0.0 if adm.stopping else ax.intent.force_mps2) - a_a) / G
@@ -79,13 +94,16 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                 cmd[i] = ctl.step(COOPERATION, coop, auto, theta - lean, rate - lean_rate,
                                   positions[i], speeds[i], targets[i], L, v_a - L * lean_rate, a_a - L * lean_acc)
                 # pushed into a wall: the cart stays at it (it does not back away to damp the
-                # swing his push keeps up there; his hands hold the payload)
-                push = est.operator_force_xy_N[i]
-                v_max = ax.limits.v_max_mps
-                if push > 0.0 and v_a >= hi - 1e-9 and hi < v_max and cmd[i] < 0.0:
+                # swing his push keeps up there; his hands hold the payload), until he pushes
+                # it away or lets go (then it is held there, above)
+                if at_wall:
+                    ax.pinned = 1 if push > 0.0 else -1
+                elif ax.pinned and push * ax.pinned <= -config.cooperation.repush_force_N:
+                    ax.pinned = 0
+                if ax.pinned and cmd[i] * ax.pinned < 0.0:
                     cmd[i] = ctl.hold_command(0.0, positions[i])
-                elif push < 0.0 and v_a <= lo + 1e-9 and -lo < v_max and cmd[i] > 0.0:
-                    cmd[i] = ctl.hold_command(0.0, positions[i])
+                if ax.pinned and abs(push) < config.cooperation.brake_force_N:
+                    ax.wall_hold_m, ax.pinned = positions[i], 0
             else:
                 law = AUTONOMOUS if mode == FirmwareMode.AUTONOMOUS else COOPERATION
                 intent = h.assist_gain_mps_per_rad * deadband(theta, ax.control_angle.width)
@@ -93,6 +111,7 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                                   speeds[i], targets[i], est.control_length_m, intent)
             if not (mode == FirmwareMode.COOPERATION and config.cooperation.law == "intent"):
                 ax.admittance.reset(speeds[i])
+                ax.wall_hold_m, ax.pinned = None, 0
         elif mode == FirmwareMode.CONTROLLED_STOP or (mode in ACTIVE_MODES and drive is None):
             decel = config.safety.stop_deceleration_mps2
             # (a silent drive's position is unknown: its ramp alone)
@@ -100,9 +119,11 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                 else ramp_to_zero(ax.commanded, decel, PERIOD_S)
             ctl.hold(positions[i], cmd[i])
             ax.admittance.reset(cmd[i])
+            ax.wall_hold_m, ax.pinned = None, 0
         else:
             ctl.hold(positions[i], 0.0)
             ax.admittance.reset(0.0)
+            ax.wall_hold_m, ax.pinned = None, 0
     return cmd
 
 
