@@ -85,7 +85,7 @@ def _excerpt(tmp_path, suffix, cycles=400):
 @pytest.mark.parametrize("suffix", [".log", ".asc", ".blf", ".trc", ".csv", ".asc.gz"])
 def test_every_format_python_can_writes(tmp_path, suffix):
     path = _excerpt(tmp_path, suffix)
-    proc = crane_replay("offline", path, "--tolerance", "0")
+    proc = crane_replay("offline", path, "--config", GOLDEN / "site.toml", "--tolerance", "0")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "399 compared" in proc.stdout or "400 compared" in proc.stdout
 
@@ -99,7 +99,7 @@ def test_unknown_identifiers_are_reported_not_fatal(tmp_path):
             if i % 500 == 0:
                 w.write(can.Message(timestamp=m.timestamp, arbitration_id=0x7AB, data=b"\x01\x02",
                                     is_extended_id=False))
-    proc = crane_replay("offline", path, "--tolerance", "0")
+    proc = crane_replay("offline", path, "--config", GOLDEN / "site.toml", "--tolerance", "0")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "unknown identifiers (ignored): 0x7AB x12" in proc.stdout
     assert "cannot tell which configuration" in proc.stdout  # no meta beside this one

@@ -219,7 +219,8 @@ def _digest(seed):
                              "pendant_events": [{"at_s": 0.8, "mode": "cooperation"}],
                              "operator": [{"kind": "hold_speed", "start_s": 2.0, "duration_s": 1.5,
                                            "speed_x_mps": 0.3}]})
-    ls = Lockstep(sc)
+    from hil_sim.experiments.common import config as commissioned  # (uncommissioned, cooperation is refused)
+    ls = Lockstep(sc, commissioned())
     h = hashlib.sha256()
     sim_period = ls.sim.period
 
