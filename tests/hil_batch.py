@@ -43,7 +43,7 @@ def main() -> int:
     for case in args.cases.split(","):
         scenario, options = CASES[case]
         if options.get("sim_dies") and args.clock == "lockstep":
-            options = {**options, "after_kill_s": 8.0}
+            options = {**options, "after_kill_s": 10.0}
         t0 = time.monotonic()
         r = run_pair(str(SCENARIOS / f"{scenario}.toml"), out / case, args.interface, args.channel,
                      clock=args.clock, config=str(CONFIG), sim_priority=79 if args.clock == "realtime" else 0,

@@ -194,7 +194,10 @@ def check_kill_sim(rec: Record):
     assert any("angle_sensor_timeout" in e for e in ev)
     # the simulator's record ends with it: what the firmware commanded after, from its signals
     tail = rec.signals[-50:]
-    assert len(rec.signals) * 5 * 0.002 > 4.0  # it went on cycling well after the death
+    # it went on cycling well after the death (a second of its own periods: under
+    # user-mode Linux on a loaded machine a period of the dead bus has cost 8 ms of wall)
+    died = rec.truth[-1]["t_s"]
+    assert rec.signals[-1]["t_s"] > died + 1.0, (died, rec.signals[-1]["t_s"])
     assert all(r[f"v_cmd_{a}_mps"] == 0.0 for r in tail for a in "xyz")
 
 
