@@ -107,12 +107,17 @@ class DriveCheck:
         self.expected_mps = 0.0
         self.follow.count = self.frozen.count = 0
 
+    def elapse(self, periods: int) -> None:
+        """Each step: the periods since the last (more than one after a late wake-up)."""
+        self.periods += periods
+
     def step_position(self, position_m: float, velocity_mps: float) -> bool:
-        """A fresh status: does the position moved match the velocity reported, and
-        does it change at all while the drive moves (or should)?"""
+        """A fresh status: does the position moved match the velocity reported over the
+        periods since the last fresh one (a status lost or late, a late wake-up of the loop:
+        the drive moved on meanwhile), and does it change at all while the drive moves (or
+        should)?"""
         moving = max(abs(velocity_mps), abs(self.expected_mps)) > self.MOVING_MPS
         frozen = self.frozen.step(moving and position_m == self.last_position)
-        self.periods += 1
         if self.last_position == self.last_position:  # not NaN: there is one before
             travelled = position_m - self.last_position
             integrated = 0.5 * (velocity_mps + self.last_velocity) * PERIOD_S * self.periods
@@ -120,13 +125,15 @@ class DriveCheck:
         self.last_position, self.last_velocity, self.periods = position_m, velocity_mps, 0
         return frozen or abs(self.position_sum) > self.position_error_m
 
-    def step_follow(self, commanded_mps: float, velocity_mps: float, in_operation: bool) -> bool:
-        """Each period: the velocity against the last command through the drive's lag."""
+    def step_follow(self, commanded_mps: float, velocity_mps: float, in_operation: bool, periods: int = 1) -> bool:
+        """Each step: the velocity against the last command through the drive's lag (over
+        ``periods``: the drive followed its last command while the loop was late)."""
         if not in_operation:
             self.expected_mps = velocity_mps
             self.follow.count = 0
             return False
-        self.expected_mps += self.lag_alpha * (commanded_mps - self.expected_mps)
+        alpha = self.lag_alpha if periods == 1 else 1.0 - (1.0 - self.lag_alpha) ** periods
+        self.expected_mps += alpha * (commanded_mps - self.expected_mps)
         return self.follow.step(abs(velocity_mps - self.expected_mps) > self.follow_error_mps)
 
 
@@ -211,10 +218,11 @@ class Plausibility:
             d = getattr(inp, ax.drive_field)
             if d is None:
                 continue
+            check.elapse(inp.periods)
             if frame in fresh and check.step_position(d.position_m, d.velocity_mps):
                 physics.append(f"drive {ax.name} position against its velocity")
             in_operation = enabled and bool(d.status_word & _OPERATION_ENABLED_BIT)
-            if check.step_follow(ax.commanded, d.velocity_mps, in_operation):
+            if check.step_follow(ax.commanded, d.velocity_mps, in_operation, inp.periods):
                 following.append(f"drive {ax.name} velocity {d.velocity_mps:+.3f} m/s against "
                                  f"{check.expected_mps:+.3f} m/s commanded")
         return physics, following
