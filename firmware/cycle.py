@@ -66,7 +66,6 @@ class FirmwareState:
     refusal: str | None = None
     previous_reset: bool = False
     previous_request: int = 0
-    was_valid: set[str] = field(default_factory=set)
     #: the controller gains and the length they were computed for
     gains_length_m: float = float("nan")
     gains: tuple = ()

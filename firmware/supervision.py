@@ -61,13 +61,14 @@ def estimator_faults(s, est: Estimates, inp: CycleInputs, config: Config) -> int
 
 
 def source_faults(s, inp: CycleInputs) -> int:
-    """Silent sources: a source that was valid once, or any after the start-up grace."""
+    """Silent sources: any, once the start-up grace is over. During it (start-up, drives
+    disabled, nothing can move) a node may still be booting, or stall for a moment as a
+    process starting up on a loaded machine does: start-up waits for every source to be
+    valid at once (modes), and a source that never settles within the grace is a fault."""
     grace = s.mode == FirmwareMode.STARTUP and s.cycles_in_mode < round(STARTUP_GRACE_S / PERIOD_S)
     active = 0
     for src in SOURCES:
-        if getattr(inp, src.field) is not None:
-            s.was_valid.add(src.frame)
-        elif src.frame in s.was_valid or not grace:
+        if not grace and getattr(inp, src.field) is None:
             active |= src.fault
     # (both buckets see every period: the slow one trips on persistent low rates)
     if s.e2e_bucket.step(inp.e2e_errors) | s.e2e_slow_bucket.step(inp.e2e_errors):

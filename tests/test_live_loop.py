@@ -191,6 +191,16 @@ def test_a_full_disk_turns_the_black_box_off_and_the_crane_keeps_cycling(tmp_pat
     assert cycles >= 0.6 * 3 / PERIOD_S  # it went on cycling after the disk was full
 
 
+def _after_pause(inputs, periods: int):
+    """This period's frames after a pause of the loop: the drives moved on at their speed
+    meanwhile (the sensors' frames are as they were)."""
+    import dataclasses
+
+    moved = {f: dataclasses.replace(d, position_m=d.position_m + d.velocity_mps * PERIOD_S * (periods - 1))
+             for f in ("drive_x", "drive_y", "drive_z") if (d := getattr(inputs, f)) is not None}
+    return dataclasses.replace(inputs, periods=periods, **moved)
+
+
 def _pushing_harness():
     sys.path.insert(0, str(ROOT / "tests"))
     from simplant import Harness
@@ -222,14 +232,15 @@ def test_a_step_after_a_pause_advances_by_the_time_that_passed(periods):
     sent = [ax.commanded for ax in h.state.axes]
     timer = h.state.cycles_in_mode
     x_d = h.state.carts[0].controller.x_d
-    s, out = step(h.state, dataclasses.replace(inputs, periods=periods), cfg)
+    late = _after_pause(inputs, periods)
+    s, out = step(h.state, late, cfg)
     assert s.cycles_in_mode == timer + periods
     a_max, dt = cfg.limits.acceleration_max_mps2, PERIOD_S
     for c, before in zip(out.commands[:2], sent[:2]):
         assert abs(c.target_velocity_mps - before) <= a_max * dt + 1e-12
     # the same, by hand: the quiet periods as periods without fresh data run, the last
     # command sent put back, then this period
-    quiet = dataclasses.replace(inputs, fresh=frozenset())
+    quiet = dataclasses.replace(late, fresh=frozenset(), periods=1)
     for _ in range(periods - 1):
         twin, _ = step(twin, quiet, cfg)
     for ax, v in zip(twin.axes, sent):
@@ -237,14 +248,13 @@ def test_a_step_after_a_pause_advances_by_the_time_that_passed(periods):
     for ax, v in zip(twin.carts, sent):
         ax.controller.v_cmd = v
     twin.winch.float_ctl.v_cmd = sent[2]
-    twin, by_hand = step(twin, dataclasses.replace(inputs, periods=1), cfg)
+    twin, by_hand = step(twin, dataclasses.replace(late, periods=1), cfg)
     assert out.commands == by_hand.commands
     assert s.carts[0].kalman.angle_rad == twin.carts[0].kalman.angle_rad
     assert s.carts[0].controller.x_d == twin.carts[0].controller.x_d != x_d  # the integrators advanced
 
 
 def test_a_wake_up_later_than_its_limit_is_a_loop_fault_with_its_own_event():
-    import dataclasses
 
     from firmware.cycle import step
     from firmware.safety import Fault
@@ -253,9 +263,9 @@ def test_a_wake_up_later_than_its_limit_is_a_loop_fault_with_its_own_event():
     limit = h.config.safety.late_wakeup_limit_s
     at_limit = round(limit / PERIOD_S)  # the time since the last period: exactly the limit
     inputs = h.plant.inputs()
-    s, out = step(h.state, dataclasses.replace(inputs, periods=at_limit), h.config)
-    assert not s.faults & Fault.LOOP_OVERRUNS and not any("late wake-up" in e for e in out.events)
-    s, out = step(s, dataclasses.replace(h.plant.inputs(), periods=at_limit + 1), h.config)
+    s, out = step(h.state, _after_pause(inputs, at_limit), h.config)
+    assert not s.faults and not any("late wake-up" in e for e in out.events), out.events
+    s, out = step(s, _after_pause(h.plant.inputs(), at_limit + 1), h.config)
     assert s.faults & Fault.LOOP_OVERRUNS
     assert any(e.startswith("late wake-up:") for e in out.events)
     assert any("-> CONTROLLED_STOP" in e for e in out.events)

@@ -227,3 +227,32 @@ def test_a_drive_that_disables_itself_is_a_drive_fault():
     assert not h.state.faults & Fault.DRIVE_FAULT  # not at once: enabling takes a moment
     h.run(600)
     assert h.state.faults & Fault.DRIVE_FAULT and h.mode == FirmwareMode.FAULT
+
+
+@pytest.mark.parametrize("source", ["CABLE_ANGLE", "DRIVE_X_STATUS", "LOAD_CELL"])
+def test_a_node_silent_for_a_moment_during_start_up_delays_it_and_one_that_stays_silent_is_a_fault(source):
+    """Start-up, drives disabled: a node still booting, or one that answered and then
+    stalled for a moment (a process starting on a loaded machine), delays start-up; one
+    that has not settled by the end of the start-up grace is its timeout fault."""
+    from firmware.supervision import STARTUP_GRACE_S
+
+    field = {"CABLE_ANGLE": "cable_angle", "DRIVE_X_STATUS": "drive_x", "LOAD_CELL": "load_cell"}[source]
+    fault = {"CABLE_ANGLE": Fault.ANGLE_SENSOR_TIMEOUT, "DRIVE_X_STATUS": Fault.DRIVE_X_TIMEOUT,
+             "LOAD_CELL": Fault.LOAD_CELL_TIMEOUT}[source]
+    grace = round(STARTUP_GRACE_S / DT)
+    h = Harness(length_m=1.25)
+    h.run(20)  # every node answered
+    h.tamper = drop(source, field)
+    h.run(100)  # then this one is silent for 0.2 s (ten times its timeout)
+    assert h.mode == FirmwareMode.STARTUP and not h.state.faults
+    h.tamper = None
+    assert h.run(grace, until=lambda hh: hh.mode == FirmwareMode.IDLE)
+    assert not h.state.faults
+    # silent until the grace is over: its fault, and start-up is over
+    h = Harness(length_m=1.25)
+    h.tamper = drop(source, field)
+    h.run(grace - 2)
+    assert h.mode == FirmwareMode.STARTUP and not h.state.faults
+    h.run(3)
+    assert h.state.faults & fault and h.mode == FirmwareMode.FAULT
+    assert all(cmd == (0.0, 0.0, 0.0) for _, _, cmd, _ in h.history)
