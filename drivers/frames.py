@@ -115,6 +115,7 @@ class Pendant:
     stop_request: int
     target_x_m: float
     target_y_m: float
+    target_length_m: float = 0.0  # 0: no vertical target
 
 
 @dataclass(frozen=True, slots=True)

@@ -19,7 +19,7 @@ from .config import Config, HallCalibration
 from .control.cooperation import CooperationAdmittance
 from .control.horizontal import AxisController
 from .control.limits import AxisLimits
-from .control.vertical import FloatAdmittance
+from .control.vertical import FloatAdmittance, WinchMove
 from .estimation.cable_angle import ControlAngle, DisagreementMonitor, EncoderHoming, angle_filter, hall_angle
 from .estimation.intent import IntentObserver
 from .estimation.motion import AccelerationFusion, CableLength
@@ -135,7 +135,7 @@ class CartAxis:
 
 
 class WinchAxis:
-    """The winch: the cable length, its acceleration, float mode."""
+    """The winch: the cable length, its acceleration, float mode, autonomous moves."""
 
     name = "Z"
     drive_field = "drive_z"
@@ -150,6 +150,8 @@ class WinchAxis:
                                  f.max_length_m, config.safety.stop_deceleration_mps2, lim.reaction_time_s)
         self.float_ctl = FloatAdmittance(f.virtual_mass_kg, f.virtual_damping_Nspm, f.force_deadband_N,
                                          self.limits, dt, f.force_filter_hz)
+        self.move = WinchMove(self.limits, w.move_speed_mps, w.move_acceleration_mps2, w.move_jerk_mps3,
+                              w.move_position_gain_per_s, dt)
         #: the length assumed until the winch has homed it
         self.nominal_length_m = nominal_length_m(config)
         self.velocity_max_mps = lim.winch_velocity_max_mps

@@ -8,8 +8,6 @@ the experiments; the two-process bench puts the same exchange on a real bus.
 """
 from __future__ import annotations
 
-import dataclasses
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from drivers.codec import Codec, Packer
@@ -42,15 +40,7 @@ class Run:
 class Lockstep:
     """The firmware's ``step`` and the simulator, one period at a time: ``run(seconds)``."""
 
-    def __init__(self, scenario: Scenario, config: Config | None = None, codec: Codec | None = None,
-                 winch_profile: Callable[[float], float | None] | None = None):
-        """``winch_profile``: time -> winch velocity (m/s, positive pays out), or None to
-        leave the winch to the firmware. The experiments drive the winch with it the
-        way the paper's real-time computer did for its vertical autonomous moves; the
-        firmware is told it is its own command, so its estimators see what they
-        would have seen had it sent it."""
-        self.winch_profile = winch_profile
-        self._winch_previous = 0.0
+    def __init__(self, scenario: Scenario, config: Config | None = None, codec: Codec | None = None):
         self.codec = codec or Codec()
         self.sim = Simulator(scenario, self.codec)
         self.config = config or Config()
@@ -68,15 +58,6 @@ class Lockstep:
         inputs = inputs_from_receiver(self.receiver, self.cycle)
         self.receiver.tick()
         self.state, out = step(self.state, inputs, self.config)
-        if self.winch_profile is not None:
-            v = self.winch_profile(self.cycle * PERIOD_S)
-            if v is not None:
-                z = out.commands[2]
-                out = dataclasses.replace(out, commands=(*out.commands[:2], dataclasses.replace(
-                    z, target_velocity_mps=round(v, 4))))
-                winch = self.state.winch  # step has just recorded its own command: put ours there
-                winch.commanded_accel = (v - self._winch_previous) / PERIOD_S
-                winch.commanded = self._winch_previous = v
         est = out.snapshot[0]
         self.invariants.observe(self.cycle, self.state, out, (*est.cart_position_m, est.cable_length_m
                                                              if est.length_ok else float("nan")))

@@ -124,6 +124,7 @@ class PendantEvent:
     stop: str = choice("keep", ("keep", "on", "off"))
     target_x_m: float = num(math.nan, 0.0, 6.5)
     target_y_m: float = num(math.nan, 0.0, 6.5)
+    target_length_m: float = num(math.nan, 0.0, 4.0, doc="autonomous target cable length (0: none)")
 
 
 @dataclass(frozen=True)

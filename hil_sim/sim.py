@@ -41,6 +41,7 @@ class PendantState:
     stop: bool = False
     target_x_m: float = 1.65
     target_y_m: float = 1.075
+    target_length_m: float = 0.0  # none: the winch holds its length
 
 
 def rails(codec: Codec) -> dict[str, tuple[tuple[str, float, float], ...]]:
@@ -115,6 +116,8 @@ class Simulator:
                 p.target_x_m = e.target_x_m
             if not math.isnan(e.target_y_m):
                 p.target_y_m = e.target_y_m
+            if not math.isnan(e.target_length_m):
+                p.target_length_m = e.target_length_m
             self._next_event += 1
 
     def _active(self, kind: str):
@@ -165,7 +168,7 @@ class Simulator:
         if spec.schedule.due(self.syncs - 1):
             p = self.pendant
             frames["PENDANT"] = Pendant(int(p.deadman), int(p.mode), int(p.float_on), int(p.fault_reset),
-                                        int(p.stop), p.target_x_m, p.target_y_m)
+                                        int(p.stop), p.target_x_m, p.target_y_m, p.target_length_m)
         self._analogue_faults(frames)
         stuck_now = {f.source for f in self._active("stuck")}
         for name in list(self._stuck):

@@ -6,6 +6,7 @@ stop ramp, or holding still), for the winch float mode (or its ramp to rest);
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from drivers.dbc import PERIOD_S
@@ -143,11 +144,23 @@ def _winch(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config: Con
         w.float_ctl.reset(w.commanded)
     s.float_active = floating
     if floating:
+        w.move.reset(math.nan, 0.0)
         cmd = w.float_ctl.step(est.operator_force_N, est.cable_length_m)
         if lift_inhibited(s, est) and cmd < 0.0:  # no lifting: at most a ramp out of a lift
             cmd = max(cmd, stop_step(w.commanded, decel, est.cable_length_m, w.limits, PERIOD_S))
             w.follow(cmd)
         return cmd
+    if mode == FirmwareMode.AUTONOMOUS and est.length_ok and inp.drive_z is not None:
+        # to the pendant's target length (0: none, the length held), from the cable as it is
+        if w.move.length_m != w.move.length_m:
+            w.move.reset(est.cable_length_m, w.commanded)
+        cmd = w.move.step(inp.pendant.target_length_m if inp.pendant else 0.0, est.cable_length_m)
+        if lift_inhibited(s, est) and cmd < 0.0:  # no lifting: at most a ramp out of a lift
+            cmd = max(cmd, stop_step(w.commanded, decel, est.cable_length_m, w.limits, PERIOD_S))
+            w.move.reset(est.cable_length_m, cmd)
+        w.float_ctl.reset(cmd)
+        return cmd
+    w.move.reset(math.nan, 0.0)
     if mode in ACTIVE_MODES or mode == FirmwareMode.CONTROLLED_STOP:
         cmd = stop_step(w.commanded, decel, est.cable_length_m, w.limits, PERIOD_S) if est.length_ok \
             else ramp_to_zero(w.commanded, decel, PERIOD_S)

@@ -1,4 +1,5 @@
-"""Float mode: admittance M_v v_dot + B_v v = f_H (SPEC 6, paper Fig. 7-8)."""
+"""The winch's two laws: float mode, the admittance M_v v_dot + B_v v = f_H (SPEC 6, paper
+Fig. 7-8), and autonomous vertical moves to the pendant's target length."""
 from __future__ import annotations
 
 import math
@@ -44,3 +45,66 @@ class FloatAdmittance:
         self.v_up = -v  # anti-windup against the limits
         self.v_cmd = v
         return v
+
+
+class WinchMove:
+    """An autonomous vertical move: the cable length to the pendant's target (0: none, the
+    winch holds the length it had), as commercial assist devices offer it.
+
+    The reference is a trapezoid (at most ``speed``, ``accel``; it brakes on
+    sqrt(2 a d), so it lands on the target at rest) smoothed by two first-order lags of
+    tau = 2.2 a / (e jerk): monotone, so it never passes the target; no faster and no
+    harder than the trapezoid; and the jerk of even a direct turn from +a to -a stays
+    below ``jerk``. The command is the reference's speed with the length's error to the
+    reference fed back. The target is kept inside the vertical range. Positive speeds
+    pay cable out (lower), as everywhere on the winch.
+    """
+
+    def __init__(self, limits: AxisLimits, speed_mps: float, accel_mps2: float, jerk_mps3: float,
+                 position_gain_per_s: float, dt_s: float):
+        self.limits = limits
+        self.speed = min(speed_mps, limits.v_max_mps)
+        self.accel = min(accel_mps2, limits.a_max_mps2)
+        self.gain = position_gain_per_s
+        self.dt_s = dt_s
+        self.tau_s = 2.2 * self.accel / (math.e * jerk_mps3)
+        self._alpha = 1.0 - math.exp(-dt_s / self.tau_s)
+        self.reset(math.nan, 0.0)
+
+    def reset(self, length_m: float, velocity_mps: float) -> None:
+        """Start from the cable as it is (NaN: at the first step)."""
+        self.target_m = length_m
+        self._trapezoid = [length_m, velocity_mps]  # position, speed
+        self._lag = [length_m, length_m]
+        self.length_m = length_m  # the reference
+        self.speed_mps = velocity_mps
+        self.accel_mps2 = 0.0
+
+    @property
+    def moving(self) -> bool:
+        return self.speed_mps != 0.0 or self._trapezoid[1] != 0.0
+
+    def step(self, target_m: float, cable_length_m: float) -> float:
+        """One period: the winch speed for ``target_m`` (0: none, hold)."""
+        if self.length_m != self.length_m:
+            self.reset(cable_length_m, 0.0)
+        if target_m > 0.0:
+            self.target_m = self.limits.clamp_target(target_m)
+        dt, a = self.dt_s, self.accel
+        r, v = self._trapezoid
+        e = self.target_m - r
+        want = math.copysign(min(self.speed, math.sqrt(2.0 * a * abs(e))), e)
+        v += min(max(want - v, -a * dt), a * dt)
+        if v * e > 0.0 and abs(v * dt) >= abs(e):  # lands this period: on the target, at rest
+            r, v = self.target_m, 0.0
+        else:
+            r += v * dt
+        self._trapezoid[:] = (r, v)
+        lag, k = self._lag, self._alpha
+        lag[0] += k * (r - lag[0])
+        lag[1] += k * (lag[0] - lag[1])
+        if v == 0.0 and abs(lag[0] - r) < 1e-10 and abs(lag[1] - r) < 1e-10:
+            lag[0] = lag[1] = r  # settled: at rest exactly
+        speed = (lag[1] - self.length_m) / dt
+        self.accel_mps2, self.speed_mps, self.length_m = (speed - self.speed_mps) / dt, speed, lag[1]
+        return self.speed_mps + self.gain * (self.length_m - cable_length_m)

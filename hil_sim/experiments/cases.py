@@ -12,6 +12,7 @@ from firmware.estimation.vertical import MassEstimator
 from firmware.units import DEG
 
 from .common import (
+    CM_OFFSET_M,
     Metric,
     Result,
     Trace,
@@ -480,15 +481,34 @@ METHODS = ("accelerometer", "individual", "fusion")
 
 
 def e6_winch(t: float) -> float | None:
-    """Zone I slow, zone III fast vertical autonomous moves (m/s, + pays out)."""
+    """Zone I slow, zone III fast vertical moves: the winch speed wanted (m/s, + pays out)."""
     lo, hi = ZONES["I"]
     if lo <= t < hi:
         return 0.12 * math.sin(2 * math.pi * 0.25 * (t - lo))
     lo, hi = ZONES["III"]
     if lo <= t < hi:
-        # five whole periods in the zone: the move ends at rest, as a drive can follow
+        # five whole periods in the zone: the move ends where it began
         return 0.45 * math.sin(2 * math.pi * 0.625 * (t - lo))
-    return 0.0
+    return None
+
+
+def e6_length_targets(length0_m: float, every_s: float = 0.05) -> list[dict]:
+    """The pendant's target cable length for the zone I and III moves, sent as the
+    pendant sends it (20 Hz): the length e6_winch's speeds give, so the firmware's own
+    vertical move (limits, reference filter) drives the winch as a site would, and the
+    estimators see only the acceleration the drive really makes."""
+    events = []
+    for zone in ("I", "III"):
+        lo, hi = ZONES[zone]
+        length, t = length0_m, lo
+        while t < hi:
+            events.append({"at_s": round(t, 4), "target_length_m": round(length, 4)})
+            # (the speed over the next interval, integrated exactly enough at 1 ms)
+            for k in range(round(every_s / 0.001)):
+                length += e6_winch(t + k * 0.001) * 0.001
+            t += every_s
+        events.append({"at_s": round(hi, 4), "target_length_m": round(length0_m, 4)})
+    return events
 
 
 def e6_run(short: bool = False, seed: int = 17) -> Trace:
@@ -498,9 +518,12 @@ def e6_run(short: bool = False, seed: int = 17) -> Trace:
     targets = (1.25, 2.05, 1.25, 2.05, 1.65)
     for k, x in enumerate(targets):
         horizontal.append({"at_s": lo + 0.2 + k * (hi - lo - 1.0) / len(targets), "target_x_m": x})
-    scn = scenario("mass", 1.25, zones["III"][1] + 0.5, seed,
-                   pendant_events=[{"at_s": COOPERATION_AT_S, "mode": "autonomous"}, *horizontal])
-    return run(scn, config({"horizontal": {"autonomous_angle_feedback": False}}), winch_profile=e6_winch)
+    payload_length = 1.25
+    vertical = e6_length_targets(payload_length - CM_OFFSET_M)
+    events = sorted([{"at_s": COOPERATION_AT_S, "mode": "autonomous"}, *horizontal, *vertical],
+                    key=lambda e: e["at_s"])
+    scn = scenario("mass", payload_length, zones["III"][1] + 0.5, seed, pendant_events=events)
+    return run(scn, config({"horizontal": {"autonomous_angle_feedback": False}}))
 
 
 def mass_per_method(tr: Trace, forgetting: float = 0.998) -> dict[str, np.ndarray]:
@@ -572,8 +595,10 @@ def e6(short: bool = False, float_trace: Trace | None = None):
     metrics.append(figure_only("operator-force error, fusion against accelerometer, E5 float run",
                                "reduction", reduction_float, 0.40))
     discussion = [
-        "The winch is driven through a slow (zone I, 0.12 m/s, 0.25 Hz) and a fast (zone III, "
-        "0.45 m/s, 0.625 Hz) vertical move, and the bridge through steps of 0.8 m without angle "
+        "The winch makes a slow (zone I, 0.12 m/s, 0.25 Hz) and a fast (zone III, 0.45 m/s, "
+        "0.625 Hz) vertical move, the firmware's own autonomous moves to the pendant's target "
+        "length sent at 20 Hz (the acceleration the estimators see is the drive's, not a "
+        "scripted one), and the bridge through steps of 0.8 m without angle "
         "feedback (zone II, sway up to several degrees), nobody touching. Each method's "
         "acceleration goes through the firmware's recursive mass estimator (forgetting 0.998); "
         "the error is relative to the true 45 kg (the paper does not say its unit).",

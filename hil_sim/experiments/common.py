@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -66,9 +65,8 @@ class Trace:
         return self.truth["t_s"]
 
 
-def run(scn: sc.Scenario, cfg: fwconfig.Config, seconds: float | None = None,
-        winch_profile: Callable[[float], float | None] | None = None) -> Trace:
-    ls = Lockstep(scn, cfg, winch_profile=winch_profile)
+def run(scn: sc.Scenario, cfg: fwconfig.Config, seconds: float | None = None) -> Trace:
+    ls = Lockstep(scn, cfg)
     rec = ls.run(seconds if seconds is not None else scn.run.duration_s)
     truth = {k: np.array([row[k] for row in rec.truth], dtype=float) for k, v in rec.truth[0].items()
              if isinstance(v, (int, float))}

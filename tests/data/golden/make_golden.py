@@ -30,11 +30,18 @@ def main() -> int:
         tmp = Path(tmp)
         cfg = tmp / "record.toml"
         trace = tmp / "hil_coop.log"
+        # (both programs under SCHED_FIFO as deployed, so a busy machine does not stall
+        # the recording into faults: the service section does not change what is computed)
         cfg.write_text((HERE / "site.toml").read_text()
-                       + f'\n[blackbox]\nenabled = true\npath = "{trace}"\nmax_bytes = 100000000\n')
+                       + f'\n[blackbox]\nenabled = true\npath = "{trace}"\nmax_bytes = 100000000\n'
+                       + '\n[service]\nrealtime_priority = 80\nlock_memory = true\n')
         with netns.namespace("crane-golden") as ns:
-            run_pair(str(ROOT / "tests/data/scenarios/hil_coop.toml"), tmp / "run", "udp_multicast",
-                     UDP_MULTICAST_GROUP, config=str(cfg), prefix=netns.exec_argv(ns, []))
+            run = run_pair(str(ROOT / "tests/data/scenarios/hil_coop.toml"), tmp / "run", "udp_multicast",
+                           UDP_MULTICAST_GROUP, config=str(cfg), prefix=netns.exec_argv(ns, []), sim_priority=79)
+        print(run.firmware_out, end="")
+        if "faults: none" not in run.firmware_out:
+            print("make_golden: the recorded run faulted; not a golden run")
+            return 1
         with open(trace, "rb") as src, gzip.open(HERE / "hil_coop.log.gz", "wb") as dst:
             shutil.copyfileobj(src, dst)
         shutil.copy(tmp / "hil_coop.meta.json", HERE / "hil_coop.meta.json")

@@ -1,0 +1,145 @@
+"""Autonomous vertical moves: the pendant's target cable length, reached inside the
+winch's move limits and the vertical range, no overshoot, nothing without the
+dead-man, the lift inhibit, and a move given up when the mode changes.
+
+The lockstep runs here are checked by the shared invariant checker too (conftest)."""
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from drivers.dbc import PERIOD_S
+from firmware.config import Config
+from firmware.control.limits import AxisLimits
+from firmware.control.vertical import WinchMove
+from hil_sim.experiments.common import CM_OFFSET_M, config, scenario
+from hil_sim.lockstep import Lockstep
+
+CFG = Config()
+W, F = CFG.winch, CFG.float
+
+
+def _move(limits=None) -> WinchMove:
+    lim = limits or AxisLimits(CFG.limits.winch_velocity_max_mps, CFG.limits.winch_acceleration_max_mps2,
+                               F.min_length_m, F.max_length_m, CFG.safety.stop_deceleration_mps2,
+                               CFG.limits.reaction_time_s)
+    return WinchMove(lim, W.move_speed_mps, W.move_acceleration_mps2, W.move_jerk_mps3, 0.0, PERIOD_S)
+
+
+def _reference(move: WinchMove, start_m: float, target_m: float, seconds: float):
+    """The move's reference alone (an ideal winch follows it: no feedback)."""
+    move.reset(start_m, 0.0)
+    length, speed, accel = [], [], []
+    for _ in range(round(seconds / PERIOD_S)):
+        move.step(target_m, move.length_m)
+        length.append(move.length_m)
+        speed.append(move.speed_mps)
+        accel.append(move.accel_mps2)
+    return np.array(length), np.array(speed), np.array(accel)
+
+
+@given(start=st.floats(F.min_length_m, F.max_length_m), target=st.floats(F.min_length_m, F.max_length_m))
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_the_reference_reaches_any_target_within_its_limits_without_overshoot(start, target):
+    length, speed, accel = _reference(_move(), start, target, 6.0)
+    assert abs(length[-1] - target) < 1e-4 and speed[-1] == 0.0
+    assert np.max(np.abs(speed)) <= W.move_speed_mps + 1e-9
+    assert np.max(np.abs(accel)) <= W.move_acceleration_mps2 + 1e-9
+    assert np.max(np.abs(np.diff(accel))) <= W.move_jerk_mps3 * PERIOD_S + 1e-9
+    # monotone: it never passes the target and comes back (to 10 um, a fifth of the
+    # drum encoder's count: the last step lands on the target exactly)
+    d = np.diff(length) * math.copysign(1.0, target - start)
+    assert np.min(d) >= -1e-5
+    beyond = (length - target) * math.copysign(1.0, target - start)
+    assert np.max(beyond) <= 1e-5
+
+
+def test_a_long_move_runs_at_its_speed_and_takes_the_time_its_limits_give():
+    d = 1.0
+    length, speed, _ = _reference(_move(), F.min_length_m, F.min_length_m + d, 6.0)
+    assert np.max(speed) == pytest.approx(W.move_speed_mps, abs=1e-3)
+    arrived = np.nonzero(np.abs(length - (F.min_length_m + d)) < 0.002)[0][0] * PERIOD_S
+    bound = d / W.move_speed_mps + W.move_speed_mps / W.move_acceleration_mps2  # trapezoid
+    # (then the smoothing's two lags: within 2 mm after about 8.6 of their time constants)
+    assert bound <= arrived <= bound + 10 * _move().tau_s
+
+
+def test_a_target_outside_the_vertical_range_is_its_end_and_none_holds():
+    move = _move()
+    length, _, _ = _reference(move, 1.0, F.max_length_m + 1.0, 8.0)
+    assert length[-1] == pytest.approx(F.max_length_m, abs=1e-6)
+    length, _, _ = _reference(move, 1.0, 0.01, 8.0)  # (a target of 1 cm is below any cable)
+    assert length[-1] == pytest.approx(F.min_length_m, abs=1e-6)
+    length, speed, _ = _reference(move, 1.3, 0.0, 2.0)  # 0: none
+    assert np.all(length == 1.3) and np.all(speed == 0.0)
+
+
+def test_the_length_error_is_fed_back():
+    move = WinchMove(_move().limits, W.move_speed_mps, W.move_acceleration_mps2, W.move_jerk_mps3,
+                     W.move_position_gain_per_s, PERIOD_S)
+    move.reset(1.2, 0.0)
+    # at rest on its target, the cable 2 cm short (pulled up): it pays out at gain x error
+    assert move.step(1.2, 1.18) == pytest.approx(W.move_position_gain_per_s * 0.02)
+    assert move.step(1.2, 1.22) == pytest.approx(-W.move_position_gain_per_s * 0.02)
+
+
+def _autonomous(events, seconds, faults=(), mass_kg=45.0):
+    scn = scenario("vmove", 1.25, seconds, 3, payload={"mass_kg": mass_kg}, faults=list(faults),
+                   pendant_events=[{"at_s": 0.8, "mode": "autonomous"}, *events])
+    ls = Lockstep(scn, config())
+    rec = ls.run(seconds)
+    t = np.array([r["t_s"] for r in rec.truth])
+    cable = np.array([r["length_m"] for r in rec.truth]) - CM_OFFSET_M
+    return ls, rec, t, cable
+
+
+@pytest.mark.parametrize("target", [0.9, 1.6])
+def test_the_crane_takes_the_payload_to_the_pendants_height(target):
+    ls, rec, t, cable = _autonomous([{"at_s": 2.0, "target_length_m": target}], 7.0)
+    start = cable[0]
+    assert abs(cable[-1] - target) < 0.002
+    beyond = (cable - target) * math.copysign(1.0, target - start)
+    assert np.max(beyond) < 0.003  # no overshoot worth the name
+    rate = np.array([r["length_rate_mps"] for r in rec.truth])
+    assert 0.9 * W.move_speed_mps < np.max(np.abs(rate)) < 1.2 * W.move_speed_mps
+    assert abs(cable[np.searchsorted(t, 1.9)] - start) < 1e-3  # nothing before the target came
+    assert not [e for _, e in rec.events if "fault" in e]
+
+
+def test_releasing_the_deadman_stops_a_vertical_move():
+    ls, rec, t, cable = _autonomous([{"at_s": 2.0, "target_length_m": 1.7},
+                                     {"at_s": 2.6, "deadman": "off"}], 6.0)
+    z = np.array([c[2] for c in rec.commands])
+    k = np.searchsorted(t, 2.6)
+    assert np.max(np.abs(z[k - 50:k])) > 0.3  # it was moving
+    # stopped: the pendant's next frame (50 ms), then the stop's ramp
+    ramp = round((0.05 + W.move_speed_mps / CFG.safety.stop_deceleration_mps2) / PERIOD_S) + 10
+    assert np.all(z[k + ramp:] == 0.0)
+    assert np.max(np.abs(z[k + ramp // 2:])) > 0.0  # (a ramp, not a step)
+    assert cable[-1] < 1.7 - 0.1
+
+
+def test_a_mode_change_gives_the_move_up_with_a_ramp():
+    ls, rec, t, cable = _autonomous([{"at_s": 2.0, "target_length_m": 1.7},
+                                     {"at_s": 2.6, "mode": "cooperation"}], 6.0)
+    z = np.array([c[2] for c in rec.commands])
+    k = np.searchsorted(t, 2.65)
+    assert np.max(np.abs(z[k - 60:k])) > 0.3
+    ramp = round((0.05 + W.move_speed_mps / CFG.safety.stop_deceleration_mps2) / PERIOD_S) + 10
+    assert np.all(z[k + ramp:] == 0.0)
+    assert np.max(np.abs(np.diff(z))) <= CFG.limits.winch_acceleration_max_mps2 * PERIOD_S + 1e-4
+
+
+def test_no_lifting_while_the_lift_is_inhibited():
+    """Overload (a railed load cell) while the move lifts: the lift ends on a ramp and
+    the winch never lifts again; lowering is still allowed."""
+    ls, rec, t, cable = _autonomous([{"at_s": 2.0, "target_length_m": 0.8},
+                                     {"at_s": 5.0, "target_length_m": 0.7}], 7.0,
+                                    faults=[{"kind": "rail", "source": "LOAD_CELL", "start_s": 2.5}])
+    z = np.array([c[2] for c in rec.commands])
+    k = np.searchsorted(t, 2.5)
+    assert np.min(z[k - 50:k]) < -0.15  # lifting when it came
+    assert np.all(z[k + 200:] >= 0.0)
+    assert cable[-1] > 0.8 + 0.05  # it never got there
