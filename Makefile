@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 NETNS  ?= crane-bench
 
-.PHONY: soak test-loaded runtime-deps experiments failure-table setup sysdeps run test busload bench-codec bench-cycle bench-sim bench-realtime bench-replay install-service vcan netns-up netns-down uml-run clean
+.PHONY: tune-fusion soak test-loaded runtime-deps experiments failure-table setup sysdeps run test busload bench-codec bench-cycle bench-sim bench-realtime bench-replay install-service vcan netns-up netns-down uml-run clean
 
 setup: $(STAMP)
 
@@ -36,6 +36,10 @@ run: setup sysdeps
 test: setup sysdeps
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
+
+# The fusion method's confidences from data: each vertical term against the simulator's truth
+tune-fusion: setup
+	$(BIN)/python -m hil_sim.experiments.fusion_tuning --out build/fusion
 
 busload: setup
 	$(BIN)/python -m drivers.busload

@@ -67,11 +67,15 @@ class Sensors:
         t = self.plant.acc.tension_N + self.rng.gauss(0, self.sc.load_cell.noise_N) + drift_N
         return LoadCell(t, int(t > LOAD_CELL_RATING_N))
 
+    def accel_distance_m(self) -> float:
+        """Pivot to accelerometer now: clamped on the cable, it rides with it as the winch
+        reels (L_a at the start)."""
+        return self.sc.accelerometer.distance_m + (self.plant.s.length_m - self._winch0)
+
     def accelerometer(self, drift_mps2: float = 0.0) -> Accelerometer:
         """Specific force at L_a along the cable, in the sensor's frame (z along e)."""
         p, acc = self.plant, self.plant.acc
         s = p.s
-        la = self.sc.accelerometer.distance_m
         ex, ey, ez = p.unit_vector()
         l = s.length_m
         # e_dot and e_dd from r = l e: r_dot = l_dot e + l e_dot, r_dd = l_dd e + 2 l_dot e_dot + l e_dd
@@ -86,7 +90,7 @@ class Sensors:
         # the sensor is clamped on the cable, in line with it, so it rides with the
         # cable when the winch reels: it is la from the pivot at the start and
         # d = la + (l - l0) now; q = c + d e, q_dd = c_dd + l_dd e + 2 l_dot e_dot + d e_dd
-        d = la + (l - self._winch0)
+        d = self.accel_distance_m()
         ld = s.length_rate_mps
         qx = acc.acx + ldd * ex + 2 * ld * edx + d * eddx
         qy = acc.acy + ldd * ey + 2 * ld * edy + d * eddy

@@ -262,7 +262,8 @@ class Simulator:
             "t_s": self.t_s, "cycle": self.cycle, "x_m": s.cx, "y_m": s.cy, "vx_mps": s.vcx,
             "vy_mps": s.vcy, "ax_mps2": acc.acx, "ay_mps2": acc.acy, "px_m": s.px, "py_m": s.py,
             "pz_m": s.pz, "vpx_mps": s.vpx, "vpy_mps": s.vpy, "vpz_mps": s.vpz,
-            "length_m": s.length_m, "length_rate_mps": s.length_rate_mps,
+            "length_m": s.length_m, "length_rate_mps": s.length_rate_mps, "length_accel_mps2": p.length_accel,
+            "accel_distance_m": self.sensors.accel_distance_m(),
             "theta1_rad": th1, "theta2_rad": th2, "tension_N": acc.tension_N, "taut": int(s.taut),
             "mass_kg": p.m, "force_x_N": fx, "force_y_N": fy, "force_z_N": fz,
             # operator force along the cable, positive lifting (SPEC f_H)
