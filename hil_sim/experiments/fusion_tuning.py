@@ -10,7 +10,8 @@ term as the firmware computes it, from its own signals and ``axial_terms``, is s
 against the same term from the simulator's truth (E5's truth: the true specific force
 along the cable where the sensor is, the sum of the four true terms), over the E6
 moves (slow and fast vertical autonomous moves, horizontal moves with sway) on
-several seeds; sigma_i is the RMS of its error. The shipped [vertical] sigma_e*_mps2
+several seeds and the E5 float run (a person lifting and lowering: the winch follows
+his force, not a smooth profile); sigma_i is the RMS of its error. The shipped [vertical] sigma_e*_mps2
 are what this printed (README); run it again after a change of the sensors, the
 drives or the plant.
 """
@@ -28,21 +29,30 @@ from firmware.estimation.cable_angle import beta1_rate
 from firmware.estimation.vertical import axial_terms
 from firmware.units import G
 
-from .cases import ZONES, e6_run
+from .cases import ZONES, e5_run, e6_run
+
+#: the E5 run floats from here (its person pushes from 3.5 s)
+FLOAT_FROM_S = 3.0
 
 TERMS = ("e1", "e2", "e3", "e4", "e5")
 NAMES = {"e1": "cable length acceleration", "e2": "centripetal term", "e3": "gravity along the cable",
          "e4": "cart acceleration along the cable", "e5": "accelerometer, axial"}
 
 
-def term_errors(tr, distance_m: float) -> dict[str, np.ndarray]:
-    """Per period inside the E6 zones: each estimated term less its truth."""
-    s, tt = tr.signals, tr.truth
-    est = {k: [] for k in TERMS}
-    true = {k: [] for k in TERMS}
+def e6_periods(tr) -> np.ndarray:
+    """The periods inside the E6 zones."""
     sel = np.zeros_like(tr.t, dtype=bool)
     for lo, hi in ZONES.values():
         sel |= (tr.t >= lo + 0.5) & (tr.t < hi)
+    return sel
+
+
+def term_errors(tr, distance_m: float, sel: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Per period of ``sel`` (None: the E6 zones): each estimated term less its truth."""
+    s, tt = tr.signals, tr.truth
+    est = {k: [] for k in TERMS}
+    true = {k: [] for k in TERMS}
+    sel = e6_periods(tr) if sel is None else sel
     for k in np.nonzero(sel)[0]:
         th1, th2 = s["theta1_rad"][k], s["theta2_rad"][k]
         r1, r2 = s["theta1_dot_radps"][k], s["theta2_dot_radps"][k]
@@ -70,18 +80,22 @@ def term_errors(tr, distance_m: float) -> dict[str, np.ndarray]:
     return {k: np.array(est[k]) - np.array(true[k]) for k in TERMS}
 
 
-def tune(seeds=(17, 18, 19)) -> dict:
+def tune(seeds=(17, 18, 19), with_float: bool = True) -> dict:
     distance = Config().geometry.accel_distance_m
     errors = {k: [] for k in TERMS}
-    for seed in seeds:
-        for k, v in term_errors(e6_run(seed=seed), distance).items():
+    runs = [(e6_run(seed=seed), None) for seed in seeds]
+    if with_float:
+        ft = e5_run()
+        runs.append((ft, ft.t >= FLOAT_FROM_S))
+    for tr, sel in runs:
+        for k, v in term_errors(tr, distance, sel).items():
             errors[k].append(v)
     out = {}
     for k in TERMS:
         e = np.concatenate(errors[k])
         out[k] = {"rms_mps2": float(np.sqrt(np.mean(e * e))), "mean_mps2": float(np.mean(e)),
                   "samples": int(e.size)}
-    return {"seeds": list(seeds), "terms": out}
+    return {"seeds": list(seeds), "float_run": with_float, "terms": out}
 
 
 def as_toml(result: dict) -> str:
