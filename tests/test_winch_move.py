@@ -143,3 +143,18 @@ def test_no_lifting_while_the_lift_is_inhibited():
     assert np.min(z[k - 50:k]) < -0.15  # lifting when it came
     assert np.all(z[k + 200:] >= 0.0)
     assert cable[-1] > 0.8 + 0.05  # it never got there
+
+
+def test_a_move_taken_over_from_a_moving_winch_goes_on_from_its_speed():
+    """Autonomous mode entered while the winch moves (from float, say): the reference
+    starts at that speed, no step to rest (then it brakes to its target within its limits)."""
+    move = _move()
+    move.reset(1.0, 0.3)
+    speeds = []
+    for _ in range(round(3.0 / PERIOD_S)):
+        move.step(1.5, move.length_m)
+        speeds.append(move.speed_mps)
+    speeds = np.array(speeds)
+    assert abs(speeds[0] - 0.3) < W.move_acceleration_mps2 * PERIOD_S + 1e-9
+    assert np.max(np.abs(np.diff(speeds))) <= W.move_acceleration_mps2 * PERIOD_S + 1e-9
+    assert move.length_m == pytest.approx(1.5, abs=0.002)

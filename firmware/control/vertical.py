@@ -72,10 +72,13 @@ class WinchMove:
         self.reset(math.nan, 0.0)
 
     def reset(self, length_m: float, velocity_mps: float) -> None:
-        """Start from the cable as it is (NaN: at the first step)."""
+        """Start from the cable as it is, moving at ``velocity_mps`` (NaN: at the first
+        step): the lags as a steady ramp at that speed leaves them, so the reference's speed
+        goes on from it."""
         self.target_m = length_m
-        self._trapezoid = [length_m, velocity_mps]  # position, speed
-        self._lag = [length_m, length_m]
+        lead = velocity_mps * self.tau_s
+        self._trapezoid = [length_m + 2.0 * lead, velocity_mps]  # position, speed
+        self._lag = [length_m + lead, length_m]
         self.length_m = length_m  # the reference
         self.speed_mps = velocity_mps
         self.accel_mps2 = 0.0
