@@ -168,7 +168,7 @@ class WinchConfig:
     move_speed_mps: float = num(0.45, 0.01, 1.6, doc="autonomous vertical moves (the pendant's target length): "
                                 "at most this fast")
     move_acceleration_mps2: float = num(1.8, 0.05, 20.0, doc="autonomous vertical moves: at most this acceleration")
-    move_jerk_mps3: float = num(12.0, 0.5, 1000.0, doc="autonomous vertical moves: at most this jerk")
+    move_jerk_mps3: float = num(12.0, 2.0, 1000.0, doc="autonomous vertical moves: at most this jerk")
     move_position_gain_per_s: float = num(3.0, 0.0, 50.0, doc="autonomous vertical moves: the cable length's error "
                                           "to the move's reference, fed back")
 

@@ -14,6 +14,7 @@ from drivers.dbc import PERIOD_S
 from firmware.config import Config
 from firmware.control.limits import AxisLimits
 from firmware.control.vertical import WinchMove
+from hil_sim.experiments.cases import person
 from hil_sim.experiments.common import CM_OFFSET_M, config, scenario
 from hil_sim.lockstep import Lockstep
 
@@ -158,3 +159,59 @@ def test_a_move_taken_over_from_a_moving_winch_goes_on_from_its_speed():
     assert abs(speeds[0] - 0.3) < W.move_acceleration_mps2 * PERIOD_S + 1e-9
     assert np.max(np.abs(np.diff(speeds))) <= W.move_acceleration_mps2 * PERIOD_S + 1e-9
     assert move.length_m == pytest.approx(1.5, abs=0.002)
+
+
+def _cable_run(start_cable_m, seconds, events, faults=(), cfg_over=None, auto_at=0.8, operator=()):
+    pre = [{"at_s": auto_at, "mode": "autonomous"}] if auto_at is not None else []
+    scn = scenario("vmove", start_cable_m + CM_OFFSET_M, seconds, 3, faults=list(faults), operator=list(operator),
+                   pendant_events=[*pre, *events])
+    ls = Lockstep(scn, config(cfg_over))
+    rec = ls.run(seconds)
+    t = np.array([r["t_s"] for r in rec.truth])
+    cable = np.array([r["length_m"] for r in rec.truth]) - CM_OFFSET_M
+    z = np.array([c[2] for c in rec.commands])
+    return ls, rec, t, cable, z
+
+
+@pytest.mark.parametrize("fault", [{"kind": "stuck", "source": "WINCH_SENSOR", "start_s": 4.2},
+                                   {"kind": "drive_stall", "source": "Z", "start_s": 2.6}])
+def test_a_frozen_length_or_a_stalled_drive_is_not_chased_past_the_move_speed(fault):
+    """(The length's error fed back would have driven the command to 0.58 m/s and the
+    cable 12 mm past the range before the fault was detected.)"""
+    ls, rec, t, cable, z = _cable_run(0.8, 7.0, [{"at_s": 2.0, "target_length_m": 1.75}], [fault])
+    assert np.max(np.abs(z)) <= W.move_speed_mps + 1e-9
+    assert F.min_length_m - 0.002 <= cable.min() and cable.max() <= F.max_length_m + 0.002
+
+
+@pytest.mark.parametrize("speed", [0.2, -0.2])
+def test_taken_over_moving_with_no_target_it_stops_where_it_can_and_holds(speed):
+    """Float to autonomous while the person moves the load, no target sent: the winch
+    brakes and holds where it stopped; it does not go back to where it was taken over."""
+    events = [{"at_s": 0.8, "mode": "cooperation"}, {"at_s": 1.6, "float_on": "on"},
+              {"at_s": 3.0, "mode": "autonomous", "float_on": "off"}]
+    ls, rec, t, cable, z = _cable_run(1.2, 7.0, events, auto_at=None,
+                                      operator=[person("z", speed, 2.0, 1.2, max_force_N=60.0)])
+    k = np.searchsorted(t, 3.0)
+    after = cable[k:]
+    furthest = after.min() if speed > 0 else after.max()  # (+ speed: lifting, the cable shortens)
+    assert abs(after[-1] - furthest) < 0.002
+    assert abs(after[-1] - after[0]) > 0.005  # it did move on a little while braking
+
+
+def test_the_target_withdrawn_mid_move_stops_it_where_it_can():
+    ls, rec, t, cable, z = _cable_run(0.8, 6.0, [{"at_s": 2.0, "target_length_m": 1.75},
+                                                 {"at_s": 2.9, "target_length_m": 0.0}])
+    k = np.searchsorted(t, 2.9)
+    v = W.move_speed_mps
+    braking = v * v / (2 * W.move_acceleration_mps2) + 2 * v * _move().tau_s + 0.05 * v  # + a pendant period
+    assert cable[k] < cable[-1] <= cable[k] + braking + 0.01
+    assert abs(cable[-1] - cable[np.searchsorted(t, 4.5)]) < 0.001  # and holds
+
+
+@pytest.mark.parametrize("over", [{"move_jerk_mps3": 1000.0},
+                                  {"move_speed_mps": 1.6, "move_acceleration_mps2": 20.0, "move_jerk_mps3": 1000.0,
+                                   "move_position_gain_per_s": 50.0}])
+def test_the_fastest_move_settings_allowed_still_keep_to_the_vertical_range(over):
+    ls, rec, t, cable, z = _cable_run(0.8, 6.0, [{"at_s": 2.0, "target_length_m": 1.75}], cfg_over={"winch": over})
+    assert cable.max() <= F.max_length_m + 0.001
+    assert not ls.violations

@@ -21,7 +21,7 @@ from ..safety import ACTIVE_MODES
 from ..units import G
 from .gains import Gains, autonomous_gains, baseline_gain, cooperation_gains
 from .horizontal import AUTONOMOUS, COOPERATION
-from .limits import ramp_to_zero, stop_step
+from .limits import limit_velocity, ramp_to_zero, stop_step
 
 
 @dataclass(slots=True)
@@ -155,6 +155,7 @@ def _winch(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config: Con
         if w.move.length_m != w.move.length_m:
             w.move.reset(est.cable_length_m, w.commanded)
         cmd = w.move.step(inp.pendant.target_length_m if inp.pendant else 0.0, est.cable_length_m)
+        cmd = limit_velocity(cmd, w.commanded, est.cable_length_m, w.limits, PERIOD_S)  # walls, as float's
         if lift_inhibited(s, est) and cmd < 0.0:  # no lifting: at most a ramp out of a lift
             cmd = max(cmd, stop_step(w.commanded, decel, est.cable_length_m, w.limits, PERIOD_S))
             w.move.reset(est.cable_length_m, cmd)

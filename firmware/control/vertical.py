@@ -56,7 +56,10 @@ class WinchMove:
     tau = 2.2 a / (e jerk): monotone, so it never passes the target; no faster and no
     harder than the trapezoid; and the jerk of even a direct turn from +a to -a stays
     below ``jerk``. The command is the reference's speed with the length's error to the
-    reference fed back. The target is kept inside the vertical range. Positive speeds
+    reference fed back, never faster than ``speed``; the wall curve of the vertical range
+    then applies as to every winch command. The target is kept inside the range; with
+    no target (taken over moving, or the target withdrawn, 0) it stops where it can and
+    holds there. Positive speeds
     pay cable out (lower), as everywhere on the winch.
     """
 
@@ -75,13 +78,20 @@ class WinchMove:
         """Start from the cable as it is, moving at ``velocity_mps`` (NaN: at the first
         step): the lags as a steady ramp at that speed leaves them, so the reference's speed
         goes on from it."""
-        self.target_m = length_m
         lead = velocity_mps * self.tau_s
         self._trapezoid = [length_m + 2.0 * lead, velocity_mps]  # position, speed
         self._lag = [length_m + lead, length_m]
+        self._requested = False  # a target of the pendant's is being followed
+        self.target_m = self._stopping_point()
         self.length_m = length_m  # the reference
         self.speed_mps = velocity_mps
         self.accel_mps2 = 0.0
+
+    def _stopping_point(self) -> float:
+        """Where the trapezoid comes to rest braking now: held there when no target is
+        asked for (taken over moving, or the pendant's target withdrawn mid-move)."""
+        r, v = self._trapezoid
+        return self.limits.clamp_target(r + v * abs(v) / (2.0 * self.accel)) if r == r else r
 
     @property
     def moving(self) -> bool:
@@ -92,7 +102,9 @@ class WinchMove:
         if self.length_m != self.length_m:
             self.reset(cable_length_m, 0.0)
         if target_m > 0.0:
-            self.target_m = self.limits.clamp_target(target_m)
+            self.target_m, self._requested = self.limits.clamp_target(target_m), True
+        elif self._requested:  # withdrawn: stop where it can and hold there
+            self.target_m, self._requested = self._stopping_point(), False
         dt, a = self.dt_s, self.accel
         r, v = self._trapezoid
         e = self.target_m - r
@@ -110,4 +122,6 @@ class WinchMove:
             lag[0] = lag[1] = r  # settled: at rest exactly
         speed = (lag[1] - self.length_m) / dt
         self.accel_mps2, self.speed_mps, self.length_m = (speed - self.speed_mps) / dt, speed, lag[1]
-        return self.speed_mps + self.gain * (self.length_m - cable_length_m)
+        # (the length's error fed back never makes it faster than its speed: a length
+        # estimate that froze, or a drive that stalls, is not chased)
+        return min(max(self.speed_mps + self.gain * (self.length_m - cable_length_m), -self.speed), self.speed)
