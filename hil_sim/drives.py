@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections import deque
 
 from drivers.frames import ControlWord, StatusWord
 
@@ -123,14 +124,20 @@ def _toward_zero(v: float, dv: float) -> float:
 
 
 class VelocityLoop:
-    """PI velocity loop of a cart drive with a force limit (finite bandwidth)."""
+    """PI velocity loop of a drive with a force limit (finite bandwidth), on the axis's
+    mass: a cart (with its friction, in the plant) or the winch's drum inertia and the
+    payload. ``hold_N`` starts the integral at the force that holds the axis (the winch
+    holding its load at power-up). The loop itself runs on the drive's motor encoder at
+    a rate far above the bus's, so it sees the axis's velocity; what the drive reports on
+    the bus is ``Feedback``'s."""
 
-    def __init__(self, moving_mass_kg: float, bandwidth_hz: float, force_max_N: float):
+    def __init__(self, moving_mass_kg: float, bandwidth_hz: float, force_max_N: float,
+                 hold_N: float = 0.0):
         w = 2 * math.pi * bandwidth_hz
         self.kp = moving_mass_kg * w
         self.ki = self.kp * w / 4
         self.force_max = force_max_N
-        self.integral = 0.0
+        self.integral = hold_N
 
     def force(self, reference: float, velocity: float, dt: float) -> float:
         err = reference - velocity
@@ -140,14 +147,21 @@ class VelocityLoop:
         return min(max(f, -self.force_max), self.force_max)
 
 
-class WinchLoop:
-    """The winch is stiff: its cable length rate follows the reference with
-    first-order bandwidth and an acceleration limit."""
+class Feedback:
+    """A drive's position and velocity as it reports them on the bus: the position in
+    whole encoder counts, latched at one SYNC and sent ``delay_cycles`` SYNCs later; the
+    velocity the difference of two consecutive latched positions over the period (so it
+    carries the counts' quantisation: one count per period, 5 mm/s at 10 um and 2 ms)."""
 
-    def __init__(self, bandwidth_hz: float, accel_max_mps2: float):
-        self.w = 2 * math.pi * bandwidth_hz
-        self.accel_max = accel_max_mps2
+    def __init__(self, count_m: float, period_s: float, position_m: float, delay_cycles: int = 1):
+        self.count_m = count_m
+        self.period_s = period_s
+        c = round(position_m / count_m)
+        self._counts = deque([c] * (delay_cycles + 2), maxlen=delay_cycles + 2)
 
-    def accel(self, reference: float, rate: float) -> float:
-        a = self.w * (reference - rate)
-        return min(max(a, -self.accel_max), self.accel_max)
+    def sample(self, position_m: float) -> tuple[float, float]:
+        """At a SYNC: latch the true position, return (position, velocity) as sent now."""
+        c = self._counts
+        c.append(round(position_m / self.count_m))
+        now, before = c[1], c[0]  # the latched count delay_cycles ago, and the one before it
+        return now * self.count_m, (now - before) * self.count_m / self.period_s

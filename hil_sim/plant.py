@@ -14,6 +14,19 @@ together. T < 0 means the cable goes slack: the payload flies free until the
 cable is taut again, when an inelastic impulse along the cable re-tensions it
 (and kicks the carts). RK4 sub-steps; after each, the taut constraint
 |p - c| = l and its rate are restored by projection.
+
+Friction on the carts: viscous (b v) and Coulomb (the drive train's, plus the
+wheels' rolling resistance on their rails, a coefficient times the load) with
+breakaway: a cart at rest stays stuck, held like a clamped cart, until the
+force on it (its drive and the cable's pull) exceeds its breakaway friction;
+a sliding cart sticks again when its velocity crosses zero with less than
+that force on it. The Coulomb force's sign is held over a sub-step.
+
+The winch, when given an inertia (``winch_mass_kg``, the motor, gearbox and
+drum seen at the cable), is driven by its drive's force, not by a prescribed
+acceleration: M_w l_dd = F_w + T - b_w l_d - F_c,w(l_d), solved together with
+the tension (l positive paying out: the tension pulls cable off the drum).
+Without it, ``step``'s length acceleration is imposed (an ideal winch).
 """
 from __future__ import annotations
 
@@ -55,16 +68,34 @@ class Accelerations:
 class Plant:
     def __init__(self, mass_kg: float, cart_mass_x_kg: float, cart_mass_y_kg: float,
                  friction_x_Nspm: float, friction_y_Nspm: float, state: PlantState,
-                 hold_carts: bool = False):
+                 hold_carts: bool = False, coulomb_x_N: float = 0.0, coulomb_y_N: float = 0.0,
+                 rolling_coefficient: float = 0.0, breakaway_ratio: float = 1.0,
+                 winch_mass_kg: float | None = None, winch_friction_Nspm: float = 0.0,
+                 winch_coulomb_N: float = 0.0):
         self.m = mass_kg
         self.mx, self.my = cart_mass_x_kg, cart_mass_y_kg
         self.bx, self.by = friction_x_Nspm, friction_y_Nspm
+        self.coulomb = (coulomb_x_N, coulomb_y_N)
+        self.rolling = rolling_coefficient
+        self.breakaway_ratio = breakaway_ratio
+        self.mw = winch_mass_kg
+        self.bw = winch_friction_Nspm
+        self.cw = winch_coulomb_N
         self.s = state
         self.hold_carts = hold_carts
+        #: each cart stuck by its static friction (at rest and not pushed beyond breakaway)
+        self.stuck = [self.kinetic_friction_N(0) > 0.0, self.kinetic_friction_N(1) > 0.0]
         self.acc = Accelerations()
         self.length_accel = 0.0
         self.retension_impulses = 0
         self.last_impulse_Ns = 0.0
+        self.breakaways = 0
+
+    def kinetic_friction_N(self, axis: int) -> float:
+        """Coulomb friction of a cart: its drive train's and its wheels' rolling resistance
+        under (cart + payload) g."""
+        mass = (self.mx, self.my)[axis] + self.m
+        return self.coulomb[axis] + self.rolling * mass * G
 
     @classmethod
     def hanging(cls, mass_kg: float, length_m: float, x_m: float, y_m: float, **kw) -> Plant:
@@ -72,14 +103,20 @@ class Plant:
         return cls(mass_kg, state=s, **kw)
 
     # -- dynamics ---------------------------------------------------------------------
-    def _derivs(self, cx, cy, vcx, vcy, px, py, pz, vpx, vpy, vpz, l, ld, ldd, fdx, fdy, fo, taut):
-        """Accelerations (acx, acy, apx, apy, apz) and tension."""
+    def _derivs(self, cx, cy, vcx, vcy, px, py, pz, vpx, vpy, vpz, l, ld, ldd, fdx, fdy, fo, taut,
+                hold_x, hold_y, fw):
+        """Accelerations (acx, acy, apx, apy, apz), tension and the length acceleration.
+        ``fdx``/``fdy`` include the Coulomb friction held over the step; ``fw`` is the winch
+        drive's force (None: ``ldd`` imposed)."""
         m = self.m
         rx, ry, rz = px - cx, py - cy, pz
         r = math.sqrt(rx * rx + ry * ry + rz * rz)
         ex, ey, ez = rx / r, ry / r, rz / r
         fox, foy, foz = fo
-        hold = self.hold_carts
+        if fw is not None:
+            # the winch's own forces besides the tension: drive, viscous, Coulomb (smoothed
+            # over 1 mm/s so that a winch holding its load does not chatter)
+            fwn = fw - self.bw * ld - self.cw * math.tanh(ld * 1000.0)
         if taut:
             # |e_dot|^2 from the relative velocity: r_dot = l_dot e + l e_dot
             wx, wy, wz = vpx - vcx, vpy - vcy, vpz
@@ -87,42 +124,83 @@ class Plant:
             edot_sq = max(0.0, (wx * wx + wy * wy + wz * wz) - rd * rd) / (l * l)
             cos_phi = -ez
             e_dot_f = ex * fox + ey * foy + ez * foz
-            if hold:
-                tension = m * (G * cos_phi - ldd + l * edot_sq) + e_dot_f
+            num = m * (G * cos_phi + l * edot_sq) + e_dot_f
+            den = 1.0
+            if not hold_x:
+                num -= m * ex * (fdx - self.bx * vcx) / self.mx
+                den += m * ex * ex / self.mx
+            if not hold_y:
+                num -= m * ey * (fdy - self.by * vcy) / self.my
+                den += m * ey * ey / self.my
+            if fw is None:
+                tension = (num - m * ldd) / den
             else:
-                free_x = (fdx - self.bx * vcx) / self.mx
-                free_y = (fdy - self.by * vcy) / self.my
-                num = m * (G * cos_phi - ex * free_x - ey * free_y - ldd + l * edot_sq) + e_dot_f
-                den = 1.0 + m * ex * ex / self.mx + m * ey * ey / self.my
-                tension = num / den
+                # M_w l_dd = fwn + T and T = (num - m l_dd) / den, together
+                ldd = (fwn + num / den) / (self.mw + m / den)
+                tension = (num - m * ldd) / den
             if tension < 0.0:
                 tension = 0.0  # the cable cannot push: slack from here on
+                if fw is not None:
+                    ldd = fwn / self.mw
         else:
             tension = 0.0
-        if hold:
-            acx = acy = 0.0
-        else:
-            acx = (fdx - self.bx * vcx + tension * ex) / self.mx
-            acy = (fdy - self.by * vcy + tension * ey) / self.my
+            if fw is not None:
+                ldd = fwn / self.mw
+        acx = 0.0 if hold_x else (fdx - self.bx * vcx + tension * ex) / self.mx
+        acy = 0.0 if hold_y else (fdy - self.by * vcy + tension * ey) / self.my
         apx = (-tension * ex + fox) / m
         apy = (-tension * ey + foy) / m
         apz = (-tension * ez + foz) / m - G
-        return acx, acy, apx, apy, apz, tension
+        return acx, acy, apx, apy, apz, tension, ldd
+
+    def _cart_forces(self, y0, length_accel, drive_force, operator_force, winch_force):
+        """Each cart's Coulomb friction for this step, and which carts stay stuck: a stuck
+        cart breaks away once the force on it, held (its drive and the cable's pull),
+        exceeds its breakaway friction; it then slides against its kinetic friction."""
+        s = self.s
+        hold = [self.hold_carts or self.stuck[0], self.hold_carts or self.stuck[1]]
+        friction = [0.0, 0.0]
+        if self.hold_carts:
+            return friction, hold
+        tension = ex_ey = None
+        velocities = (s.vcx, s.vcy)
+        for axis in (0, 1):
+            fc = self.kinetic_friction_N(axis)
+            if self.stuck[axis]:
+                if tension is None:
+                    a = self._derivs(*y0, length_accel, drive_force[0], drive_force[1], operator_force,
+                                     s.taut, hold[0], hold[1], winch_force)
+                    tension, ex_ey = a[5], self.unit_vector()[:2]
+                push = drive_force[axis] + tension * ex_ey[axis]
+                if abs(push) > fc * self.breakaway_ratio:
+                    hold[axis] = self.stuck[axis] = False
+                    self.breakaways += 1
+                    friction[axis] = -math.copysign(fc, push)
+            elif velocities[axis] != 0.0:
+                friction[axis] = -math.copysign(fc, velocities[axis])
+        return friction, hold
 
     def step(self, dt: float, drive_force_x: float, drive_force_y: float, length_accel: float,
-             operator_force: tuple[float, float, float]) -> None:
-        """Advance by dt with forces held over the step (RK4, then projection)."""
+             operator_force: tuple[float, float, float], winch_force_N: float | None = None) -> None:
+        """Advance by dt with forces held over the step (RK4, then projection). With a
+        winch inertia and ``winch_force_N``, the winch's force drives the cable length
+        (``length_accel`` is then ignored)."""
         s = self.s
-        self.length_accel = length_accel
+        if self.mw is None:
+            winch_force_N = None
         y0 = (s.cx, s.cy, s.vcx, s.vcy, s.px, s.py, s.pz, s.vpx, s.vpy, s.vpz, s.length_m,
               s.length_rate_mps)
         taut = s.taut
+        drive = (drive_force_x, drive_force_y)
+        friction, hold = self._cart_forces(y0, length_accel, drive, operator_force, winch_force_N)
+        hold_x, hold_y = hold
+        fdx, fdy = drive_force_x + friction[0], drive_force_y + friction[1]
 
         def f(y):
             cx, cy, vcx, vcy, px, py, pz, vpx, vpy, vpz, l, ld = y
             a = self._derivs(cx, cy, vcx, vcy, px, py, pz, vpx, vpy, vpz, l, ld, length_accel,
-                             drive_force_x, drive_force_y, operator_force, taut)
-            return (vcx, vcy, a[0], a[1], vpx, vpy, vpz, a[2], a[3], a[4], ld, length_accel), a
+                             fdx, fdy, operator_force, taut, hold_x, hold_y, winch_force_N)
+            return (vcx, vcy, a[0], a[1], vpx, vpy, vpz, a[2], a[3], a[4], ld, a[6]), a
 
         k1, a1 = f(y0)
         k2, _ = f(tuple(y + 0.5 * dt * k for y, k in zip(y0, k1)))
@@ -131,8 +209,28 @@ class Plant:
         y = [y + dt / 6.0 * (p + 2 * q + 2 * r + w) for y, p, q, r, w in zip(y0, k1, k2, k3, k4)]
         (s.cx, s.cy, s.vcx, s.vcy, s.px, s.py, s.pz, s.vpx, s.vpy, s.vpz, s.length_m,
          s.length_rate_mps) = y
-        self.acc = Accelerations(*a1)
+        self.acc = Accelerations(*a1[:6])
+        self.length_accel = a1[6]
+        self._stick(y0, a1, drive)
         self._constrain(a1[5])
+
+    def _stick(self, y0, a1, drive) -> None:
+        """A sliding cart whose velocity crossed zero in this step sticks if the force on
+        it is below its breakaway friction."""
+        if self.hold_carts or (self.coulomb == (0.0, 0.0) and self.rolling == 0.0):
+            return
+        s = self.s
+        ex, ey, _ = self.unit_vector()
+        for axis, v0, v1 in ((0, y0[2], s.vcx), (1, y0[3], s.vcy)):
+            if self.stuck[axis] or v0 == 0.0 or v0 * v1 > 0.0:
+                continue  # stuck, just broken away, or no zero crossing
+            push = drive[axis] + a1[5] * (ex, ey)[axis]
+            if abs(push) <= self.kinetic_friction_N(axis) * self.breakaway_ratio:
+                self.stuck[axis] = True
+                if axis == 0:
+                    s.vcx = 0.0
+                else:
+                    s.vcy = 0.0
 
     def _constrain(self, tension: float) -> None:
         s = self.s
@@ -152,14 +250,21 @@ class Plant:
             # the impulse shared between payload and carts by their masses
             dv = rd - s.length_rate_mps
             inv_m = 1.0 / self.m
-            inv_c = 0.0 if self.hold_carts else (ex * ex / self.mx + ey * ey / self.my)
-            j = dv / (inv_m + inv_c)
+            # an impulse beats any static friction: a stuck cart is kicked loose
+            free_x = free_y = not self.hold_carts
+            if free_x:
+                self.stuck = [False, False]
+            inv_c = (ex * ex / self.mx if free_x else 0.0) + (ey * ey / self.my if free_y else 0.0)
+            inv_w = 0.0 if self.mw is None else 1.0 / self.mw  # the jerk pulls cable off the drum too
+            j = dv / (inv_m + inv_c + inv_w)
             s.vpx -= j * inv_m * ex
             s.vpy -= j * inv_m * ey
             s.vpz -= j * inv_m * ez
-            if not self.hold_carts:
+            if free_x:
                 s.vcx += j * ex / self.mx
+            if free_y:
                 s.vcy += j * ey / self.my
+            s.length_rate_mps += j * inv_w
             self.retension_impulses += 1
             self.last_impulse_Ns = j
             rd = s.length_rate_mps

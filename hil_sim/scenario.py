@@ -40,8 +40,18 @@ class GantrySection:
     y_m: float = num(1.075, 0.0, 50.0)
     mass_x_kg: float = num(350.0, 1.0, 1e5, doc="bridge moving mass (paper: about 350 kg)")
     mass_y_kg: float = num(170.0, 1.0, 1e5, doc="trolley moving mass (paper: about 170 kg)")
-    friction_x_Nspm: float = num(30.0, 0.0, 1e5)
-    friction_y_Nspm: float = num(20.0, 0.0, 1e5)
+    friction_x_Nspm: float = num(30.0, 0.0, 1e5, doc="viscous friction of the bridge (assumed, typical)")
+    friction_y_Nspm: float = num(20.0, 0.0, 1e5, doc="viscous friction of the trolley (assumed, typical)")
+    coulomb_x_N: float = num(40.0, 0.0, 1e4, doc="Coulomb friction of the bridge's drive train (gearbox, "
+                             "pinion, seals), kinetic (assumed, typical: about 1 % of the drive's force limit)")
+    coulomb_y_N: float = num(25.0, 0.0, 1e4, doc="Coulomb friction of the trolley's drive train, kinetic "
+                             "(assumed, typical)")
+    rolling_coefficient: float = num(0.005, 0.0, 0.1, doc="rolling resistance of the wheels on their rails "
+                                     "per newton of load, (cart + payload) g, on bridge and trolley (assumed, "
+                                     "typical: crane design tables give 3-7 N/kN for wheels on rolling bearings)")
+    breakaway_ratio: float = num(1.5, 1.0, 5.0, doc="static (breakaway) over kinetic Coulomb friction: a cart "
+                                 "at rest moves only once the force on it exceeds this times its Coulomb "
+                                 "friction (assumed, typical Stribeck ratio of greased gears and bearings)")
     hold_carts: bool = flag(False, doc="carts clamped (physics tests)")
 
 
@@ -52,8 +62,24 @@ class DrivesSection:
     accel_max_mps2: float = num(3.0, 0.01, 100.0)
     quick_stop_mps2: float = num(2.5, 0.01, 100.0)
     watchdog_s: float = num(0.05, 0.004, 10.0, doc="no valid command this long: quick stop")
-    winch_bandwidth_hz: float = num(20.0, 0.1, 200.0)
-    winch_accel_max_mps2: float = num(3.0, 0.01, 100.0)
+    winch_bandwidth_hz: float = num(20.0, 0.1, 200.0, doc="winch velocity loop (PI on the drum's inertia "
+                                    "and the payload)")
+    winch_accel_max_mps2: float = num(3.0, 0.01, 100.0, doc="the winch drive's reference ramp")
+    winch_mass_kg: float = num(20.0, 0.5, 1e4, doc="motor, gearbox and drum inertia seen at the cable, "
+                               "J / r^2 (assumed, typical: a 750 W servo of 1.5e-4 kg m^2 through 10:1 onto the "
+                               "0.2 m drum gives 15 kg, the drum and gearbox the rest)")
+    winch_force_max_N: float = num(2200.0, 1.0, 1e6, doc="winch torque limit at the cable (assumed, typical: "
+                                   "3 x the rated 2.4 N m of that servo, 10:1, drum radius 31.8 mm)")
+    winch_friction_Nspm: float = num(50.0, 0.0, 1e5, doc="winch viscous friction at the cable (assumed, typical)")
+    winch_coulomb_N: float = num(15.0, 0.0, 1e4, doc="winch gearbox Coulomb friction at the cable (assumed, "
+                                 "typical)")
+    cart_count_m: float = num(1e-5, 1e-7, 1e-2, doc="cart drive encoder resolution: a 4096-count motor encoder "
+                              "through 5:1 onto a 0.2 m pinion circumference gives 9.8 um (assumed, typical; the "
+                              "DBC's 10 um LSB)")
+    winch_count_m: float = num(0.2 / 4000, 1e-7, 1e-2, doc="winch drive encoder resolution: 4000 counts per "
+                               "0.2 m drum circumference (the winch sensor's drum encoder)")
+    feedback_delay_cycles: int = num(1, 0, 10, doc="transport delay of a drive's reported position and velocity "
+                                     "in periods (the drive latches at one SYNC, sends at the next)")
 
 
 @dataclass(frozen=True)
@@ -66,7 +92,9 @@ class AngleSensorSection:
     hall_gain2: float = num(0.985, 0.5, 1.5)
     hall_cubic_per_rad2: float = num(0.05, -5.0, 5.0, doc="nonlinearity: h = g theta (1 + k theta^2)")
     hall_noise_deg: float = num(0.3, 0.0, 10.0)
-    vibration_deg: float = num(0.05, 0.0, 5.0, doc="small fast cable vibration on the angle")
+    vibration_deg: float = num(0.05, 0.0, 5.0, doc="small fast cable vibration on the angle (amplitude; "
+                               "its peak rate is 2 pi f A: 0.2 deg at 9 Hz gives 11.3 deg/s, beyond an 8 deg/s "
+                               "rate limiter; tests/data/scenarios/vibration_rate.toml)")
     vibration_hz: float = num(9.0, 0.1, 200.0)
 
 
@@ -79,6 +107,8 @@ class WinchSensorSection:
 @dataclass(frozen=True)
 class LoadCellSection:
     noise_N: float = num(0.5, 0.0, 100.0)
+    filter_hz: float = num(0.0, 0.0, 1000.0, doc="first-order low-pass of the load cell's amplifier (0: none; "
+                           "assumed, typical amplifiers 10-500 Hz)")
 
 
 @dataclass(frozen=True)
@@ -86,9 +116,31 @@ class AccelerometerSection:
     distance_m: float = num(0.9, 0.05, 5.0, doc="L_a")
     noise_xy_ug_per_rthz: float = num(280.0, 0.0, 1e5, doc="ADXL330 datasheet")
     noise_z_ug_per_rthz: float = num(350.0, 0.0, 1e5, doc="ADXL330 datasheet")
-    bandwidth_hz: float = num(250.0, 1.0, 5000.0)
+    bandwidth_hz: float = num(250.0, 1.0, 5000.0, doc="band of the white noise at the output filter's input "
+                              "(the 500 Hz sampling's Nyquist)")
     bias_mps2: float = num(0.03, -5.0, 5.0, doc="axial bias at power-up")
     bias_walk_mps2_per_rts: float = num(0.002, 0.0, 1.0, doc="bias random walk (drift)")
+    filter_hz: float = num(50.0, 0.5, 1600.0, doc="output low-pass, first order, set by the filter capacitor: "
+                           "f = 5 uF / C (ADXL330 datasheet), 0.1 uF gives 50 Hz")
+    gain_x: float = num(1.03, 0.8, 1.2, doc="sensitivity over nominal, X: the ADXL330 datasheet gives 270-330 "
+                        "mV/g about 300 (+-10 %); a sample, not the worst case")
+    gain_y: float = num(0.975, 0.8, 1.2, doc="sensitivity over nominal, Y (a sample within +-10 %)")
+    gain_z: float = num(1.02, 0.8, 1.2, doc="sensitivity over nominal, Z (a sample within +-10 %)")
+    cross_xy: float = num(0.008, -0.05, 0.05, doc="cross-axis sensitivity: Y's share in X's output (ADXL330 "
+                          "datasheet: +-1 % typical; allowed here up to +-5 %); a sample")
+    cross_xz: float = num(-0.006, -0.05, 0.05, doc="Z's share in X's output (a sample)")
+    cross_yx: float = num(-0.004, -0.05, 0.05, doc="X's share in Y's output (a sample)")
+    cross_yz: float = num(0.01, -0.05, 0.05, doc="Z's share in Y's output (a sample)")
+    cross_zx: float = num(0.005, -0.05, 0.05, doc="X's share in Z's output (a sample)")
+    cross_zy: float = num(-0.007, -0.05, 0.05, doc="Y's share in Z's output (a sample)")
+    draw_part: bool = flag(False, doc="draw the gains (uniform within +-10 %) and the cross-axis shares (within "
+                           "+-2 %) from the run's seed instead of the sample above")
+    tempco_xy_mps2_per_K: float = num(0.8e-3 * 9.80665, -0.1, 0.1, doc="0 g offset drift with temperature, X "
+                                      "and Y (ADXL330 datasheet: of the order of 1 mg/degC; a sample)")
+    tempco_z_mps2_per_K: float = num(-1.0e-3 * 9.80665, -0.1, 0.1, doc="0 g offset drift with temperature, Z")
+    warmup_K: float = num(4.0, -50.0, 50.0, doc="temperature rise of the sensor after power-up, reached "
+                          "exponentially (assumed, typical self-heating of a sealed housing)")
+    warmup_time_s: float = num(300.0, 1.0, 1e6, doc="time constant of that warm-up (assumed, typical)")
 
 
 @dataclass(frozen=True)

@@ -34,6 +34,25 @@ class Sensors:
         self.bias_step = a.bias_walk_mps2_per_rts * math.sqrt(dt_s)
         self.sigma_xy = a.noise_xy_ug_per_rthz * UG * math.sqrt(a.bandwidth_hz)
         self.sigma_z = a.noise_z_ug_per_rthz * UG * math.sqrt(a.bandwidth_hz)
+        if a.draw_part:
+            # a part drawn from the seed: gains within the datasheet's +-10 %, cross-axis within +-2 %
+            # (its own generator, so the noise that follows is the same as with the sample)
+            part = random.Random(scenario.run.seed * 7919 + 17)
+            gains = [part.uniform(0.9, 1.1) for _ in range(3)]
+            cross = [part.uniform(-0.02, 0.02) for _ in range(6)]
+        else:
+            gains = [a.gain_x, a.gain_y, a.gain_z]
+            cross = [a.cross_xy, a.cross_xz, a.cross_yx, a.cross_yz, a.cross_zx, a.cross_zy]
+        cxy, cxz, cyx, cyz, czx, czy = cross
+        gx, gy, gz = gains
+        #: output = M (specific force): each axis's gain times (its own + the others' shares)
+        self.accel_matrix = ((gx, gx * cxy, gx * cxz), (gy * cyx, gy, gy * cyz), (gz * czx, gz * czy, gz))
+        self.accel_alpha = 1.0 - math.exp(-2 * math.pi * a.filter_hz * dt_s)
+        self._accel_out: list[float] | None = None
+        self.temperature_rise_K = 0.0
+        lc = scenario.load_cell
+        self.load_alpha = 1.0 if lc.filter_hz <= 0 else 1.0 - math.exp(-2 * math.pi * lc.filter_hz * dt_s)
+        self._load_out: float | None = None
         th1, th2 = plant.angles()
         self._enc0 = (th1, th2)
         self._winch0 = plant.s.length_m
@@ -64,7 +83,11 @@ class Sensors:
         return WinchSensor(enc, hall)
 
     def load_cell(self, drift_N: float = 0.0) -> LoadCell:
-        t = self.plant.acc.tension_N + self.rng.gauss(0, self.sc.load_cell.noise_N) + drift_N
+        true = self.plant.acc.tension_N
+        if self._load_out is None:
+            self._load_out = true
+        self._load_out += self.load_alpha * (true - self._load_out)  # the amplifier's low-pass
+        t = self._load_out + self.rng.gauss(0, self.sc.load_cell.noise_N) + drift_N
         return LoadCell(t, int(t > LOAD_CELL_RATING_N))
 
     def accel_distance_m(self) -> float:
@@ -72,7 +95,7 @@ class Sensors:
         reels (L_a at the start)."""
         return self.sc.accelerometer.distance_m + (self.plant.s.length_m - self._winch0)
 
-    def accelerometer(self, drift_mps2: float = 0.0) -> Accelerometer:
+    def accelerometer(self, drift_mps2: float = 0.0, t_s: float | None = None) -> Accelerometer:
         """Specific force at L_a along the cable, in the sensor's frame (z along e)."""
         p, acc = self.plant, self.plant.acc
         s = p.s
@@ -106,8 +129,22 @@ class Sensors:
         ty = fx * vx + fy * vy + fz * vz
         self.bias += self.rng.gauss(0, self.bias_step)
         rng = self.rng
-        return Accelerometer(tx + rng.gauss(0, self.sigma_xy), ty + rng.gauss(0, self.sigma_xy),
-                             axial + self.bias + drift_mps2 + rng.gauss(0, self.sigma_z))
+        a = self.sc.accelerometer
+        if t_s is not None:  # warming up after power-up: the 0 g offsets drift with it
+            self.temperature_rise_K = a.warmup_K * (1.0 - math.exp(-t_s / a.warmup_time_s))
+        dT = self.temperature_rise_K
+        (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = self.accel_matrix
+        # the sensing element (gain, cross-axis, offsets, noise), then the output filter
+        u = (m00 * tx + m01 * ty + m02 * axial + a.tempco_xy_mps2_per_K * dT + rng.gauss(0, self.sigma_xy),
+             m10 * tx + m11 * ty + m12 * axial + a.tempco_xy_mps2_per_K * dT + rng.gauss(0, self.sigma_xy),
+             m20 * tx + m21 * ty + m22 * axial + self.bias + a.tempco_z_mps2_per_K * dT + rng.gauss(0, self.sigma_z))
+        y = self._accel_out
+        if y is None:
+            y = self._accel_out = list(u)
+        k = self.accel_alpha
+        for i in range(3):
+            y[i] += k * (u[i] - y[i])
+        return Accelerometer(y[0], y[1], y[2] + drift_mps2)
 
 
 def drive_status(status_word: int, position_m: float, velocity_mps: float) -> DriveStatus:

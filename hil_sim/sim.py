@@ -21,7 +21,7 @@ from drivers.frames import CW_ENABLE_OPERATION, DRIVE_COMMANDS, DriveCommand, Mo
 from drivers.receiver import Receiver
 from firmware.units import G
 
-from .drives import Drive, VelocityLoop, WinchLoop
+from .drives import Drive, Feedback, VelocityLoop
 from .operator_model import Operator
 from .plant import Plant
 from .scenario import ANALOGUE, Scenario
@@ -61,14 +61,25 @@ class Simulator:
         self.plant = Plant.hanging(p.mass_kg, p.cable_length_m + p.cm_offset_m, g.x_m, g.y_m,
                                    cart_mass_x_kg=g.mass_x_kg, cart_mass_y_kg=g.mass_y_kg,
                                    friction_x_Nspm=g.friction_x_Nspm, friction_y_Nspm=g.friction_y_Nspm,
-                                   hold_carts=g.hold_carts)
+                                   hold_carts=g.hold_carts, coulomb_x_N=g.coulomb_x_N,
+                                   coulomb_y_N=g.coulomb_y_N, rolling_coefficient=g.rolling_coefficient,
+                                   breakaway_ratio=g.breakaway_ratio, winch_mass_kg=d.winch_mass_kg,
+                                   winch_friction_Nspm=d.winch_friction_Nspm, winch_coulomb_N=d.winch_coulomb_N)
         self.sensors = Sensors(scenario, self.plant, PERIOD_S, self.rng)
         wd = max(1, round(d.watchdog_s / PERIOD_S))
         self.drives = {a: Drive(a, d.winch_accel_max_mps2 if a == "Z" else d.accel_max_mps2,
                                 d.quick_stop_mps2, wd) for a in "XYZ"}
         self.loops = {"X": VelocityLoop(g.mass_x_kg + p.mass_kg, d.bandwidth_hz, d.force_max_N),
                       "Y": VelocityLoop(g.mass_y_kg + p.mass_kg, d.bandwidth_hz, d.force_max_N)}
-        self.winch_loop = WinchLoop(d.winch_bandwidth_hz, d.winch_accel_max_mps2)
+        # the winch's loop is tuned on its drum inertia with the payload, and holds the load
+        # at power-up (its integral at the weight: the brake handed the load over)
+        self.winch_loop = VelocityLoop(d.winch_mass_kg + p.mass_kg, d.winch_bandwidth_hz, d.winch_force_max_N,
+                                       hold_N=-p.mass_kg * G)
+        s = self.plant.s
+        self.feedback = {"X": Feedback(d.cart_count_m, PERIOD_S, s.cx, d.feedback_delay_cycles),
+                         "Y": Feedback(d.cart_count_m, PERIOD_S, s.cy, d.feedback_delay_cycles),
+                         "Z": Feedback(d.winch_count_m, PERIOD_S, s.length_m - p.cm_offset_m,
+                                       d.feedback_delay_cycles)}
         self.operator = Operator(scenario.operator, PERIOD_S)
         self.receiver = Receiver(self.codec, {n: 1_000_000 for n in DRIVE_COMMANDS})
         pd = scenario.pendant
@@ -145,8 +156,8 @@ class Simulator:
         for _ in range(SUBSTEPS):
             fx = self.loops["X"].force(self.drives["X"].velocity_reference, s.vcx, h)
             fy = self.loops["Y"].force(self.drives["Y"].velocity_reference, s.vcy, h)
-            ldd = self.winch_loop.accel(self.drives["Z"].velocity_reference, s.length_rate_mps)
-            plant.step(h, fx, fy, ldd, fop)
+            fw = self.winch_loop.force(self.drives["Z"].velocity_reference, s.length_rate_mps, h)
+            plant.step(h, fx, fy, 0.0, fop, winch_force_N=fw)
         self.cycle += 1
         self.t_s = self.cycle * PERIOD_S
 
@@ -158,11 +169,11 @@ class Simulator:
             "CABLE_ANGLE": sen.cable_angle(self.t_s, drift.get("CABLE_ANGLE", 0.0)),
             "WINCH_SENSOR": sen.winch(drift.get("WINCH_SENSOR", 0.0)),
             "LOAD_CELL": sen.load_cell(drift.get("LOAD_CELL", 0.0)),
-            "ACCELEROMETER": sen.accelerometer(drift.get("ACCELEROMETER", 0.0)),
-            "DRIVE_X_STATUS": drive_status(self.drives["X"].status_word, s.cx, s.vcx),
-            "DRIVE_Y_STATUS": drive_status(self.drives["Y"].status_word, s.cy, s.vcy),
-            "DRIVE_Z_STATUS": drive_status(self.drives["Z"].status_word,
-                                           s.length_m - self.sc.payload.cm_offset_m, s.length_rate_mps),
+            "ACCELEROMETER": sen.accelerometer(drift.get("ACCELEROMETER", 0.0), self.t_s),
+            "DRIVE_X_STATUS": drive_status(self.drives["X"].status_word, *self.feedback["X"].sample(s.cx)),
+            "DRIVE_Y_STATUS": drive_status(self.drives["Y"].status_word, *self.feedback["Y"].sample(s.cy)),
+            "DRIVE_Z_STATUS": drive_status(self.drives["Z"].status_word, *self.feedback["Z"].sample(
+                s.length_m - self.sc.payload.cm_offset_m)),
         }
         spec = self.codec.specs["PENDANT"]
         if spec.schedule.due(self.syncs - 1):

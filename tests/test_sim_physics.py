@@ -118,8 +118,12 @@ def test_lifting_more_than_the_weight_slackens_the_cable():
 
 
 def test_accelerometer_reads_minus_g_along_the_cable_at_rest():
+    # an ideal part (unit gains, no cross-axis, no warm-up): the sample's gain errors are
+    # tests/test_plant_realism.py's
+    ideal = {"gain_x": 1.0, "gain_y": 1.0, "gain_z": 1.0, "cross_xy": 0.0, "cross_xz": 0.0, "cross_yx": 0.0,
+             "cross_yz": 0.0, "cross_zx": 0.0, "cross_zy": 0.0, "warmup_K": 0.0}
     sim = Simulator(scenario.from_dict({"accelerometer": {"bias_mps2": 0.0,
-                                                         "bias_walk_mps2_per_rts": 0.0}}))
+                                                         "bias_walk_mps2_per_rts": 0.0, **ideal}}))
     spec = sim.codec.specs["ACCELEROMETER"]
     zs = []
     for _ in range(500):
@@ -127,4 +131,5 @@ def test_accelerometer_reads_minus_g_along_the_cable_at_rest():
             if msg.arbitration_id == spec.frame_id:
                 zs.append(sim.codec.decode(spec, msg.data)[0].accel_z_mps2)
     assert np.mean(zs) == pytest.approx(-G, abs=0.01)
-    assert 0.02 < np.std(zs) < 0.1  # the ADXL330's noise in 250 Hz, as specified
+    # the ADXL330's 350 ug/rtHz through its 50 Hz output filter: 0.03 m/s^2
+    assert 0.02 < np.std(zs) < 0.045
