@@ -89,8 +89,10 @@ def test_push_and_release_no_walk_back(length_m, force_N):
     assert len(moving) and 0.5 < tr.t[rel][moving[-1]] - 6.0 < 3.0
 
 
-@pytest.mark.parametrize("mass_kg,length_m,force_N", [pytest.param(10.0, 0.8, 8.0, marks=pytest.mark.xfail(
-                                                         strict=True, reason="the cart walks back 5.8 mm")),
+# (10 kg, 0.8 m walked back 5.8 mm on the ideal plant and was an expected failure; on the
+# plant with friction, drive feedback in counts and the ADXL330 sample's gains it walks back
+# 2.0 mm: the case sits near the bound, so it is checked, not excused)
+@pytest.mark.parametrize("mass_kg,length_m,force_N", [(10.0, 0.8, 8.0),
                                                      (25.0, 1.6, 8.0), (45.0, 2.8, 8.0),
                                                      pytest.param(10.0, 2.0, 5.0, marks=pytest.mark.xfail(
                                                          strict=True, reason="walks back 8 mm (a 2 s push: 0.4)")),

@@ -267,6 +267,23 @@ def test_accelerometer_warms_up():
     assert -0.05 < z1 - z0 < -0.02
 
 
+def test_load_cell_filter_step():
+    """The load cell amplifier's first-order low-pass (off by default): a tension step
+    reaches 1 - exp(-2 pi f t)."""
+    sc = scenario.from_dict({"load_cell": {"noise_N": 0.0, "filter_hz": 20.0}})
+    p = Plant.hanging(45.0, 1.35, 1.0, 1.0, cart_mass_x_kg=350.0, cart_mass_y_kg=170.0,
+                      friction_x_Nspm=0.0, friction_y_Nspm=0.0)
+    p.acc.tension_N = 400.0
+    sen = Sensors(sc, p, PERIOD_S, random.Random(1))
+    assert sen.load_cell().tension_N == 400.0
+    p.acc.tension_N = 500.0
+    ts = np.array([sen.load_cell().tension_N for _ in range(30)])
+    expected = 400.0 + 100.0 * (1 - np.exp(-2 * math.pi * 20.0 * PERIOD_S * np.arange(1, 31)))
+    np.testing.assert_allclose(ts, expected, rtol=1e-9)
+    off = Sensors(scenario.from_dict({"load_cell": {"noise_N": 0.0}}), p, PERIOD_S, random.Random(1))
+    assert off.load_cell().tension_N == 500.0
+
+
 # -- cable vibration -----------------------------------------------------------------------
 @pytest.mark.parametrize("name, lo, hi", [(None, 2.7, 2.9), ("vibration_rate", 11.0, 11.4)])
 def test_cable_vibration_rate(name, lo, hi):
