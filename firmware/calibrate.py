@@ -27,10 +27,10 @@ from collections import deque
 from dataclasses import dataclass, field, fields
 
 from drivers.dbc import PERIOD_S
-from drivers.frames import CableAngle, WinchSensor
+from drivers.frames import Accelerometer, CableAngle, WinchSensor
 
-from .config import HallCalibration, WinchConfig
-from .units import DEG
+from .config import HallCalibration, VerticalConfig, WinchConfig
+from .units import DEG, G
 
 __all__ = ["AxisCalibration", "CalibrationResult", "CalibrationSettings", "Calibrator"]
 
@@ -45,6 +45,7 @@ def _range(cls, name: str) -> tuple[float, float]:
 
 #: what the configuration allows (the calibration never writes what load() would refuse)
 GAIN_RANGE = _range(HallCalibration, "hall_gain")
+ACCEL_GAIN_RANGE = _range(VerticalConfig, "accel_axial_gain")
 OFFSET_RANGE_RAD = _range(HallCalibration, "hall_offset_rad")
 LENGTH_OFFSET_RANGE_M = _range(WinchConfig, "hall_offset_m")
 
@@ -82,6 +83,9 @@ class CalibrationResult:
     tape_length_m: float | None
     length_offset_m: float | None        # None: no tape given, left as it is
     problems: tuple[str, ...] = ()
+    #: the accelerometer's axial reading, still, over the gravity it feels there (NaN: no
+    #: ACCELEROMETER frame came): its sensitivity and zero at 1 g, taken off every reading
+    accel_axial_gain: float = math.nan
 
     @property
     def ok(self) -> bool:
@@ -93,6 +97,8 @@ class CalibrationResult:
                                       for a in self.axes}}
         if self.length_offset_m is not None:
             out["winch"] = {"hall_offset_m": self.length_offset_m}
+        if math.isfinite(self.accel_axial_gain):
+            out["vertical"] = {"accel_axial_gain": self.accel_axial_gain}
         return out
 
     def table(self) -> list[str]:
@@ -106,6 +112,10 @@ class CalibrationResult:
         else:
             lines.append(f"cable  Hall length {self.hall_length_m:.4f} m, tape {self.tape_length_m:.4f} m: "
                          f"Hall length offset {self.length_offset_m * 1e3:+.1f} mm")
+        if math.isfinite(self.accel_axial_gain):
+            lines.append(f"accelerometer  reads {self.accel_axial_gain:.4f} g still: [vertical] accel_axial_gain")
+        else:
+            lines.append("accelerometer  no frame while still: [vertical] accel_axial_gain left as it is")
         return lines
 
 
@@ -152,6 +162,8 @@ class Calibrator:
         self._smooth = (_Smoothed(n), _Smoothed(n))
         self._still = _Sums()
         self._lengths: list[float] = []
+        self._axial: list[float] = []
+        self._accel_gain = math.nan
         self._vertical: tuple[AxisCalibration, ...] = ()
         self._length_m = math.nan
         # swing: per axis sums of x^2, x y, y^2 and the peak
@@ -160,11 +172,14 @@ class Calibrator:
         self.result: CalibrationResult | None = None
 
     # -- the frames --------------------------------------------------------------------
-    def add(self, angle: CableAngle | None, winch: WinchSensor | None = None) -> str:
+    def add(self, angle: CableAngle | None, winch: WinchSensor | None = None,
+            accel: Accelerometer | None = None) -> str:
         """One period's fresh frames (None: none came); returns the phase after it."""
         if self.phase == "still":
             if winch is not None:
                 self._lengths.append(winch.cable_hall_m)
+            if accel is not None:
+                self._axial.append(accel.accel_z_mps2)
             if angle is not None:
                 self._add_still(angle)
         elif self.phase == "swing" and angle is not None:
@@ -195,6 +210,7 @@ class Calibrator:
         self.restarts += 1
         self._still = _Sums()
         self._lengths.clear()
+        self._axial.clear()
         for sm in self._smooth:
             sm.restart()
 
@@ -203,6 +219,9 @@ class Calibrator:
         self._vertical = tuple(AxisCalibration(axis, st.s[2 + k] / st.n, st.s[k] / st.n)
                                for k, axis in enumerate(AXES))
         self._length_m = sum(self._lengths) / len(self._lengths) if self._lengths else math.nan
+        # still (and vertical: the Hall offsets are taken so), the sensor on the cable feels
+        # gravity along it alone, -g
+        self._accel_gain = (sum(self._axial) / len(self._axial)) / -G if self._axial else math.nan
         self.phase = "swing"
         self.events.append(f"still: done ({self.settings.still_s:g} s). Now swing the payload by hand, a few "
                            f"degrees in x and in y (at least {self.settings.swing_min_peak_deg:g} deg), "
@@ -258,4 +277,9 @@ class Calibrator:
                     problems.append(f"cable: Hall length {self._length_m:.3f} m against the tape {s.tape_length_m:.3f} m "
                                     f"is {offset * 1e3:+.0f} mm off, beyond the allowed [{lo * 1e3:g}, {hi * 1e3:g}] mm: "
                                     f"check the tape (pivot to attachment) and the sensor")
-        return CalibrationResult(tuple(axes), self._length_m, s.tape_length_m, offset, tuple(problems))
+        gain = self._accel_gain
+        if math.isfinite(gain) and not ACCEL_GAIN_RANGE[0] <= gain <= ACCEL_GAIN_RANGE[1]:
+            problems.append(f"accelerometer: it reads {gain:.3f} g still, outside the allowed "
+                            f"[{ACCEL_GAIN_RANGE[0]:g}, {ACCEL_GAIN_RANGE[1]:g}]: check its mounting (in line with "
+                            f"the cable) and the sensor")
+        return CalibrationResult(tuple(axes), self._length_m, s.tape_length_m, offset, tuple(problems), gain)

@@ -104,12 +104,13 @@ def listen(port, config: cfgmod.Config, cal: Calibrator, *, lockstep: bool = Fal
         if rx.foreign_this_cycle:
             return ("another node sends SYNC or drive commands: stop the firmware first "
                     "(systemctl stop crane-firmware@CHANNEL)")
-        angle, winch = (rx[n].latest if rx[n].fresh else None for n in ("CABLE_ANGLE", "WINCH_SENSOR"))
+        angle, winch, accel = (rx[n].latest if rx[n].fresh else None
+                               for n in ("CABLE_ANGLE", "WINCH_SENSOR", "ACCELEROMETER"))
         silent = 0 if angle is not None else silent + 1
         if silent > silent_limit:
             return f"no CABLE_ANGLE frame for {SILENT_S:g} s: is the angle sensor node on the bus?"
         rx.tick()
-        cal.add(angle, winch)
+        cal.add(angle, winch, accel)
         for line in cal.events:
             say(f"{PROG}: {line}")
         cal.events.clear()

@@ -182,6 +182,9 @@ class VerticalConfig:
     sigma_e3_mps2: float = num(0.02, 1e-4, 100.0, lo_open=True, doc="confidence in the gravity term")
     sigma_e4_mps2: float = num(0.3, 1e-4, 100.0, lo_open=True, doc="confidence in the cart acceleration term")
     sigma_e5_mps2: float = num(0.15, 1e-4, 100.0, lo_open=True, doc="confidence in the accelerometer")
+    accel_axial_gain: float = num(1.0, 0.8, 1.2, doc="the accelerometer's axial reading at rest over the gravity it "
+                                  "feels (its sensitivity and zero at 1 g, within +-10 % for an ADXL330): every "
+                                  "reading is divided by it; commissioning measures it (crane-calibrate)")
 
 
 @dataclass(frozen=True)

@@ -87,8 +87,10 @@ class LeakyMean:
 class DriveCheck:
     """One drive: position against integrated velocity, velocity against command."""
 
-    #: below this a drive may keep reporting the same position code (10 um) for a while
-    MOVING_MPS = 1e-3
+    #: below this a drive may keep reporting the same position for several periods: a
+    #: 10 um count lasts 2 periods at 2.5 mm/s; and an axis held in its stiction by a
+    #: command of a few mm/s does not move at all, which is no frozen encoder
+    MOVING_MPS = 0.01
 
     def __init__(self, p, window_cycles: int, follow_cycles: int, frozen_cycles: int):
         self.position_error_m = p.position_error_m

@@ -42,22 +42,23 @@ SWING_S = 6.0
 COMMISSIONING_SEED = 7
 
 
-def _sections(spec) -> tuple[scmod.AngleSensorSection, scmod.WinchSensorSection, dict]:
-    """(angle sensor, winch sensor, payload) of a Scenario, or of sensor sections given alone."""
+def _sections(spec) -> tuple[scmod.AngleSensorSection, scmod.WinchSensorSection, dict, scmod.AccelerometerSection]:
+    """(angle sensor, winch sensor, payload, accelerometer) of a Scenario, or of sensor
+    sections given alone (the datasheet accelerometer then)."""
     if isinstance(spec, scmod.Scenario):
         p = spec.payload
         return spec.angle_sensor, spec.winch_sensor, {"mass_kg": p.mass_kg, "cable_length_m": p.cable_length_m,
-                                                      "cm_offset_m": p.cm_offset_m}
+                                                      "cm_offset_m": p.cm_offset_m}, spec.accelerometer
     if isinstance(spec, scmod.AngleSensorSection):
-        return spec, scmod.WinchSensorSection(), {}
-    angle, winch = spec
-    return angle, winch, {}
+        return spec, scmod.WinchSensorSection(), {}, scmod.AccelerometerSection()
+    angle, winch, *accel = spec
+    return angle, winch, {}, (accel[0] if accel else scmod.AccelerometerSection())
 
 
 def commissioning_scenario(angle: scmod.AngleSensorSection, winch: scmod.WinchSensorSection, seed: int,
                            payload: dict | None = None, still_s: float = STILL_S,
-                           swing_s: float = SWING_S, swing_deg: tuple[float, float] = (SWING_DEG, SWING_DEG)
-                           ) -> scmod.Scenario:
+                           swing_s: float = SWING_S, swing_deg: tuple[float, float] = (SWING_DEG, SWING_DEG),
+                           accel: scmod.AccelerometerSection | None = None) -> scmod.Scenario:
     """The payload still for ``still_s``, then a push in x and one in y, of about
     ``swing_deg`` of swing each (the impulse m v of a pendulum's peak speed at that angle)."""
     defaults = scmod.PayloadSection()
@@ -70,6 +71,8 @@ def commissioning_scenario(angle: scmod.AngleSensorSection, winch: scmod.WinchSe
             "payload": p, "pendant": {"deadman": False, "mode": "none"},
             "angle_sensor": {f.name: getattr(angle, f.name) for f in angle.__dataclass_fields__.values()},
             "winch_sensor": {f.name: getattr(winch, f.name) for f in winch.__dataclass_fields__.values()},
+            "accelerometer": {f.name: getattr(accel, f.name) for f in accel.__dataclass_fields__.values()}
+            if accel is not None else {},
             "operator": [{"kind": "impulse", "start_s": push_at, "duration_s": PUSH_S, "force_x_N": fx},
                          {"kind": "impulse", "start_s": push_at + 0.6, "duration_s": PUSH_S, "force_y_N": fy}]}
     return scmod.from_dict(data, "commissioning")
@@ -79,20 +82,21 @@ def run_calibration(spec, seed: int = COMMISSIONING_SEED, still_s: float = STILL
                     tape: bool = True, swing_deg: tuple[float, float] = (SWING_DEG, SWING_DEG)) -> CalibrationResult:
     """The calibration measured on the simulator's frames; ``spec`` a Scenario (its
     sensors and payload), an AngleSensorSection, or (angle, winch) sensor sections."""
-    angle, winch, payload = _sections(spec)
-    scn = commissioning_scenario(angle, winch, seed, payload, still_s, swing_s, swing_deg)
+    angle, winch, payload, accel = _sections(spec)
+    scn = commissioning_scenario(angle, winch, seed, payload, still_s, swing_s, swing_deg, accel)
     codec = Codec()
     sim = Simulator(scn, codec)
-    receiver = Receiver(codec, {"CABLE_ANGLE": 5, "WINCH_SENSOR": 5})
+    receiver = Receiver(codec, {"CABLE_ANGLE": 5, "WINCH_SENSOR": 5, "ACCELEROMETER": 5})
     tape_m = scn.payload.cable_length_m if tape else None
     cal = Calibrator(CalibrationSettings(still_s=still_s, swing_s=swing_s, tape_length_m=tape_m))
     limit = round((still_s + swing_s + 1.0) / PERIOD_S)
     for _ in range(limit):
         for msg in sim.period():
             receiver.feed(msg)
-        fresh = {name: receiver[name].latest for name in ("CABLE_ANGLE", "WINCH_SENSOR") if receiver[name].fresh}
+        fresh = {name: receiver[name].latest for name in ("CABLE_ANGLE", "WINCH_SENSOR", "ACCELEROMETER")
+                 if receiver[name].fresh}
         receiver.tick()
-        if cal.add(fresh.get("CABLE_ANGLE"), fresh.get("WINCH_SENSOR")) == "done":
+        if cal.add(fresh.get("CABLE_ANGLE"), fresh.get("WINCH_SENSOR"), fresh.get("ACCELEROMETER")) == "done":
             return cal.result
     raise RuntimeError(f"commissioning in the simulator did not finish: {cal.phase}; {cal.events}")
 
@@ -106,17 +110,18 @@ def calibrate_in_sim(spec, seed: int = COMMISSIONING_SEED) -> dict:
 
 
 @functools.lru_cache(maxsize=32)
-def _cached(angle: scmod.AngleSensorSection, winch: scmod.WinchSensorSection, seed: int) -> dict:
-    return calibrate_in_sim((angle, winch), seed)
+def _cached(angle: scmod.AngleSensorSection, winch: scmod.WinchSensorSection,
+            accel: scmod.AccelerometerSection, seed: int) -> dict:
+    return calibrate_in_sim((angle, winch, accel), seed)
 
 
 def cached_overrides(spec=None, seed: int = COMMISSIONING_SEED) -> dict:
     """``calibrate_in_sim`` once per sensor specification and seed (the datasheet sensors
     when ``spec`` is None); the payload is the shipped scenario's (a site commissions once,
     with its test load). A copy: the cached result stays as it was measured."""
-    angle, winch, _ = _sections(spec) if spec is not None else (scmod.AngleSensorSection(),
-                                                                scmod.WinchSensorSection(), {})
-    return copy.deepcopy(_cached(angle, winch, seed))
+    angle, winch, _, accel = _sections(spec) if spec is not None else (
+        scmod.AngleSensorSection(), scmod.WinchSensorSection(), {}, scmod.AccelerometerSection())
+    return copy.deepcopy(_cached(angle, winch, accel, seed))
 
 
 def main() -> int:
@@ -132,7 +137,8 @@ def main() -> int:
               f"{x.hall_gain - truth.hall_gain1:+.4f}, y {y.hall_gain - truth.hall_gain2:+.4f}; residual "
               f"{x.residual_rad / DEG:.3f}/{y.residual_rad / DEG:.3f} deg; length offset error "
               f"{(r.length_offset_m - scmod.WinchSensorSection().hall_offset_m) * 1e3:+.3f} mm; peaks "
-              f"{x.peak_rad / DEG:.1f}/{y.peak_rad / DEG:.1f} deg; problems {list(r.problems)}")
+              f"{x.peak_rad / DEG:.1f}/{y.peak_rad / DEG:.1f} deg; accelerometer {r.accel_axial_gain:.4f} g still "
+              f"(its gain {scmod.AccelerometerSection().gain_z:g}); problems {list(r.problems)}")
     return 0
 
 

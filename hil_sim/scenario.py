@@ -76,8 +76,10 @@ class DrivesSection:
     cart_count_m: float = num(1e-5, 1e-7, 1e-2, doc="cart drive encoder resolution: a 4096-count motor encoder "
                               "through 5:1 onto a 0.2 m pinion circumference gives 9.8 um (assumed, typical; the "
                               "DBC's 10 um LSB)")
-    winch_count_m: float = num(0.2 / 4000, 1e-7, 1e-2, doc="winch drive encoder resolution: 4000 counts per "
-                               "0.2 m drum circumference (the winch sensor's drum encoder)")
+    winch_count_m: float = num(1e-5, 1e-7, 1e-2, doc="winch drive encoder resolution: the servo's 4096-count "
+                               "motor encoder through the 10:1 gearbox onto the 0.2 m drum circumference gives 4.9 um "
+                               "(assumed, typical), as the status frame's 10 um LSB carries it; the winch sensor "
+                               "node's own drum encoder is the coarse 50 um one")
     feedback_delay_cycles: int = num(1, 0, 10, doc="transport delay of a drive's reported position and velocity "
                                      "in periods (the drive latches at one SYNC, sends at the next)")
 

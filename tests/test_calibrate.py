@@ -59,7 +59,18 @@ def test_the_core_recovers_the_datasheet_offsets_and_gains(seed):
     result = run_calibration((angle, winch), seed)
     _check(result, angle, winch)
     over = result.overrides()
-    assert set(over) == {"angle_sensor", "winch"} and set(over["angle_sensor"]) == {"x", "y"}
+    assert set(over) == {"angle_sensor", "winch", "vertical"} and set(over["angle_sensor"]) == {"x", "y"}
+    # the accelerometer's reading still, over g: its axial gain, less its zero's share of 1 g
+    accel = scmod.AccelerometerSection()
+    expected = accel.gain_z - accel.bias_mps2 / 9.80665
+    assert over["vertical"]["accel_axial_gain"] == pytest.approx(expected, abs=0.003)
+
+
+def test_an_accelerometer_reading_far_from_1_g_still_is_a_problem():
+    angle, winch = scmod.AngleSensorSection(), scmod.WinchSensorSection()
+    bad = scmod.AccelerometerSection(gain_z=1.19, bias_mps2=-1.5)  # 1.34 g: broken, or not on the cable
+    result = run_calibration((angle, winch, bad), 1)
+    assert any("accelerometer" in p for p in result.problems)
 
 
 @settings(max_examples=4, derandomize=True, deadline=None)

@@ -76,8 +76,8 @@ def test_reported_velocity_is_the_difference_of_positions():
     assert 1e-3 < np.std(vel[steady] - true[steady]) < 4e-3          # not the true velocity
 
 
-def test_winch_drive_counts_the_drum_encoder():
-    sim = Simulator(scenario.from_dict({}))
+def test_winch_drive_counts_its_motor_encoder():
+    sim = Simulator(scenario.from_dict({"drives": {"winch_count_m": 0.2 / 4000}}))
     d = _enabled(sim, "Z")
     d.command(CW, 0.1)
     pos = [_status(sim, sim.period(), "DRIVE_Z_STATUS").position_m for _ in range(300)]

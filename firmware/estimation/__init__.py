@@ -85,7 +85,7 @@ def _vertical(s, inp: CycleInputs, config: Config, thetas, rates, beta: float, c
     terms = axial_terms(thetas[0], beta, rates[0], beta_dot, winch_acc, cart_acc[0], cart_acc[1],
                         g.accel_distance_m)
     acc = inp.accelerometer
-    a_meas = acc.accel_z_mps2 if acc is not None else terms.e1_length + terms.e2_centripetal \
+    a_meas = acc.accel_z_mps2 / v.accel_axial_gain if acc is not None else terms.e1_length + terms.e2_centripetal \
         + terms.e3_gravity + terms.e4_cart
     sigmas = (v.sigma_e1_mps2, v.sigma_e2_mps2, v.sigma_e3_mps2, v.sigma_e4_mps2, v.sigma_e5_mps2)
     a_est = {m: payload_acceleration(m, terms, a_meas, g.accel_distance_m, L_p, sigmas) for m in METHODS}
