@@ -159,9 +159,19 @@ class Feedback:
         c = round(position_m / count_m)
         self._counts = deque([c] * (delay_cycles + 2), maxlen=delay_cycles + 2)
 
-    def sample(self, position_m: float) -> tuple[float, float]:
-        """At a SYNC: latch the true position, return (position, velocity) as sent now."""
+    def latch(self, position_m: float) -> None:
+        """Each period of the drive's own clock: latch the true position."""
+        self._counts.append(round(position_m / self.count_m))
+
+    def report(self) -> tuple[float, float]:
+        """(position, velocity) as the drive sends them now: the count latched delay_cycles
+        periods ago and its difference to the one before (a drive computes its velocity on
+        its own clock, whenever the SYNC that asks for it comes)."""
         c = self._counts
-        c.append(round(position_m / self.count_m))
-        now, before = c[1], c[0]  # the latched count delay_cycles ago, and the one before it
+        now, before = c[1], c[0]
         return now * self.count_m, (now - before) * self.count_m / self.period_s
+
+    def sample(self, position_m: float) -> tuple[float, float]:
+        """Latch, then report (one period of the drive's clock per SYNC, as in lockstep)."""
+        self.latch(position_m)
+        return self.report()

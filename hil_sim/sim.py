@@ -158,22 +158,26 @@ class Simulator:
             fy = self.loops["Y"].force(self.drives["Y"].velocity_reference, s.vcy, h)
             fw = self.winch_loop.force(self.drives["Z"].velocity_reference, s.length_rate_mps, h)
             plant.step(h, fx, fy, 0.0, fop, winch_force_N=fw)
+        # the drives' encoders latch on their own clock (in real time the SYNCs that ask for
+        # their reports come when the firmware sends them, not every period exactly)
+        self.feedback["X"].latch(s.cx)
+        self.feedback["Y"].latch(s.cy)
+        self.feedback["Z"].latch(s.length_m - self.sc.payload.cm_offset_m)
         self.cycle += 1
         self.t_s = self.cycle * PERIOD_S
 
     def _frame_contents(self) -> dict[str, object]:
         """Every node's frame contents for this SYNC, after the sensor faults."""
-        s, sen = self.plant.s, self.sensors
+        sen = self.sensors
         drift = {f.source: f.drift_per_s * (self.t_s - f.start_s) for f in self._active("drift")}
         frames = {
             "CABLE_ANGLE": sen.cable_angle(self.t_s, drift.get("CABLE_ANGLE", 0.0)),
             "WINCH_SENSOR": sen.winch(drift.get("WINCH_SENSOR", 0.0)),
             "LOAD_CELL": sen.load_cell(drift.get("LOAD_CELL", 0.0)),
             "ACCELEROMETER": sen.accelerometer(drift.get("ACCELEROMETER", 0.0), self.t_s),
-            "DRIVE_X_STATUS": drive_status(self.drives["X"].status_word, *self.feedback["X"].sample(s.cx)),
-            "DRIVE_Y_STATUS": drive_status(self.drives["Y"].status_word, *self.feedback["Y"].sample(s.cy)),
-            "DRIVE_Z_STATUS": drive_status(self.drives["Z"].status_word, *self.feedback["Z"].sample(
-                s.length_m - self.sc.payload.cm_offset_m)),
+            "DRIVE_X_STATUS": drive_status(self.drives["X"].status_word, *self.feedback["X"].report()),
+            "DRIVE_Y_STATUS": drive_status(self.drives["Y"].status_word, *self.feedback["Y"].report()),
+            "DRIVE_Z_STATUS": drive_status(self.drives["Z"].status_word, *self.feedback["Z"].report()),
         }
         spec = self.codec.specs["PENDANT"]
         if spec.schedule.due(self.syncs - 1):
