@@ -299,3 +299,22 @@ def test_cable_vibration_rate(name, lo, hi):
         vib.append(sim.sensors.vibration_rad)
     rate = np.max(np.abs(np.diff(vib))) / PERIOD_S / DEG
     assert lo < rate < hi
+
+
+@pytest.mark.parametrize("every", [1, 2, 3])
+def test_a_drive_reports_the_velocity_of_its_own_clock_whenever_the_sync_comes(every):
+    """In real time the firmware's SYNCs come late, or skip periods: the drive's velocity
+    is over its own servo period still (it was over the time between SYNCs: doubled, or
+    zero, after a late one)."""
+    sim = Simulator(scenario.from_dict({}))
+    d = _enabled(sim, "X")
+    d.command(CW, 0.2)
+    for _ in range(400):  # up to speed
+        sim.period()
+    reported = []
+    for _ in range(60):
+        for _ in range(every):
+            sim.advance()
+        reported.append(_status(sim, sim.answer_sync(), "DRIVE_X_STATUS").velocity_mps)
+    assert np.mean(reported) == pytest.approx(0.2, abs=0.004)
+    assert max(reported) < 0.2 + 0.006 and min(reported) > 0.2 - 0.006  # one count a period at most
