@@ -93,10 +93,6 @@ class WinchMove:
         r, v = self._trapezoid
         return self.limits.clamp_target(r + v * abs(v) / (2.0 * self.accel)) if r == r else r
 
-    @property
-    def moving(self) -> bool:
-        return self.speed_mps != 0.0 or self._trapezoid[1] != 0.0
-
     def step(self, target_m: float, cable_length_m: float) -> float:
         """One period: the winch speed for ``target_m`` (0: none, hold)."""
         if self.length_m != self.length_m:
