@@ -134,6 +134,9 @@ class CooperationConfig:
     start_force_N: float = num(0.6, 0.0, 50.0, doc="cooperation is refused while the force estimate on the "
                                "payload is above this when it is asked for (a hand on it, or an uncommissioned "
                                "angle zero the law would follow)")
+    start_wait_s: float = num(1.0, 0.0, 10.0, doc="a cooperation request waits this long for the force "
+                              "estimate to fall below start_force_N (the observer settling after homing, a hand "
+                              "taken off), then is refused")
     force_deadband_N: float = num(1.0, 0.0, 50.0, doc="force taken as nobody pushing (estimate noise, "
                                   "calibration residual)")
     min_mass_kg: float = num(5.0, 0.1, 100.0, doc="the force is scaled by the estimated mass, at least this "

@@ -66,6 +66,9 @@ class FirmwareState:
     float_active: bool = False
     #: why the mode phase refused a request this period (an event), or None
     refusal: str | None = None
+    #: periods a cooperation request has waited for the force estimate to fall below
+    #: [cooperation] start_force_N (0: none waiting)
+    coop_wait: int = 0
     previous_reset: bool = False
     previous_request: int = 0
     #: the controller gains and the length they were computed for

@@ -82,17 +82,25 @@ def _next_mode(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config:
         # no active mode while the stop is held or the dead-man released: the active
         # modes would stop again at once (a mode, a stop, idle, every period)
         if req.stop or not req.deadman:
+            s.coop_wait = 0
             return mode
-        if req.mode == ModeRequest.COOPERATION:
-            c = config.cooperation
+        c = config.cooperation
+        if req.mode == ModeRequest.COOPERATION or (s.coop_wait and req.mode == ModeRequest.NONE):
             push = max(abs(f) for f in est.operator_force_xy_N)
-            if c.law == "intent" and push > c.start_force_N:
-                # the law would follow it: a hand on the load, or (uncommissioned) a Hall
-                # offset that reads as one
-                s.refusal = (f"cooperation refused: {push:.1f} N on the payload before it starts (a hand "
-                             f"on it, or the angle zero off: commission with crane-calibrate)")
-                return mode
-            return FirmwareMode.COOPERATION
+            if c.law != "intent" or push <= c.start_force_N:
+                s.coop_wait = 0
+                return FirmwareMode.COOPERATION
+            # the law would follow it: a hand on the load, the force observer still
+            # settling after homing, or (uncommissioned) a Hall offset that reads as one.
+            # The request waits for the force to fall below the threshold, then is refused
+            s.coop_wait += 1
+            if s.coop_wait > round(c.start_wait_s / PERIOD_S):
+                s.coop_wait = 0
+                s.refusal = (f"cooperation refused: {push:.1f} N on the payload for {c.start_wait_s:g} s after "
+                             f"it was asked for (a hand on it, or the angle zero off: commission with "
+                             f"crane-calibrate)")
+            return mode
+        s.coop_wait = 0
         if req.mode == ModeRequest.AUTONOMOUS:
             return FirmwareMode.AUTONOMOUS
         return FirmwareMode.FLOAT_ONLY if req.float_on and not lift_inhibited(s, est) else mode
@@ -130,5 +138,5 @@ def update_mode(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config
         for ax in s.axes:
             ax.rehome()
         s.plausibility.reset()
-    s.mode, s.cycles_in_mode = new, 0
+    s.mode, s.cycles_in_mode, s.coop_wait = new, 0, 0
     return [f"mode: {mode.name} -> {new.name}"]

@@ -150,13 +150,69 @@ def test_uncommissioned_angle_zero_refuses_cooperation(mass_kg):
     assert np.ptp(x) < 0.001
 
 
-def test_a_hand_on_the_payload_when_cooperation_is_asked_refuses_it():
-    scn = common.scenario("hand", 1.25, 4.0, 5, operator=[{"kind": "steady", "start_s": 0.0, "duration_s": 4.0,
-                                                            "force_x_N": 3.0}],
-                          pendant_events=[{"at_s": 1.5, "mode": "cooperation"}])
-    rec = Lockstep(scn, common.config(INTENT)).run(4.0)
-    refused = [float(e.split(":")[1].split("N")[0]) for _, e in rec.events if e.startswith("cooperation refused")]
-    assert refused and 2.4 < refused[0] < 3.6, rec.events
+def _hand_case(pendant_events, hand_until_s=4.0, seconds=4.0, over=None):
+    scn = common.scenario("hand", 1.25, seconds, 5,
+                          operator=[{"kind": "steady", "start_s": 0.0, "duration_s": hand_until_s, "force_x_N": 3.0}],
+                          pendant_events=pendant_events)
+    cfg = common.config(common.merge(INTENT, over or {}))
+    rec = Lockstep(scn, cfg).run(seconds)
+    return rec, cfg
+
+
+def _event_time(rec, prefix):
+    return next((k * DT for k, e in rec.events if e.startswith(prefix)), None)
+
+
+@pytest.mark.parametrize("wait_s", [1.0, 0.4])
+def test_a_hand_on_the_payload_when_cooperation_is_asked_refuses_it(wait_s):
+    """3 N held on the load: the request waits [cooperation] start_wait_s for the force to
+    go, then is refused with the force it saw; nothing moves, the drives are never enabled."""
+    rec, cfg = _hand_case([{"at_s": 1.5, "mode": "cooperation"}], over={"cooperation": {"start_wait_s": wait_s}})
+    assert cfg.cooperation.start_wait_s == wait_s
+    refused = [(k * DT, float(e.split(":")[1].split("N")[0])) for k, e in rec.events
+               if e.startswith("cooperation refused")]
+    assert len(refused) == 1, rec.events                       # once, not every period
+    at, force = refused[0]
+    assert 2.4 < force < 3.6
+    assert 1.5 + wait_s - 0.01 <= at <= 1.5 + wait_s + 0.01    # after the wait, not before
+    assert not any("-> COOPERATION" in e for _, e in rec.events)
+    assert all(v == 0.0 for c in rec.commands for v in c)      # never a command to move
+    x = np.array([r["x_m"] for r in rec.truth])
+    assert np.ptp(x) < 0.001
+
+
+def test_a_hand_taken_off_while_cooperation_waits_starts_it():
+    """The hand comes off just after the request: cooperation starts once the force
+    estimate is below start_force_N (the observer takes about 0.7 s to see 3 N go on
+    1.25 m), inside the wait, and no refusal is said."""
+    rec, cfg = _hand_case([{"at_s": 1.5, "mode": "cooperation"}], hand_until_s=1.55)
+    started = _event_time(rec, "mode: IDLE -> COOPERATION")
+    assert started is not None and 1.8 < started < 1.5 + cfg.cooperation.start_wait_s, rec.events
+    assert _event_time(rec, "cooperation refused") is None, rec.events
+
+
+@pytest.mark.parametrize("what", ["deadman", "idle"])
+def test_a_waiting_cooperation_request_ends_with_the_dead_man_or_another_request(what):
+    """Released dead-man (or an idle request) while the request waits: when the hand comes
+    off later, nothing starts by itself, and nothing is refused either."""
+    change = {"at_s": 1.7, "deadman": "off"} if what == "deadman" else {"at_s": 1.7, "mode": "idle"}
+    events = [{"at_s": 1.5, "mode": "cooperation"}, change]
+    if what == "deadman":
+        events.append({"at_s": 1.8, "deadman": "on"})
+    rec, _ = _hand_case(events, hand_until_s=2.0)
+    assert not any("-> COOPERATION" in e or e.startswith("cooperation refused") for _, e in rec.events), rec.events
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_cooperation_asked_as_soon_as_homed_starts(seed):
+    """Asked in the first period of IDLE, while the force observer settles from homing
+    (0.2-0.4 N here; up to the threshold on a loaded real-time bench): it starts."""
+    scn = common.scenario("early", 1.25, 2.0, seed)
+    idle_at = _event_time(Lockstep(scn, common.config(INTENT)).run(1.0), "mode: STARTUP -> IDLE")
+    scn = common.scenario("early", 1.25, 2.0, seed, pendant_events=[{"at_s": idle_at, "mode": "cooperation"}])
+    rec = Lockstep(scn, common.config(INTENT)).run(2.0)
+    started = _event_time(rec, "mode: IDLE -> COOPERATION")
+    assert started is not None and started < idle_at + 0.1, rec.events
 
 
 @pytest.mark.parametrize("mass_kg,length_m,operator", [
