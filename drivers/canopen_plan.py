@@ -4,7 +4,7 @@ objects, heartbeat and timing constants, and the drives' unit scaling.
 Every identifier follows the CiA 301 predefined connection set (function code + node
 ID), so a standard drive needs no COB-ID changed, only its PDO mapping and timing; our
 own sensor nodes get node IDs whose TPDO1 (0x180 + node) is the identifier their frame
-keeps in ``dbc/crane_canopen.dbc`` (see README, "The CANopen network plan").
+keeps in ``dbc/crane.dbc`` (see README, "The CANopen network plan").
 """
 from __future__ import annotations
 
@@ -16,8 +16,8 @@ from .dbc import load_database
 
 
 def canopen_dbc_path() -> Path:
-    """The CANopen plan's DBC (``dbc/crane_canopen.dbc``)."""
-    return Path(str(resources.files("dbc").joinpath("crane_canopen.dbc")))
+    """The CANopen plan's DBC (``dbc/crane.dbc``)."""
+    return Path(str(resources.files("dbc").joinpath("crane.dbc")))
 
 
 def _sync_frame():

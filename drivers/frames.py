@@ -11,13 +11,13 @@ from enum import IntEnum, IntFlag
 
 
 class ControlWord(IntFlag):
-    """The five control bits a velocity-mode drive gets (CiA 402 bits 0-3, 7)."""
+    """The CiA 402 control word 0x6040 bits a velocity-mode drive gets."""
 
     SWITCH_ON = 0x01
     ENABLE_VOLTAGE = 0x02
     QUICK_STOP_N = 0x04  # active low: 0 requests a quick stop
     ENABLE_OPERATION = 0x08
-    FAULT_RESET = 0x10  # CiA 402 bit 7, carried as bit 4 on our wire
+    FAULT_RESET = 0x80  # on its rising edge
 
 
 #: Control words of the CiA 402 device state machine.
@@ -30,7 +30,7 @@ CW_FAULT_RESET = ControlWord.FAULT_RESET
 
 
 class StatusWord(IntFlag):
-    """CiA 402 status word, low byte."""
+    """CiA 402 status word 0x6041 (the low byte's device state, and two bits above)."""
 
     READY_TO_SWITCH_ON = 0x01
     SWITCHED_ON = 0x02
@@ -40,6 +40,8 @@ class StatusWord(IntFlag):
     QUICK_STOP_N = 0x20  # 0 while a quick stop is active
     SWITCH_ON_DISABLED = 0x40
     WARNING = 0x80
+    REMOTE = 0x200
+    TARGET_REACHED = 0x400
 
 
 class ModeRequest(IntEnum):
@@ -67,9 +69,70 @@ class Sync:
 
 
 @dataclass(frozen=True, slots=True)
+class Nmt:
+    """CiA 301 NMT node control (the firmware is the NMT master)."""
+
+    command: int
+    node_id: int
+
+
+@dataclass(frozen=True, slots=True)
 class DriveCommand:
+    """What the cycle commands a drive, in SI (``DrivePdoCommand`` is its RPDO1)."""
+
     control_word: int
     target_velocity_mps: float
+
+
+@dataclass(frozen=True, slots=True)
+class DrivePdoCommand:
+    """A drive's RPDO1: control word 0x6040 and target velocity 0x60FF (counts/s)."""
+
+    control_word: int
+    target_velocity: int
+
+
+@dataclass(frozen=True, slots=True)
+class DrivePdoStatus:
+    """A drive's TPDO1: status word 0x6041 and position actual value 0x6064 (counts)."""
+
+    status_word: int
+    position_actual: int
+
+
+@dataclass(frozen=True, slots=True)
+class DrivePdoVelocity:
+    """A drive's TPDO2 (disabled in the plan): velocity actual value 0x606C (counts/s)."""
+
+    velocity_actual: int
+
+
+@dataclass(frozen=True, slots=True)
+class Emcy:
+    """CiA 301 emergency object: error code, error register 0x1001, vendor bytes."""
+
+    error_code: int
+    error_register: int
+    vendor_data: int
+
+
+@dataclass(frozen=True, slots=True)
+class Sdo:
+    """An SDO request or response in its expedited layout (segments: bytes 1..7 data)."""
+
+    command: int
+    index: int
+    subindex: int
+    data: int
+
+
+@dataclass(frozen=True, slots=True)
+class Heartbeat:
+    """CiA 301 heartbeat (and boot-up, state 0): the producer's NMT state (bit 7 is
+    node guarding's toggle, 0 in a heartbeat)."""
+
+    nmt_state: int
+    toggle: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -101,6 +164,9 @@ class Accelerometer:
 
 @dataclass(frozen=True, slots=True)
 class DriveStatus:
+    """A drive's feedback as the cycle uses it, in SI: its TPDO1's status word and
+    position, and the velocity the firmware differences from consecutive positions."""
+
     status_word: int
     position_m: float
     velocity_mps: float
@@ -139,25 +205,30 @@ class LoopStats:
     missed_cycles: int
 
 
+AXES = ("X", "Y", "Z")
+#: the CANopen nodes that send a heartbeat, by their DBC node name
+HEARTBEAT_NODES = ("FIRMWARE", "DRIVE_X", "DRIVE_Y", "DRIVE_Z", "ANGLE_SENSOR", "WINCH_SENSOR", "LOAD_CELL",
+                   "ACCELEROMETER", "PENDANT")
+
 #: The dataclass of every frame of the DBC, by frame name.
 FRAME_TYPES: dict[str, type] = {
     "SYNC": Sync,
-    "DRIVE_X_CMD": DriveCommand,
-    "DRIVE_Y_CMD": DriveCommand,
-    "DRIVE_Z_CMD": DriveCommand,
+    "NMT": Nmt,
+    **{f"DRIVE_{a}_CMD": DrivePdoCommand for a in AXES},
+    **{f"DRIVE_{a}_STATUS": DrivePdoStatus for a in AXES},
+    **{f"DRIVE_{a}_TPDO2": DrivePdoVelocity for a in AXES},
+    **{f"DRIVE_{a}_EMCY": Emcy for a in AXES},
+    **{f"DRIVE_{a}_SDO_{d}": Sdo for a in AXES for d in ("RX", "TX")},
     "CABLE_ANGLE": CableAngle,
     "WINCH_SENSOR": WinchSensor,
     "LOAD_CELL": LoadCell,
     "ACCELEROMETER": Accelerometer,
-    "DRIVE_X_STATUS": DriveStatus,
-    "DRIVE_Y_STATUS": DriveStatus,
-    "DRIVE_Z_STATUS": DriveStatus,
     "PENDANT": Pendant,
     "FW_STATUS": FirmwareStatus,
     "FW_LOOP_STATS": LoopStats,
+    **{f"HB_{n}": Heartbeat for n in HEARTBEAT_NODES},
 }
 
-AXES = ("X", "Y", "Z")
 DRIVE_COMMANDS = tuple(f"DRIVE_{a}_CMD" for a in AXES)
 DRIVE_STATUSES = tuple(f"DRIVE_{a}_STATUS" for a in AXES)
 

@@ -316,6 +316,19 @@ class ServiceConfig:
 
 
 @dataclass(frozen=True)
+class DrivesConfig:
+    """The three CiA 402 drives (node IDs 1, 2, 3: X bridge, Y trolley, Z winch)."""
+
+    counts_per_m_x: float = num(100_000.0, 1.0, 1e9, doc="bridge drive: position counts (0x6064) per metre "
+                                "of travel, its encoder and gearing (a site value)")
+    counts_per_m_y: float = num(100_000.0, 1.0, 1e9, doc="trolley drive: counts per metre")
+    counts_per_m_z: float = num(100_000.0, 1.0, 1e9, doc="winch drive: counts per metre of cable")
+
+    def counts_per_m(self, axis: str) -> float:
+        return {"X": self.counts_per_m_x, "Y": self.counts_per_m_y, "Z": self.counts_per_m_z}[axis]
+
+
+@dataclass(frozen=True)
 class BlackBoxConfig:
     enabled: bool = flag(False, doc="keep a rotating recording of every frame seen and sent")
     path: str = text("/var/log/crane-assist/blackbox.log", doc="suffix picks the format (.log, .asc, .blf ...)")
@@ -328,6 +341,7 @@ class Config:
     bus: BusSection = field(default_factory=BusSection)
     service: ServiceConfig = field(default_factory=ServiceConfig)
     blackbox: BlackBoxConfig = field(default_factory=BlackBoxConfig)
+    drives: DrivesConfig = field(default_factory=DrivesConfig)
     geometry: GeometryConfig = field(default_factory=GeometryConfig)
     angle_sensor: AngleSensorConfig = field(default_factory=AngleSensorConfig)
     kalman: KalmanConfig = field(default_factory=KalmanConfig)

@@ -11,6 +11,7 @@ from: the per-axis objects keep their parameters).
 
 One period is a list of phases, each in the module named for it:
 
+    feedback   drive_feedback.py  the drives' TPDO1 (counts) in SI, their velocity differenced
     sanitise   inputs.py          frames with a non-finite number dropped; the Hall length calibrated
     estimate   estimation/        length, accelerations, angles, payload acceleration, mass, force
     pendant    modes.py           what the operator asks (edges, dead-man)
@@ -33,6 +34,7 @@ from .axes import CartAxis, WinchAxis
 from .config import Config
 from .control import control
 from .control.limits import limit_commands
+from .drive_feedback import DriveFeedback, drive_feedback
 from .estimation import estimate
 from .estimation.vertical import MassEstimator, MassWatch, VerticalSignals
 from .inputs import CycleInputs, hall_length_calibrated, sanitise
@@ -76,6 +78,8 @@ class FirmwareState:
     gains: tuple = ()
     #: X, Y, Z: the order of the drive commands (the carts, then the winch)
     axes: tuple[CartAxis, CartAxis, WinchAxis] = ()
+    #: X, Y, Z: each drive's TPDO1 in SI (its last position, for the velocity)
+    feedback: tuple[DriveFeedback, DriveFeedback, DriveFeedback] = ()
 
     def __post_init__(self):
         self.axes = (*self.carts, self.winch)
@@ -98,6 +102,7 @@ def initial_state(config: Config) -> FirmwareState:
         e2e_slow_bucket=LeakyBucket(config.safety.e2e_slow_error_limit, config.safety.e2e_slow_leak_cycles,
                                     cap=config.safety.e2e_slow_error_limit),
         plausibility=Plausibility(config),
+        feedback=tuple(DriveFeedback(config.drives.counts_per_m(a)) for a in "XYZ"),
         built_from=config)
 
 
@@ -117,6 +122,7 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config) -> tuple[FirmwareSt
 
 
 def _period(s: FirmwareState, inp: CycleInputs, config: Config) -> CycleOutputs:
+    inp = drive_feedback(s.feedback, inp)
     inp, insane = sanitise(inp)
     inp = hall_length_calibrated(inp, config.winch.hall_offset_m)
     est = estimate(s, inp, config)

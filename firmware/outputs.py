@@ -15,6 +15,7 @@ from drivers.frames import (
     CW_SHUTDOWN,
     CW_SWITCH_ON,
     DriveCommand,
+    DrivePdoCommand,
     FirmwareMode,
     FirmwareStatus,
 )
@@ -48,6 +49,21 @@ class CycleOutputs:
         if self._signals is None:
             self._signals = _signals(*self.snapshot)
         return self._signals
+
+
+def drive_pdo(cmd: DriveCommand, counts_per_m: float) -> DrivePdoCommand:
+    """A command as its drive's RPDO1: the target velocity in the drive's counts per second."""
+    return DrivePdoCommand(cmd.control_word, round(cmd.target_velocity_mps * counts_per_m))
+
+
+def drive_pdos(commands, drives) -> tuple[DrivePdoCommand, DrivePdoCommand, DrivePdoCommand]:
+    """The three commands (X, Y, Z) as RPDO1s, scaled by ``[drives]`` (a DrivesConfig)."""
+    return tuple(drive_pdo(c, drives.counts_per_m(a)) for c, a in zip(commands, "XYZ"))
+
+
+def command_of_pdo(pdo: DrivePdoCommand, counts_per_m: float) -> DriveCommand:
+    """An RPDO1 in SI (what a drive, the simulator or a replay reads from it)."""
+    return DriveCommand(pdo.control_word, pdo.target_velocity / counts_per_m)
 
 
 def control_word(mode: FirmwareMode, shutdown: bool, reset: bool) -> int:

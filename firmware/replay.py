@@ -42,6 +42,7 @@ from .blackbox import meta_path, recorded_config
 from .cycle import initial_state, step
 from .inputs import inputs_from_receiver
 from .inputs import receiver as make_receiver
+from .outputs import drive_pdos
 from .safety import describe
 
 FIRMWARE_OUTPUTS = ("DRIVE_X_CMD", "DRIVE_Y_CMD", "DRIVE_Z_CMD", "FW_STATUS", "FW_LOOP_STATS")
@@ -52,7 +53,7 @@ COMPARED = ("x_mps", "y_mps", "z_mps", "x_word", "y_word", "z_word")
 class Cycle:
     t_sync: float
     inputs: list = field(default_factory=list)
-    recorded: dict = field(default_factory=dict)  # axis -> DriveCommand
+    recorded: dict = field(default_factory=dict)  # axis -> DrivePdoCommand (its RPDO1, counts/s)
     status_sent: bool = False
     #: frames that came after the last cycle's commands, before this SYNC: the
     #: windowed loop drained them as late (checked, counted, not used)
@@ -146,16 +147,19 @@ class Comparison:
     first_divergence: dict = field(default_factory=dict)  # signal -> cycle
     max_diff: dict = field(default_factory=lambda: {k: 0.0 for k in COMPARED})
 
-    def add(self, k: int, wire: list, recorded: dict, tolerance: float) -> None:
-        """One cycle: our (control word, velocity) per axis against the recorded commands."""
+    def add(self, k: int, wire: list, recorded: dict, tolerance: float, drives) -> None:
+        """One cycle: our RPDO1s per axis against the recorded ones, velocities in m/s
+        (``drives``: the [drives] section, the counts per metre)."""
         self.cycles += 1
         if len(recorded) != 3:
             return
         self.compared += 1
-        for axis, (word, velocity) in zip("XYZ", wire):
+        for axis, ours in zip("XYZ", wire):
             theirs = recorded[axis]
             a = axis.lower()
-            for sig, d in ((f"{a}_mps", abs(velocity - theirs.target_velocity_mps)),
+            cpm = drives.counts_per_m(axis)
+            word = ours.control_word
+            for sig, d in ((f"{a}_mps", abs(ours.target_velocity - theirs.target_velocity) / cpm),
                            (f"{a}_word", float(word != theirs.control_word))):
                 self.max_diff[sig] = max(self.max_diff[sig], d)
                 if d > tolerance and sig not in self.first_divergence:
@@ -196,10 +200,6 @@ def offline(trace: str, config: cfgmod.Config, out_trace: str | None, signals_cs
     rx = make_receiver(codec, config)
     state = initial_state(config)
     packer = Packer(codec)
-    conv = codec.specs["DRIVE_X_CMD"].message.get_signal_by_name("target_velocity_mps").conversion
-
-    def to_wire(v: float) -> float:
-        return conv.raw_to_scaled(conv.numeric_scaled_to_raw(v))
     writer = TraceWriter(out_trace) if out_trace else None
     sig_fh = open(signals_csv, "w", newline="") if signals_csv else None
     sig_writer = None
@@ -214,11 +214,11 @@ def offline(trace: str, config: cfgmod.Config, out_trace: str | None, signals_cs
                                           periods=cyc.periods)
             rx.tick()
             state, out = step(state, inputs, config)
-            # quantised as on the wire (the DBC's conversion), so they compare exactly
-            wire = [(c.control_word, to_wire(c.target_velocity_mps)) for c in out.commands]
+            # as on the wire (the drives' counts per second), so they compare exactly
+            wire = drive_pdos(out.commands, config.drives)
             if writer is not None:
                 writer.write(packer.pack("SYNC", Sync(k % 240 + 1)), cyc.t_sync)
-                for name, c in zip(DRIVE_COMMANDS, out.commands):
+                for name, c in zip(DRIVE_COMMANDS, wire):
                     writer.write(packer.pack(name, c), cyc.t_sync)
             if sig_fh is not None:
                 if sig_writer is None:
@@ -227,7 +227,7 @@ def offline(trace: str, config: cfgmod.Config, out_trace: str | None, signals_cs
                 sig_writer.writerow([k, f"{cyc.t_sync - cycles[0].t_sync:.6f}",
                                      *(f"{v:.9g}" for v in out.signals.values()),
                                      FirmwareMode(out.status.mode).name, describe(out.status.fault_bits)])
-            cmp.add(k, wire, cyc.recorded, tolerance)
+            cmp.add(k, wire, cyc.recorded, tolerance, config.drives)
     finally:
         if gc_was:
             gc.enable()

@@ -30,7 +30,7 @@ from .cycle import initial_state, step
 from .inputs import SOURCES, CycleInputs, inputs_from_receiver
 from .inputs import receiver as make_receiver
 from .loopstats import LoopStatistics
-from .outputs import CycleOutputs
+from .outputs import CycleOutputs, drive_pdos
 from .realtime import SystemdNotifier
 from .safety import describe
 from .units import DEG
@@ -217,8 +217,8 @@ class FirmwareLoop:
 
     def _write(self, out: CycleOutputs, jitter_us: float) -> None:
         """The three commands, then FW_STATUS and FW_LOOP_STATS when due; the period's statistics."""
-        for name, cmd in zip(DRIVE_COMMANDS, out.commands):
-            self._send(self.packer.pack(name, cmd))
+        for name, pdo in zip(DRIVE_COMMANDS, drive_pdos(out.commands, self.config.drives)):
+            self._send(self.packer.pack(name, pdo))
         t_cmd = time.monotonic()
         cycle = self._cycle
         if self._status_spec.schedule.due(cycle) or self._shutdown_cycles is not None:

@@ -16,8 +16,7 @@ What it does, as a standard drive does:
   master per 0x1016 with the reaction of 0x6007 on its loss, EMCY on a fault and its
   reset, error register 0x1001 and error code 0x603F.
 - The CiA 402 device state machine of ``hil_sim.drives.Drive`` (the same transitions
-  the simulator's drives run today), driven by the control word 0x6040 (bit 7 fault
-  reset is the frames' bit 4), with 0x605A's quick stop options; the status word 0x6041
+  the simulator's drives run today), driven by the control word 0x6040 , with 0x605A's quick stop options; the status word 0x6041
   is the drive's low byte plus bit 9 remote and bit 10 target reached.
 - On SYNC: the RPDOs received since the last SYNC take effect (synchronous transmission
   types), then every synchronous TPDO due is sent from the object values, the position
@@ -86,7 +85,7 @@ class _Drive402(Drive):
             self.cycles_since_command = 0
             self.target_mps = target_velocity_mps
             self.state = DriveState.OPERATION_ENABLED
-            self._last_reset = bool(control_word & 0x10)
+            self._last_reset = bool(control_word & CW_FAULT_RESET)
             return
         super().command(control_word, target_velocity_mps)
         if self.state == DriveState.QUICK_STOP_ACTIVE and self.quick_stop_option == 0:
@@ -347,7 +346,7 @@ class CanopenDrive:
         if self._profile_dirty:
             self._apply_profile()
         cw = self._od_value(plan.CONTROL_WORD, 0)
-        ours = (cw & 0x0F) | (0x10 if cw & CW_FAULT_RESET else 0)
+        ours = cw & (0x0F | CW_FAULT_RESET)
         target = 0.0 if cw & CW_HALT else self.scaling.to_metres(self._od_value(plan.TARGET_VELOCITY, 0))
         was_fault = self.drive.state == DriveState.FAULT
         self.drive.command(ours, target)

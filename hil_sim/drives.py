@@ -171,6 +171,11 @@ class Feedback:
         now, before = c[1], c[0]
         return now * self.count_m, (now - before) * self.count_m / self.period_s
 
+    def counts(self) -> int:
+        """The position actual value 0x6064 the drive sends now (its TPDO1): the count
+        latched delay_cycles periods ago."""
+        return self._counts[1]
+
     def sample(self, position_m: float) -> tuple[float, float]:
         """Latch, then report (one period of the drive's clock per SYNC, as in lockstep)."""
         self.latch(position_m)

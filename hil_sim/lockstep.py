@@ -17,7 +17,7 @@ from firmware.config import Config
 from firmware.cycle import initial_state, step
 from firmware.inputs import inputs_from_receiver
 from firmware.inputs import receiver as make_receiver
-from firmware.outputs import CycleOutputs
+from firmware.outputs import CycleOutputs, drive_pdos
 
 from .invariants import InvariantChecker
 from .scenario import Scenario
@@ -61,8 +61,8 @@ class Lockstep:
         est = out.snapshot[0]
         self.invariants.observe(self.cycle, self.state, out, (*est.cart_position_m, est.cable_length_m
                                                              if est.length_ok else float("nan")))
-        for name, cmd in zip(DRIVE_COMMANDS, out.commands):
-            self.sim.on_frame(self.packer.pack(name, cmd))
+        for name, pdo in zip(DRIVE_COMMANDS, drive_pdos(out.commands, self.config.drives)):
+            self.sim.on_frame(self.packer.pack(name, pdo))
         self.cycle += 1
         self.outputs = out
         return out

@@ -281,10 +281,11 @@ _LISTS = {"pendant_events": PendantEvent, "operator": OperatorAction, "faults": 
 
 #: the sources a drift fault can act on (the sensors with an analogue value)
 DRIFT_SOURCES = ("CABLE_ANGLE", "WINCH_SENSOR", "LOAD_CELL", "ACCELEROMETER")
-#: the analogue value an offset, noise or rail fault acts on, per source
+#: the analogue value an offset, noise or rail fault acts on, per source (a drive's TPDO1
+#: carries its position in counts: the fault's offset and noise are given in metres)
 ANALOGUE = {"CABLE_ANGLE": "theta1_hall_rad", "WINCH_SENSOR": "cable_hall_m", "LOAD_CELL": "tension_N",
-            "ACCELEROMETER": "accel_z_mps2", "DRIVE_X_STATUS": "position_m", "DRIVE_Y_STATUS": "position_m",
-            "DRIVE_Z_STATUS": "position_m"}
+            "ACCELEROMETER": "accel_z_mps2", "DRIVE_X_STATUS": "position_actual",
+            "DRIVE_Y_STATUS": "position_actual", "DRIVE_Z_STATUS": "position_actual"}
 
 
 def from_dict(data: dict[str, Any], source: str = "scenario") -> Scenario:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import random
 
-from drivers.frames import Accelerometer, CableAngle, DriveStatus, LoadCell, WinchSensor
+from drivers.frames import Accelerometer, CableAngle, LoadCell, WinchSensor
 from firmware.units import DEG, G
 
 from .plant import Plant
@@ -193,7 +193,3 @@ class Sensors:
         for i in range(3):
             y[i] += k * (u[i] - y[i])
         return Accelerometer(y[0], y[1], y[2] + drift_mps2)
-
-
-def drive_status(status_word: int, position_m: float, velocity_mps: float) -> DriveStatus:
-    return DriveStatus(status_word, position_m, velocity_mps)

@@ -17,7 +17,15 @@ import can
 
 from drivers.codec import Codec, Packer, signal_range
 from drivers.dbc import PERIOD_S
-from drivers.frames import CW_ENABLE_OPERATION, DRIVE_COMMANDS, DriveCommand, ModeRequest, Pendant
+from drivers.frames import (
+    CW_ENABLE_OPERATION,
+    DRIVE_COMMANDS,
+    DrivePdoCommand,
+    DrivePdoStatus,
+    ModeRequest,
+    Pendant,
+    StatusWord,
+)
 from drivers.receiver import Receiver
 from firmware.units import G
 
@@ -25,8 +33,10 @@ from .drives import Drive, Feedback, VelocityLoop
 from .operator_model import Operator
 from .plant import Plant
 from .scenario import ANALOGUE, Scenario
-from .sensors import LOAD_CELL_RATING_N, Sensors, drive_status
+from .sensors import LOAD_CELL_RATING_N, Sensors
 
+#: a drive that follows the bus's commands says so (CiA 402 status word bit 9)
+_REMOTE = int(StatusWord.REMOTE)
 SUBSTEPS = 2  # RK4 at 1 ms: (omega h)^4 is tiny for the pendulum and the 15 Hz drive loops
 #: with the elastic rope, more sub-steps when its axial mode would have omega h above this:
 #: RK4's numerical damping of a mode is about (omega h)^5 / 144 of critical and its frequency
@@ -99,6 +109,8 @@ class Simulator:
                          "Y": Feedback(d.cart_count_m, PERIOD_S, s.cy, d.feedback_delay_cycles),
                          "Z": Feedback(d.winch_count_m, PERIOD_S, s.length_m - p.cm_offset_m,
                                        d.feedback_delay_cycles)}
+        #: metres per count of each drive's position and velocity objects (its encoder)
+        self.count_m = {"X": d.cart_count_m, "Y": d.cart_count_m, "Z": d.winch_count_m}
         self.operator = Operator(scenario.operator, PERIOD_S)
         self.receiver = Receiver(self.codec, {n: 1_000_000 for n in DRIVE_COMMANDS})
         pd = scenario.pendant
@@ -123,8 +135,9 @@ class Simulator:
     def on_frame(self, msg: can.Message) -> None:
         name = self.receiver.feed(msg)
         if name is not None:
-            cmd = self.receiver[name].latest
-            self.drives[name[6]].command(cmd.control_word, cmd.target_velocity_mps)
+            cmd = self.receiver[name].latest  # RPDO1: control word, target velocity in counts/s
+            axis = name[6]
+            self.drives[axis].command(cmd.control_word, cmd.target_velocity * self.count_m[axis])
 
     # -- one period ----------------------------------------------------------------------
     def _apply_pendant_events(self) -> None:
@@ -205,9 +218,8 @@ class Simulator:
             "WINCH_SENSOR": sen.winch(drift.get("WINCH_SENSOR", 0.0)),
             "LOAD_CELL": sen.load_cell(drift.get("LOAD_CELL", 0.0)),
             "ACCELEROMETER": sen.accelerometer(drift.get("ACCELEROMETER", 0.0), self.t_s),
-            "DRIVE_X_STATUS": drive_status(self.drives["X"].status_word, *self.feedback["X"].report()),
-            "DRIVE_Y_STATUS": drive_status(self.drives["Y"].status_word, *self.feedback["Y"].report()),
-            "DRIVE_Z_STATUS": drive_status(self.drives["Z"].status_word, *self.feedback["Z"].report()),
+            **{f"DRIVE_{a}_STATUS": DrivePdoStatus(self.drives[a].status_word | _REMOTE, self.feedback[a].counts())
+               for a in "XYZ"},
         }
         spec = self.codec.specs["PENDANT"]
         if spec.schedule.due(self.syncs - 1):
@@ -233,12 +245,16 @@ class Simulator:
             name = ANALOGUE[f.source]
             sig = self.codec.specs[f.source].message.get_signal_by_name(name)
             value = getattr(frames[f.source], name)
+            # a drive's position is in its counts, the fault's figures in metres
+            per = 1.0 / self.count_m[f.source[6]] if f.source.startswith("DRIVE_") else 1.0
             if f.kind == "offset":
-                value += f.offset
+                value += f.offset * per
             elif f.kind == "noise":
-                value += self.rng.gauss(0.0, f.noise)
+                value += self.rng.gauss(0.0, f.noise) * per
             else:
                 value = sig.maximum
+            if per != 1.0:
+                value = round(value)
             frames[f.source] = dataclasses.replace(frames[f.source], **{name: min(max(value, sig.minimum),
                                                                                sig.maximum)})
 
@@ -261,7 +277,8 @@ class Simulator:
             out.append(self._delayed.popleft()[1])
         for f in self._active("forge"):
             # a forger on the bus: the firmware's own command frame, well formed
-            msg = self.packer.pack(f"DRIVE_{f.source}_CMD", DriveCommand(int(CW_ENABLE_OPERATION), f.offset))
+            msg = self.packer.pack(f"DRIVE_{f.source}_CMD", DrivePdoCommand(
+                int(CW_ENABLE_OPERATION), round(f.offset / self.count_m[f.source])))
             self.on_frame(msg)
             out.append(msg)
         self.frames_sent += len(out)

@@ -12,17 +12,19 @@ from conftest import must_run_on_ci
 
 from drivers import netns, uml
 from drivers.bus import network_interfaces
+from drivers.frames import FRAME_TYPES
 from drivers.selftest import run_threads_virtual
 
 ROUNDS = 5
 
 
 def _check(result):
-    assert result["frame_types"] == 14
-    assert result["sent"] == 14 * ROUNDS
+    n = len(FRAME_TYPES)  # every frame of the DBC, the CANopen ones (NMT, SDO, EMCY, heartbeats) too
+    assert result["frame_types"] == n == 36
+    assert result["sent"] == n * ROUNDS
     assert result["failed"] == 0, result["per_frame"]
     assert all(s["ok"] == ROUNDS for s in result["per_frame"].values())
-    assert result["echo"]["echoed"] == 14 * ROUNDS
+    assert result["echo"]["echoed"] == n * ROUNDS
     assert result["echo"]["errors"] == {} and result["probe_receive_errors"] == {}
 
 

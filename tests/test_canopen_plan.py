@@ -22,17 +22,17 @@ def _db():
 def test_drive_pdos_sit_at_the_predefined_connection_set():
     db = _db()
     for axis, node in plan.DRIVE_NODES.items():
-        assert db.get_message_by_name(f"DRIVE_{axis}_TPDO1").frame_id == 0x180 + node
-        assert db.get_message_by_name(f"DRIVE_{axis}_RPDO1").frame_id == 0x200 + node
+        assert db.get_message_by_name(f"DRIVE_{axis}_STATUS").frame_id == 0x180 + node
+        assert db.get_message_by_name(f"DRIVE_{axis}_CMD").frame_id == 0x200 + node
         assert db.get_message_by_name(f"DRIVE_{axis}_TPDO2").frame_id == 0x280 + node
         assert db.get_message_by_name(f"DRIVE_{axis}_EMCY").frame_id == 0x80 + node
         assert db.get_message_by_name(f"DRIVE_{axis}_SDO_TX").frame_id == 0x580 + node
         assert db.get_message_by_name(f"DRIVE_{axis}_SDO_RX").frame_id == 0x600 + node
         assert db.get_message_by_name(f"HB_DRIVE_{axis}").frame_id == 0x700 + node
         # no CRC or counter on a standard drive's PDOs; the layouts are the plan's objects
-        rpdo = db.get_message_by_name(f"DRIVE_{axis}_RPDO1")
+        rpdo = db.get_message_by_name(f"DRIVE_{axis}_CMD")
         assert [(s.start, s.length, s.is_signed) for s in rpdo.signals] == [(0, 16, False), (16, 32, True)]
-        tpdo = db.get_message_by_name(f"DRIVE_{axis}_TPDO1")
+        tpdo = db.get_message_by_name(f"DRIVE_{axis}_STATUS")
         assert [(s.start, s.length) for s in tpdo.signals] == [(0, 16), (16, 32)]
         assert sum(bits for _, _, bits in plan.RPDO1_MAP) == 8 * rpdo.length
         assert sum(bits for _, _, bits in plan.TPDO1_MAP) == 8 * tpdo.length

@@ -250,7 +250,7 @@ def test_11_inspect_gives_no_absurd_bus_load_for_a_short_trace(tmp_path):
     two = tmp_path / "two.log"
     with TraceWriter(two) as w:  # two frames 0.1 ms apart: once 13,500,000 %
         w.write(can.Message(timestamp=1.0, arbitration_id=0x80, data=bytes([1]), is_extended_id=False))
-        w.write(can.Message(timestamp=1.0001, arbitration_id=0x182, data=bytes(4), is_extended_id=False))
+        w.write(can.Message(timestamp=1.0001, arbitration_id=0x192, data=bytes(4), is_extended_id=False))
     same = tmp_path / "same.log"
     with TraceWriter(same) as w:  # timestamps that are no live recording's: 3000 frames in 3 ms
         for k in range(3000):

@@ -61,9 +61,11 @@ def test_compiled_decoding_is_cantools_on_any_bytes(name):
 
 
 def test_compiled_encoding_refuses_what_cantools_refuses():
-    from drivers.frames import DriveCommand
+    from drivers.frames import DrivePdoCommand, LoadCell
 
     for codec in (FAST, REF):
-        with pytest.raises(EncodeError, match="target_velocity_mps"):
-            codec.encode("DRIVE_X_CMD", DriveCommand(15, 1.6384 + 1e-3))
-        codec.encode("DRIVE_X_CMD", DriveCommand(15, 1.6383))  # the edge itself goes
+        with pytest.raises(EncodeError, match="target_velocity"):
+            codec.encode("DRIVE_X_CMD", DrivePdoCommand(15, 1 << 31))
+        codec.encode("DRIVE_X_CMD", DrivePdoCommand(15, (1 << 31) - 1))  # the edge itself goes
+        with pytest.raises(EncodeError, match="tension_N"):  # a scaled signal past its range
+            codec.encode("LOAD_CELL", LoadCell(1e6, 0))

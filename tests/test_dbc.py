@@ -8,16 +8,12 @@ from drivers import dbc as dbcmod
 from drivers.frames import FRAME_TYPES, field_names
 
 DBC_FILES = sorted((Path(__file__).parent.parent / "dbc").glob("*.dbc"))
-#: the CANopen plan's DBC (issue 16): not yet what the codec runs on, so it has no
-#: dataclasses, and its NMT, EMCY and SDO frames are events without a cycle time
-CANOPEN_DBC = "crane_canopen.dbc"
 
 
 def _event_frame(database, message) -> bool:
-    """A CANopen event frame (NMT, EMCY, SDO) of the CANopen DBC: no cycle time."""
+    """A CANopen event frame (NMT, EMCY, SDO): no cycle time."""
     fid = message.frame_id
-    return (database.version or "").startswith("crane-assist canopen") and (
-        fid == 0 or 0x080 < fid < 0x100 or 0x580 < fid < 0x680)
+    return fid == 0 or 0x080 < fid < 0x100 or 0x580 < fid < 0x680
 
 
 def _bits(signal):
@@ -94,8 +90,6 @@ def test_safety_relevant_frames_carry_counter_and_crc(database):
 
 
 def test_every_frame_has_a_dataclass_matching_its_signals(database):
-    if (database.version or "").startswith("crane-assist canopen"):
-        pytest.skip("the CANopen DBC is not yet the codec's")
     for m in database.messages:
         assert m.name in FRAME_TYPES, f"{m.name}: no dataclass in drivers.frames"
         signals = {s.name for s in m.signals} - {"crc", "counter"}

@@ -6,7 +6,7 @@ import can
 from drivers.e2e import frame_crc
 from drivers.receiver import Receiver
 
-N_FRAMES = 12_000
+N_FRAMES = 30_000  # 36 frames, 22 of them without E2E: enough of each rejection
 
 
 def _random_frames(codec, rng):
@@ -49,7 +49,7 @@ def test_random_frames_never_raise_and_are_all_counted(codec):
     for kind in ("length_errors", "crc_errors", "range_errors", "repeats"):
         assert sum(getattr(m.health, kind) for m in rx.monitors.values()) > 20, kind
     assert c.unknown_ids > 1000 and c.not_data > 100
-    assert bad > N_FRAMES // 3
+    assert bad > N_FRAMES // 5
 
 
 def test_data_of_a_bad_frame_is_never_used(codec):

@@ -15,7 +15,7 @@ import pytest
 
 from drivers.codec import Codec, Packer
 from drivers.dbc import PERIOD_S
-from drivers.frames import Accelerometer, CableAngle, DriveStatus, LoadCell, Pendant, StatusWord, WinchSensor
+from drivers.frames import Accelerometer, CableAngle, DrivePdoStatus, LoadCell, Pendant, StatusWord, WinchSensor
 from firmware import config as cfgmod
 from firmware.loopstats import Histogram, LoopStatistics
 from firmware.outbox import Outbox
@@ -48,8 +48,8 @@ class Nodes:
     def answers(self, k: int) -> list:
         frames = [("CABLE_ANGLE", CableAngle(0.0, 0.0, 0.0, 0.0)), ("WINCH_SENSOR", WinchSensor(0.0, 1.15)),
                   ("LOAD_CELL", LoadCell(441.0, 0)), ("ACCELEROMETER", Accelerometer(0.0, 0.0, -9.81 + 0.01 * (k % 1000))),
-                  ("DRIVE_X_STATUS", DriveStatus(ENABLED, 1.65, 0.0)),
-                  ("DRIVE_Y_STATUS", DriveStatus(ENABLED, 1.075, 0.0)), ("DRIVE_Z_STATUS", DriveStatus(ENABLED, 1.15, 0.0))]
+                  ("DRIVE_X_STATUS", DrivePdoStatus(ENABLED, 165_000)),
+                  ("DRIVE_Y_STATUS", DrivePdoStatus(ENABLED, 107_500)), ("DRIVE_Z_STATUS", DrivePdoStatus(ENABLED, 115_000))]
         if k % 25 == 0:
             frames.append(("PENDANT", Pendant(1, 0, 0, 0, 0, 1.65, 1.075)))
         return [self.packer.pack(name, frame) for name, frame in frames]

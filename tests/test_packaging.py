@@ -44,7 +44,7 @@ def test_every_package_is_in_the_wheel(wheel):
 
 def test_the_data_files_are_in_the_wheel(wheel):
     names = set(wheel.namelist())
-    data = ["dbc/crane.dbc", "dbc/crane_canopen.dbc", "dbc/cia402_drive.eds", "firmware/config/default.toml",
+    data = ["dbc/crane.dbc", "dbc/cia402_drive.eds", "firmware/config/default.toml",
             *(str(p.relative_to(ROOT)) for p in (ROOT / "hil_sim" / "scenarios").glob("*.toml"))]
     assert len(data) > 5 and not [d for d in data if d not in names]
 

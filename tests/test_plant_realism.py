@@ -10,6 +10,7 @@ import pytest
 
 from drivers.dbc import PERIOD_S
 from drivers.frames import CW_ENABLE_OPERATION as CW
+from firmware.drive_feedback import DriveFeedback
 from firmware.units import DEG, G
 from hil_sim import scenario
 from hil_sim.drives import Feedback, VelocityLoop
@@ -57,19 +58,23 @@ def test_feedback_counts_and_one_period_of_delay():
     assert np.mean(now) == pytest.approx(-np.mean(np.diff(xs)), abs=1e-5)  # a period's travel behind
 
 
-def test_reported_velocity_is_the_difference_of_positions():
+def test_the_velocity_is_the_difference_of_the_drives_counts():
+    """The drive's TPDO1 carries its position in counts; the firmware differences the
+    velocity from consecutive positions (firmware/drive_feedback.py): one count a period
+    is 5 mm/s at 10 um and 2 ms, so 0.123 m/s reads as 0.12 or 0.125, never the true one."""
     sim = Simulator(scenario.from_dict({}))
     d = _enabled(sim, "X")
     d.command(CW, 0.123)
+    fb = DriveFeedback(1 / sim.count_m["X"])
     rows = []
-    for _ in range(600):
-        st = _status(sim, sim.period(), "DRIVE_X_STATUS")
+    for k in range(600):
+        st = fb.step(_status(sim, sim.period(), "DRIVE_X_STATUS"), True, k)
         rows.append((st.position_m, st.velocity_mps, sim.plant.s.vcx))
     pos, vel, true = (np.array(c) for c in zip(*rows))
     steady = slice(300, None)
     diff = np.diff(pos) / PERIOD_S
-    np.testing.assert_allclose(vel[1:][steady], diff[steady], atol=1.5e-4)  # 0.1 mm/s DBC LSB
-    values = set(np.round(vel[steady], 4))
+    np.testing.assert_allclose(vel[1:][steady], diff[steady], atol=1e-9)
+    values = set(np.round(vel[steady], 6))
     assert values <= {0.12, 0.125}                                   # one count a period: 5 mm/s
     assert len(values) == 2
     assert np.mean(vel[steady]) == pytest.approx(0.123, abs=1e-3)
@@ -77,13 +82,19 @@ def test_reported_velocity_is_the_difference_of_positions():
 
 
 def test_winch_drive_counts_its_motor_encoder():
-    sim = Simulator(scenario.from_dict({"drives": {"winch_count_m": 0.2 / 4000}}))
+    count_m = 0.2 / 4000
+    sim = Simulator(scenario.from_dict({"drives": {"winch_count_m": count_m}}))
     d = _enabled(sim, "Z")
     d.command(CW, 0.1)
-    pos = [_status(sim, sim.period(), "DRIVE_Z_STATUS").position_m for _ in range(300)]
-    counts = np.array(pos) / (0.2 / 4000)
-    assert np.max(np.abs(counts - np.round(counts))) < 2e-3  # 50 um counts (to the DBC's 10 um LSB)
-    assert 0.02 < pos[-1] - pos[0] < 0.06
+    counts, truth = [], []
+    for _ in range(300):
+        counts.append(_status(sim, sim.period(), "DRIVE_Z_STATUS").position_actual)
+        truth.append(sim.plant.s.length_m - sim.sc.payload.cm_offset_m)
+    assert all(isinstance(c, int) for c in counts)
+    # whole counts of 50 um, a period behind the cable (the latch, then the TPDO)
+    err = np.array(counts[1:]) * count_m - np.array(truth[:-1])
+    assert np.max(np.abs(err)) <= 0.5 * count_m + 1e-9 and np.max(np.abs(err)) > 0.1 * count_m
+    assert 0.02 < (counts[-1] - counts[0]) * count_m < 0.06
 
 
 # -- friction ------------------------------------------------------------------------------
@@ -302,20 +313,24 @@ def test_cable_vibration_rate(name, lo, hi):
 
 
 @pytest.mark.parametrize("every", [1, 2, 3])
-def test_a_drive_reports_the_velocity_of_its_own_clock_whenever_the_sync_comes(every):
-    """In real time the firmware's SYNCs come late, or skip periods: the drive's velocity
-    is over its own servo period still (it was over the time between SYNCs: doubled, or
-    zero, after a late one)."""
+def test_the_velocity_is_over_the_drives_clock_whenever_the_sync_comes(every):
+    """In real time the firmware's SYNCs come late, or skip periods: the drive latches its
+    position on its own servo clock and the firmware differences over the periods that
+    really passed, so the velocity is right still (taken over the time between SYNCs as
+    if one period, it was doubled, or zero, after a late one)."""
     sim = Simulator(scenario.from_dict({}))
     d = _enabled(sim, "X")
     d.command(CW, 0.2)
     for _ in range(400):  # up to speed
         sim.period()
+    fb, cycle = DriveFeedback(1 / sim.count_m["X"]), 0
     reported = []
     for _ in range(60):
         for _ in range(every):
             sim.advance()
-        reported.append(_status(sim, sim.answer_sync(), "DRIVE_X_STATUS").velocity_mps)
+            cycle += 1
+        reported.append(fb.step(_status(sim, sim.answer_sync(), "DRIVE_X_STATUS"), True, cycle).velocity_mps)
+    reported = reported[1:]  # the first has nothing to difference against
     assert np.mean(reported) == pytest.approx(0.2, abs=0.004)
     assert max(reported) < 0.2 + 0.006 and min(reported) > 0.2 - 0.006  # one count a period at most
 

@@ -2,12 +2,13 @@
 import can
 import pytest
 
-from drivers.codec import Packer
+from drivers.codec import Codec, Packer
 from drivers.e2e import frame_crc
 from drivers.frames import Accelerometer, CableAngle, LoadCell
 from drivers.receiver import Receiver
 
 TIMEOUT = 3
+LOAD_CELL_ID = Codec().specs["LOAD_CELL"].frame_id
 
 
 @pytest.fixture
@@ -51,7 +52,7 @@ def test_repeated_frame_is_counted_and_not_used(rx, packer, codec):
     assert rx["LOAD_CELL"].health.repeats == 1
     # a frame with a stale counter but other contents is a repeat too, and not used
     data = bytearray(codec.encode("LOAD_CELL", load(50), counter=0))
-    assert rx.feed(can.Message(arbitration_id=0x182, data=data, is_extended_id=False)) is None
+    assert rx.feed(can.Message(arbitration_id=LOAD_CELL_ID, data=data, is_extended_id=False)) is None
     assert rx["LOAD_CELL"].health.repeats == 2
     assert rx.latest("LOAD_CELL").tension_N == pytest.approx(100.0, abs=0.015)
 
@@ -95,9 +96,9 @@ def test_frame_every_cycle_stays_valid(rx, packer):
 
 def test_wrong_length_is_counted(rx, packer):
     msg = packer.pack("LOAD_CELL", load(0))
-    assert rx.feed(can.Message(arbitration_id=0x182, data=msg.data + b"\0",
+    assert rx.feed(can.Message(arbitration_id=LOAD_CELL_ID, data=msg.data + b"\0",
                                is_extended_id=False)) is None
-    assert rx.feed(can.Message(arbitration_id=0x182, data=msg.data[:3],
+    assert rx.feed(can.Message(arbitration_id=LOAD_CELL_ID, data=msg.data[:3],
                                is_extended_id=False)) is None
     assert rx["LOAD_CELL"].health.length_errors == 2
 
@@ -118,7 +119,7 @@ def test_value_out_of_range_is_counted_even_with_a_good_crc(rx, codec):
 
 def test_unknown_and_unmonitored_identifiers_are_ignored_and_counted(rx, packer):
     rx.feed(can.Message(arbitration_id=0x7AB, data=b"\x01", is_extended_id=False))
-    rx.feed(can.Message(arbitration_id=0x182, data=b"\x01", is_extended_id=True))
+    rx.feed(can.Message(arbitration_id=LOAD_CELL_ID, data=b"\x01", is_extended_id=True))
     rx.feed(packer.pack("ACCELEROMETER", Accelerometer(0, 0, -9.8)))
     assert rx.counters.unknown_ids == 1
     assert rx.counters.unknown_id_set == {0x7AB}
@@ -128,7 +129,7 @@ def test_unknown_and_unmonitored_identifiers_are_ignored_and_counted(rx, packer)
 
 def test_the_two_sources_are_independent(rx, packer):
     rx.feed(packer.pack("CABLE_ANGLE", CableAngle(0.0, 0.0, 0.0, 0.0)))
-    rx.feed(can.Message(arbitration_id=0x182, data=b"\0\0\0\0", is_extended_id=False))
+    rx.feed(can.Message(arbitration_id=LOAD_CELL_ID, data=b"\0\0\0\0", is_extended_id=False))
     assert rx["CABLE_ANGLE"].health.errors() == 0
     assert rx["LOAD_CELL"].health.crc_errors == 1
 
@@ -202,8 +203,8 @@ def test_without_a_window_every_step_is_taken(codec, packer):
 
 
 def test_own_identifiers_from_another_node_are_reported(e2e_rx, codec):
-    from drivers.frames import DriveCommand
-    msg = Packer(codec).pack("DRIVE_X_CMD", DriveCommand(15, 0.8))
+    from drivers.frames import DrivePdoCommand
+    msg = Packer(codec).pack("DRIVE_X_CMD", DrivePdoCommand(15, 80_000))
     assert e2e_rx.feed(msg) is None
     assert e2e_rx.foreign_this_cycle == 1 and e2e_rx.counters.foreign_own == 1
     assert e2e_rx.counters.foreign_own_ids == {codec.specs["DRIVE_X_CMD"].frame_id}

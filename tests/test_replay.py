@@ -58,7 +58,7 @@ def test_golden_trace_replays_exactly(tmp_path):
     assert diff is None, f"signals differ from the golden ones at line {diff}: regenerate on purpose " \
                          f"(tests/data/golden/make_golden.py) if the change is meant"
     commands = read_trace(out_trace)
-    assert sum(1 for m in commands if m.arbitration_id == 0x100) == len(mine) - 1
+    assert sum(1 for m in commands if m.arbitration_id == 0x201) == len(mine) - 1
 
 
 def test_a_changed_gain_makes_the_comparison_fail_and_says_why(tmp_path):
@@ -129,7 +129,7 @@ def test_bad_input_is_one_clear_line(tmp_path, case):
     else:
         path = tmp_path / "nosync.log"
         with TraceWriter(path) as w:
-            w.write(can.Message(timestamp=1.0, arbitration_id=0x182, data=bytes(4), is_extended_id=False))
+            w.write(can.Message(timestamp=1.0, arbitration_id=0x192, data=bytes(4), is_extended_id=False))
     for cmd in ("offline", "inspect"):
         proc = crane_replay(cmd, path)
         if case == "no_sync" and cmd == "inspect":
@@ -146,9 +146,9 @@ def test_inspect_summarises_and_finds_the_errors(tmp_path):
     path = tmp_path / "damaged.log"
     with TraceWriter(path) as w:
         for i, m in enumerate(frames):
-            if m.arbitration_id == 0x182 and i in range(1000, 1100):
+            if m.arbitration_id == 0x192 and i in range(1000, 1100):
                 continue  # some load cell frames lost
-            if m.arbitration_id == 0x180 and 1500 < i < 1520:
+            if m.arbitration_id == 0x190 and 1500 < i < 1520:
                 m = can.Message(timestamp=m.timestamp, arbitration_id=m.arbitration_id,
                                 data=bytes([m.data[0] ^ 0xFF]) + bytes(m.data[1:]), is_extended_id=False)
             w.write(m)
@@ -183,12 +183,12 @@ def test_play_puts_the_trace_on_a_bus_with_filters_speed_and_loops():
         try:
             t0 = time.monotonic()
             res = replay.play(str(with_path), tx, speed=4.0, gap_s=0.0, skip_s=None,
-                              ids={0x180, 0x080}, exclude=set(), loops=2)
+                              ids={0x190, 0x080}, exclude=set(), loops=2)
             took = time.monotonic() - t0
         finally:
             r.read_trace = orig
         t.join()
-    want = [m for m in frames if m.arbitration_id in (0x180, 0x080)]
+    want = [m for m in frames if m.arbitration_id in (0x190, 0x080)]
     assert res["sent"] == 2 * len(want) == len(got)
     assert [m.data for m in got[: len(want)]] == [m.data for m in want]
     # the schedule is kept: at 4x the trace's span, twice, neither faster nor much slower;

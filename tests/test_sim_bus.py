@@ -8,7 +8,8 @@ import pytest
 
 from drivers.bus import BusConfig, open_bus
 from drivers.codec import Codec, Packer
-from drivers.frames import CW_ENABLE_OPERATION, CW_SHUTDOWN, CW_SWITCH_ON, DriveCommand, StatusWord
+from drivers.frames import CW_ENABLE_OPERATION, CW_FAULT_RESET, CW_SHUTDOWN, CW_SWITCH_ON, DriveCommand, StatusWord
+from firmware.outputs import drive_pdo
 from drivers.receiver import Receiver
 from hil_sim import scenario
 from hil_sim.drives import DriveState
@@ -41,7 +42,7 @@ class Bench:
         self.rx.tick()
         for axis, cmd in (commands or {}).items():
             self.sim_port.bus  # noqa: B018  (commands travel firmware -> sim)
-            self.fw_port.send(self.packer.pack(f"DRIVE_{axis}_CMD", cmd))
+            self.fw_port.send(self.packer.pack(f"DRIVE_{axis}_CMD", drive_pdo(cmd, COUNTS_PER_M)))
         while (msg := self.sim_port.recv(0.0)) is not None:
             self.sim.on_frame(msg)
 
@@ -67,6 +68,7 @@ def bench_factory():
         b.close()
 
 
+COUNTS_PER_M = 100_000  # the simulator's drive encoders (10 um counts)
 ENABLE = {a: DriveCommand(int(CW_ENABLE_OPERATION), 0.0) for a in "XYZ"}
 
 
@@ -91,8 +93,11 @@ def test_drive_follows_its_command_through_the_state_machine(bench_factory):
     enable(b)
     b.run(2.0, {"X": DriveCommand(int(CW_ENABLE_OPERATION), 0.3), "Y": ENABLE["Y"], "Z": ENABLE["Z"]})
     st = b.rx.latest("DRIVE_X_STATUS")
-    assert st.status_word & StatusWord.OPERATION_ENABLED
-    assert st.velocity_mps == pytest.approx(0.3, abs=0.01)
+    assert st.status_word & StatusWord.OPERATION_ENABLED and st.status_word & StatusWord.REMOTE
+    before = st.position_actual
+    b.run(0.5, {"X": DriveCommand(int(CW_ENABLE_OPERATION), 0.3), "Y": ENABLE["Y"], "Z": ENABLE["Z"]})
+    # its position actual value in counts: 0.3 m/s for 0.5 s
+    assert (b.rx.latest("DRIVE_X_STATUS").position_actual - before) / COUNTS_PER_M == pytest.approx(0.15, abs=0.003)
 
 
 def test_watchdog_stops_an_axis_that_stops_receiving_commands(bench_factory):
@@ -107,22 +112,20 @@ def test_watchdog_stops_an_axis_that_stops_receiving_commands(bench_factory):
     assert not b.rx.latest("DRIVE_X_STATUS").status_word & StatusWord.OPERATION_ENABLED
 
 
-def test_drive_rejects_a_corrupted_command(bench_factory):
+def test_drive_rejects_a_command_of_the_wrong_length(bench_factory):
+    """A standard drive's RPDO1 carries no CRC or counter (CAN's own CRC guards the wire):
+    what it checks is the PDO's length; a frame of another length is not taken."""
     b = bench_factory()
     enable(b)
-    msg = b.packer.pack("DRIVE_X_CMD", DriveCommand(int(CW_ENABLE_OPERATION), 0.5))
-    data = bytearray(msg.data)
-    data[2] ^= 0x40
-    b.fw_port.send(can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False))
+    msg = b.packer.pack("DRIVE_X_CMD", drive_pdo(DriveCommand(int(CW_ENABLE_OPERATION), 0.5), COUNTS_PER_M))
+    for data in (msg.data[:-1], bytes(msg.data) + b"\0"):
+        b.fw_port.send(can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False))
     b.cycle()
-    assert b.sim.receiver["DRIVE_X_CMD"].health.crc_errors == 1
+    assert b.sim.receiver["DRIVE_X_CMD"].health.length_errors == 2
     assert b.sim.drives["X"].target_mps == 0.0
-    # and a repeated one (same counter) is rejected too
-    good = b.packer.pack("DRIVE_X_CMD", DriveCommand(int(CW_ENABLE_OPERATION), 0.1))
-    b.fw_port.send(good)
-    b.fw_port.send(good)
+    b.fw_port.send(msg)  # the same command well formed: taken, in m/s from its counts per second
     b.cycle()
-    assert b.sim.receiver["DRIVE_X_CMD"].health.repeats == 1
+    assert b.sim.drives["X"].target_mps == pytest.approx(0.5)
 
 
 def _window(b, start_s, end_s):
@@ -133,7 +136,7 @@ def test_drop(bench_factory):
     b = bench_factory([{"kind": "drop", "source": "LOAD_CELL", "start_s": 0.1, "duration_s": 0.1}])
     b.run(0.4)
     ids = [m.arbitration_id for _, _, m in _window(b, 0.1, 0.2)]
-    assert 0x182 not in ids and 0x180 in ids
+    assert 0x192 not in ids and 0x190 in ids
     assert b.rx["LOAD_CELL"].health.timeouts == 1
     assert b.rx["LOAD_CELL"].valid  # back after the window
 
@@ -142,7 +145,7 @@ def test_delay(bench_factory):
     b = bench_factory([{"kind": "delay", "source": "CABLE_ANGLE", "start_s": 0.1, "duration_s": 0.1,
                         "delay_cycles": 10}])
     b.run(0.4)
-    angle = [c for c, _, m in b.log if m.arbitration_id == 0x180]
+    angle = [c for c, _, m in b.log if m.arbitration_id == 0x190]
     per_cycle = [angle.count(k) for k in range(200)]
     assert per_cycle[40:50] == [1] * 10
     assert per_cycle[50:60] == [0] * 10   # held back for 10 cycles
@@ -191,7 +194,7 @@ def test_drive_fault(bench_factory):
     b.run(0.3, ENABLE)
     assert b.rx.latest("DRIVE_Y_STATUS").status_word & StatusWord.FAULT
     assert not b.rx.latest("DRIVE_X_STATUS").status_word & StatusWord.FAULT
-    reset = {a: DriveCommand(0x10, 0.0) for a in "XYZ"}
+    reset = {a: DriveCommand(int(CW_FAULT_RESET), 0.0) for a in "XYZ"}
     b.run(0.02, reset)  # a reset while the fault is there does nothing
     assert b.rx.latest("DRIVE_Y_STATUS").status_word & StatusWord.FAULT
     b.run(0.1, {a: DriveCommand(int(CW_SHUTDOWN), 0.0) for a in "XYZ"})

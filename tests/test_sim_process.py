@@ -56,7 +56,7 @@ def test_lockstep_process_over_udp_multicast(tmp_path):
                               capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     result = json.loads(proc.stdout.splitlines()[-1])
-    full = [0x180, 0x181, 0x182, 0x183, 0x190, 0x191, 0x192]
+    full = [0x190, 0x191, 0x192, 0x193, 0x181, 0x182, 0x183]
     for k, ids in enumerate(result["per_sync"]):
         assert ids == sorted(full + ([0x1A0] if k % 25 == 0 else [])), (k, ids)
     assert result["rc"] == 0 and "duration reached" in result["last"]

@@ -1,0 +1,55 @@
+"""The drives' feedback in SI: the cycle's first step on a CANopen network.
+
+A standard CiA 402 drive answers every SYNC with its TPDO1: the status word 0x6041 and
+the position actual value 0x6064, in its own counts. The velocity actual value 0x606C
+would need a second PDO, which the bus budget has no room for (README, the network
+plan), so the velocity is differenced here from consecutive positions, over the
+periods that really passed between the two frames (a lost frame makes the difference
+span two periods, not a jump), as the drives of the earlier network did themselves.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+from drivers.dbc import PERIOD_S
+from drivers.frames import DrivePdoStatus, DriveStatus
+
+FIELDS = ("drive_x", "drive_y", "drive_z")
+FRAMES = ("DRIVE_X_STATUS", "DRIVE_Y_STATUS", "DRIVE_Z_STATUS")
+
+
+class DriveFeedback:
+    """One drive's TPDO1 (counts) as ``DriveStatus`` (m, m/s)."""
+
+    __slots__ = ("counts_per_m", "_counts", "_cycle", "_status")
+
+    def __init__(self, counts_per_m: float):
+        self.counts_per_m = counts_per_m
+        self._counts: int | None = None
+        self._cycle = 0
+        self._status: DriveStatus | None = None
+
+    def step(self, frame, fresh: bool, cycle: int) -> DriveStatus | None:
+        if frame is None:
+            return None
+        if not isinstance(frame, DrivePdoStatus):
+            return frame  # already in SI (a test's or a plant model's own frame)
+        if fresh or self._status is None:
+            counts, elapsed = frame.position_actual, cycle - self._cycle
+            if self._counts is None or elapsed <= 0:
+                velocity = self._status.velocity_mps if self._status is not None else 0.0
+            else:
+                velocity = (counts - self._counts) / (self.counts_per_m * elapsed * PERIOD_S)
+            self._counts, self._cycle = counts, cycle
+            self._status = DriveStatus(frame.status_word, counts / self.counts_per_m, velocity)
+        return self._status
+
+
+def drive_feedback(feedback: tuple[DriveFeedback, ...], inp):
+    """The inputs with each drive's TPDO1 in SI (``inputs.CycleInputs``)."""
+    changes = {}
+    for fb, name, frame in zip(feedback, FIELDS, FRAMES):
+        raw = getattr(inp, name)
+        if raw is not None and isinstance(raw, DrivePdoStatus):
+            changes[name] = fb.step(raw, frame in inp.fresh, inp.cycle)
+    return dataclasses.replace(inp, **changes) if changes else inp
