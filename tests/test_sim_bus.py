@@ -9,8 +9,8 @@ import pytest
 from drivers.bus import BusConfig, open_bus
 from drivers.codec import Codec, Packer
 from drivers.frames import CW_ENABLE_OPERATION, CW_FAULT_RESET, CW_SHUTDOWN, CW_SWITCH_ON, DriveCommand, StatusWord
-from firmware.outputs import drive_pdo
 from drivers.receiver import Receiver
+from firmware.outputs import drive_pdo
 from hil_sim import scenario
 from hil_sim.drives import DriveState
 from hil_sim.lockstep import Lockstep
