@@ -22,6 +22,7 @@ from drivers.codec import Codec
 from drivers.dbc import PERIOD_S
 from drivers.tracelog import read_trace
 from firmware.config import load as load_config
+from firmware.outputs import command_of_pdo
 
 HERE = Path(__file__).resolve().parent
 BATCH = HERE / "hil_batch.py"
@@ -75,8 +76,10 @@ class Record:
             spec = codec.by_id.get(msg.arbitration_id)
             if spec is None:
                 continue
-            if spec.name.endswith("_CMD"):
-                self.commands[spec.name[6]].append((msg.timestamp, codec.decode(spec, msg.data)[0]))
+            if spec.name.endswith("_CMD"):  # a drive's RPDO1, in SI with the site's counts per metre
+                axis = spec.name[6]
+                pdo = codec.decode(spec, msg.data)[0]
+                self.commands[axis].append((msg.timestamp, command_of_pdo(pdo, CONFIG.drives.counts_per_m(axis))))
             elif spec.name == "FW_STATUS":
                 self.status.append((msg.timestamp, codec.decode(spec, msg.data)[0]))
 
@@ -99,7 +102,7 @@ def _commands_within_limits(rec: Record):
             assert abs(c.target_velocity_mps) <= v_max + 1e-4
         for (ta, a), (tb, b) in zip(cmds, cmds[1:]):
             # one command a period; after a late wake-up the periods missed count (the cycle
-            # advanced by the time that passed); 1e-4 is the wire's resolution
+            # advanced by the time that passed); 2e-4 leaves room for the wire's resolution
             elapsed = max(PERIOD_S, tb - ta + PERIOD_S / 2)
             assert abs(b.target_velocity_mps - a.target_velocity_mps) <= a_max * elapsed + 2e-4, axis
 
