@@ -323,6 +323,9 @@ class DrivesConfig:
                                 "of travel, its encoder and gearing (a site value)")
     counts_per_m_y: float = num(100_000.0, 1.0, 1e9, doc="trolley drive: counts per metre")
     counts_per_m_z: float = num(100_000.0, 1.0, 1e9, doc="winch drive: counts per metre of cable")
+    heartbeat_timeout_s: float = num(0.125, 0.01, 10.0, doc="consumer time of each drive's heartbeat (its "
+                                     "producer time 0x1017 is 50 ms): silent this long after it was first "
+                                     "heard, the drive is lost (a drive fault)")
 
     def counts_per_m(self, axis: str) -> float:
         return {"X": self.counts_per_m_x, "Y": self.counts_per_m_y, "Z": self.counts_per_m_z}[axis]

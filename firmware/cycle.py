@@ -78,6 +78,8 @@ class FirmwareState:
     gains: tuple = ()
     #: X, Y, Z: the order of the drive commands (the carts, then the winch)
     axes: tuple[CartAxis, CartAxis, WinchAxis] = ()
+    #: X, Y, Z: each drive's NMT state from its heartbeat (None: none heard yet; -1: lost)
+    nmt_states: list = field(default_factory=lambda: [None, None, None])
     #: X, Y, Z: each drive's TPDO1 in SI (its last position, for the velocity)
     feedback: tuple[DriveFeedback, DriveFeedback, DriveFeedback] = ()
 

@@ -14,7 +14,8 @@ import operator
 from dataclasses import dataclass
 
 from drivers.codec import Codec
-from drivers.frames import Accelerometer, CableAngle, DriveStatus, LoadCell, Pendant, WinchSensor
+from drivers.dbc import PERIOD_S
+from drivers.frames import Accelerometer, CableAngle, DriveStatus, Emcy, Heartbeat, LoadCell, Pendant, WinchSensor
 from drivers.receiver import Receiver
 
 from .config import Config
@@ -44,13 +45,22 @@ SOURCES = (
 SOURCE_NAMES = tuple(s.frame for s in SOURCES)
 
 
+#: the drives' CANopen consumer side, X, Y, Z: their heartbeats (NMT state) and EMCYs
+DRIVE_HEARTBEATS = ("HB_DRIVE_X", "HB_DRIVE_Y", "HB_DRIVE_Z")
+DRIVE_EMCYS = ("DRIVE_X_EMCY", "DRIVE_Y_EMCY", "DRIVE_Z_EMCY")
+
 #: the frames the firmware sends itself: received, they come from another node
-OWN_FRAMES = ("SYNC", "DRIVE_X_CMD", "DRIVE_Y_CMD", "DRIVE_Z_CMD", "FW_STATUS", "FW_LOOP_STATS")
+OWN_FRAMES = ("SYNC", "NMT", "DRIVE_X_CMD", "DRIVE_Y_CMD", "DRIVE_Z_CMD", "FW_STATUS", "FW_LOOP_STATS",
+              "HB_FIRMWARE")
 
 
 def source_timeouts(config: Config) -> dict[str, int]:
-    """Receive timeout of every source, in cycles (for drivers.receiver.Receiver)."""
-    return {s.frame: getattr(config.safety, s.timeout_key) for s in SOURCES}
+    """Receive timeout of every source, in cycles (for drivers.receiver.Receiver): the
+    SOURCES, the drives' heartbeats (their consumer time) and EMCYs (events: only a
+    fresh one is used)."""
+    heartbeat = max(1, round(config.drives.heartbeat_timeout_s / PERIOD_S))
+    return {**{s.frame: getattr(config.safety, s.timeout_key) for s in SOURCES},
+            **{name: heartbeat for name in DRIVE_HEARTBEATS}, **{name: 1 for name in DRIVE_EMCYS}}
 
 
 def receiver(codec: Codec, config: Config) -> Receiver:
@@ -74,6 +84,10 @@ class CycleInputs:
     drive_y: DriveStatus | None = None
     drive_z: DriveStatus | None = None
     pendant: Pendant | None = None
+    #: X, Y, Z: each drive's latest heartbeat within its consumer time (None: none, or lost)
+    drive_heartbeats: tuple[Heartbeat | None, Heartbeat | None, Heartbeat | None] = (None, None, None)
+    #: X, Y, Z: an EMCY a drive sent this period (None: none)
+    drive_emcys: tuple[Emcy | None, Emcy | None, Emcy | None] = (None, None, None)
     #: names of the sources that sent a new good frame this period
     fresh: frozenset[str] = frozenset()
     #: sources with a counter or CRC error this period
@@ -95,6 +109,9 @@ def inputs_from_receiver(receiver, cycle: int, overruns_in_row: int = 0, shutdow
     monitors = receiver.monitors
     return CycleInputs(
         cycle, *(receiver.latest(s.frame) for s in SOURCES),
+        drive_heartbeats=tuple(receiver.latest(n) if n in monitors else None for n in DRIVE_HEARTBEATS),
+        drive_emcys=tuple(monitors[n].latest if n in monitors and monitors[n].fresh else None
+                          for n in DRIVE_EMCYS),
         fresh=frozenset(s.frame for s in SOURCES if monitors[s.frame].fresh),
         e2e_errors=sum(1 for s in SOURCES if monitors[s.frame].error_this_cycle),
         foreign_frames=receiver.foreign_this_cycle, overruns_in_row=overruns_in_row, shutdown=shutdown, periods=periods)

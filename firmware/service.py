@@ -23,7 +23,7 @@ import can
 from drivers.bus import CanPort
 from drivers.codec import Codec, Packer
 from drivers.dbc import PERIOD_S
-from drivers.frames import CW_ENABLE_OPERATION, DRIVE_COMMANDS, FirmwareMode, Sync
+from drivers.frames import CW_ENABLE_OPERATION, DRIVE_COMMANDS, FirmwareMode, Heartbeat, Sync
 
 from .config import Config
 from .cycle import initial_state, step
@@ -33,6 +33,7 @@ from .loopstats import LoopStatistics
 from .outputs import CycleOutputs, drive_pdos
 from .realtime import SystemdNotifier
 from .safety import describe
+from .supervision import NMT_OPERATIONAL
 from .units import DEG
 
 
@@ -116,6 +117,9 @@ class FirmwareLoop:
         self._data_age_us = float("nan")
         self._status_spec = self.codec.specs["FW_STATUS"]
         self._stats_spec = self.codec.specs["FW_LOOP_STATS"]
+        # the firmware's own heartbeat, which the drives consume (0x1016): 0x6007 when lost
+        self._heartbeat_spec = self.codec.specs["HB_FIRMWARE"]
+        self._heartbeat = self.packer.pack("HB_FIRMWARE", Heartbeat(NMT_OPERATIONAL))
         # the CiA 301 SYNC counter runs 1..240 and skips the periods that were missed
         self._syncs = [self.packer.pack("SYNC", Sync(c)) for c in range(1, 241)]
         self._sync_index = 239  # the first SYNC carries 1
@@ -225,6 +229,8 @@ class FirmwareLoop:
             self._send(self.packer.pack("FW_STATUS", out.status))
         if self._stats_spec.schedule.due(cycle):
             self._send(self.packer.pack("FW_LOOP_STATS", self.stats.frame()))
+        if self._heartbeat_spec.schedule.due(cycle):
+            self._send(self._heartbeat)
         overrun = not self.lockstep and time.monotonic() > self._deadline + PERIOD_S
         reaction_us = (t_cmd - self._t_last_answer) * 1e6 if self._t_last_answer else float("nan")
         self.stats.record(jitter_us, self._compute_us, (t_cmd - self._t_sync) * 1e6, overrun,

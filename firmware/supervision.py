@@ -7,6 +7,7 @@ to the crane is the mode machine's business (``modes``).
 """
 from __future__ import annotations
 
+from drivers.canopen_master import emcy_text, nmt_state_text
 from drivers.dbc import PERIOD_S
 from drivers.frames import FirmwareMode, StatusWord
 
@@ -107,6 +108,43 @@ def drive_faults(s, inp: CycleInputs, config: Config) -> int:
     return active
 
 
+#: CiA 301 NMT states in a heartbeat
+NMT_BOOT_UP, NMT_OPERATIONAL = 0, 5
+
+
+def canopen_faults(s, inp: CycleInputs) -> tuple[int, list[str]]:
+    """The drives as CANopen nodes: each one's heartbeat (monitored from the first one
+    heard, as a CiA 301 consumer does: lost, a boot-up of a drive that reset, any NMT
+    state but operational) and its EMCYs (an error code other than 0, the error reset,
+    is a drive fault; both said in words). During the start-up grace a drive may still
+    be booting: only its EMCYs count then."""
+    grace = s.mode == FirmwareMode.STARTUP and s.cycles_in_mode < round(STARTUP_GRACE_S / PERIOD_S)
+    active, events = 0, []
+    for k, (axis, hb, emcy) in enumerate(zip("XYZ", inp.drive_heartbeats, inp.drive_emcys)):
+        seen = s.nmt_states[k]
+        if hb is not None:
+            if hb.nmt_state != seen:
+                if seen is not None or hb.nmt_state != NMT_OPERATIONAL:
+                    what = ("booted (it reset): it needs its configuration again" if hb.nmt_state == NMT_BOOT_UP
+                            else f"is in NMT state {nmt_state_text(hb.nmt_state)}")
+                    events.append(f"drive {axis} {what}")
+                s.nmt_states[k] = hb.nmt_state
+            if hb.nmt_state != NMT_OPERATIONAL and not grace:
+                active |= F.DRIVE_FAULT
+        elif seen is not None:
+            if seen != -1:
+                events.append(f"drive {axis}: heartbeat lost")
+                s.nmt_states[k] = -1
+            active |= F.DRIVE_FAULT
+        if emcy is not None:
+            if emcy.error_code:
+                active |= F.DRIVE_FAULT
+                events.append(f"drive {axis} {emcy_text(emcy.error_code, emcy.error_register)}")
+            else:
+                events.append(f"drive {axis} EMCY error reset (its errors cleared)")
+    return active, events
+
+
 def motion_faults(s, inp: CycleInputs, est: Estimates, config: Config) -> int:
     """Overruns in a row, a cart beyond its workspace, homing that never succeeds."""
     saf = config.safety
@@ -152,9 +190,12 @@ def supervise(s, inp: CycleInputs, est: Estimates, insane: bool, reset: bool, co
     active |= estimator_faults(s, est, inp, config)
     active |= source_faults(s, inp)
     active |= drive_faults(s, inp, config)
+    nmt, nmt_events = canopen_faults(s, inp)
+    active |= nmt
     active |= motion_faults(s, inp, est, config)
     active |= s.plausibility.check(s, inp, est, drives_enabled(s.mode))
     payload, events = payload_faults(s, est, config)
+    events = nmt_events + events
     active |= payload
     # a late wake-up, judged on the time since the last period in whole periods: any
     # wake-up later than the limit is caught (and one less than a period below it may be)

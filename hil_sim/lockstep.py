@@ -12,12 +12,13 @@ from dataclasses import dataclass, field
 
 from drivers.codec import Codec, Packer
 from drivers.dbc import PERIOD_S
-from drivers.frames import DRIVE_COMMANDS, FirmwareStatus
+from drivers.frames import DRIVE_COMMANDS, FirmwareStatus, Heartbeat
 from firmware.config import Config
 from firmware.cycle import initial_state, step
 from firmware.inputs import inputs_from_receiver
 from firmware.inputs import receiver as make_receiver
 from firmware.outputs import CycleOutputs, drive_pdos
+from firmware.supervision import NMT_OPERATIONAL
 
 from .invariants import InvariantChecker
 from .scenario import Scenario
@@ -48,6 +49,8 @@ class Lockstep:
         self.receiver = make_receiver(self.codec, self.config)
         self.packer = Packer(self.codec)
         self.cycle = 0
+        self._heartbeat_spec = self.codec.specs["HB_FIRMWARE"]
+        self._heartbeat = self.packer.pack("HB_FIRMWARE", Heartbeat(NMT_OPERATIONAL))
         self.outputs: CycleOutputs | None = None
         #: the safety invariants, checked on every period (SPEC 14)
         self.invariants = InvariantChecker(self.config)
@@ -63,6 +66,8 @@ class Lockstep:
                                                              if est.length_ok else float("nan")))
         for name, pdo in zip(DRIVE_COMMANDS, drive_pdos(out.commands, self.config.drives)):
             self.sim.on_frame(self.packer.pack(name, pdo))
+        if self._heartbeat_spec.schedule.due(self.cycle):  # as the service sends it
+            self.sim.on_frame(self._heartbeat)
         self.cycle += 1
         self.outputs = out
         return out

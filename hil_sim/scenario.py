@@ -62,6 +62,10 @@ class DrivesSection:
     accel_max_mps2: float = num(3.0, 0.01, 100.0)
     quick_stop_mps2: float = num(2.5, 0.01, 100.0)
     watchdog_s: float = num(0.05, 0.004, 10.0, doc="no valid command this long: quick stop")
+    heartbeat_consumer_s: float = num(0.03, 0.004, 10.0, doc="the drives' consumer time of the firmware's "
+                                      "heartbeat (0x1016, the network plan's 30 ms): silent this long after it "
+                                      "was first heard, each drive does what 0x6007 says (a quick stop) and "
+                                      "sends EMCY 0x8130")
     winch_bandwidth_hz: float = num(20.0, 0.1, 200.0, doc="winch velocity loop (PI on the drum's inertia "
                                     "and the payload)")
     winch_accel_max_mps2: float = num(3.0, 0.01, 100.0, doc="the winch drive's reference ramp")
@@ -241,14 +245,17 @@ FRAME_SOURCES = SOURCE_NAMES
 class FaultAction:
     kind: str = choice("drop", ("drop", "delay", "repeat", "corrupt", "stuck", "drift", "offset", "noise",
                                 "rail", "old", "drive_fault", "drive_stall", "forge", "overload", "slack",
-                                "sim_crash"),
+                                "sim_crash", "drive_reboot", "heartbeat_loss"),
                        doc="stuck: the frame's values frozen, its counter live; offset, noise, rail: a step, a "
                            "noise burst or the DBC rail on the source's analogue value (a drive: its position); "
                            "old: after each of the source's frames, its frame of delay_cycles ago once more; drive_stall: "
                            "the axis stops following its commands (a jam) while its drive reports operation "
                            "enabled; forge: a node sends the firmware's own DRIVE_<source>_CMD, enabled, at "
                            "offset m/s, with a good CRC and counter (its drive hears it too); sim_crash: "
-                           "the simulator process dies on the spot (SIGKILL) at start_s")
+                           "the simulator process dies on the spot (SIGKILL) at start_s; drive_reboot: the "
+                           "drive resets at start_s (boot-up, then NMT pre-operational: no PDOs, its position "
+                           "counted from 0 again) until an NMT start; heartbeat_loss: the drive sends no "
+                           "heartbeat while active (its PDOs go on)")
     start_s: float = num(0.0, 0.0, 1e6)
     duration_s: float = num(INF, 0.0, INF)
     source: str = choice("CABLE_ANGLE", (*FRAME_SOURCES, "X", "Y", "Z"))
@@ -313,7 +320,8 @@ def from_dict(data: dict[str, Any], source: str = "scenario") -> Scenario:
             problems.append(f"faults[{i}].source = {f.source!r}: a drift acts on {', '.join(DRIFT_SOURCES)}")
         if f.kind in ("offset", "noise", "rail") and f.source not in ANALOGUE:
             problems.append(f"faults[{i}].source = {f.source!r}: {f.kind} acts on {', '.join(ANALOGUE)}")
-        if f.kind in ("drive_fault", "drive_stall", "forge") and f.source not in ("X", "Y", "Z"):
+        if f.kind in ("drive_fault", "drive_stall", "forge", "drive_reboot", "heartbeat_loss") \
+                and f.source not in ("X", "Y", "Z"):
             problems.append(f"faults[{i}].source = {f.source!r}: a {f.kind} needs X, Y or Z")
     if problems:
         raise ConfigError(problems, source)

@@ -22,6 +22,8 @@ from drivers.frames import (
     DRIVE_COMMANDS,
     DrivePdoCommand,
     DrivePdoStatus,
+    Emcy,
+    Heartbeat,
     ModeRequest,
     Pendant,
     StatusWord,
@@ -29,7 +31,8 @@ from drivers.frames import (
 from drivers.receiver import Receiver
 from firmware.units import G
 
-from .drives import Drive, Feedback, VelocityLoop
+from .canopen_drive import EMCY_GENERIC, EMCY_HEARTBEAT, error_register_bits
+from .drives import Drive, DriveState, Feedback, VelocityLoop
 from .operator_model import Operator
 from .plant import Plant
 from .scenario import ANALOGUE, Scenario
@@ -37,6 +40,12 @@ from .sensors import LOAD_CELL_RATING_N, Sensors
 
 #: a drive that follows the bus's commands says so (CiA 402 status word bit 9)
 _REMOTE = int(StatusWord.REMOTE)
+#: CiA 301 NMT: command specifiers, heartbeat states
+NMT_START, NMT_STOP, NMT_PRE_OPERATIONAL, NMT_RESET_NODE, NMT_RESET_COMMUNICATION = 1, 2, 128, 129, 130
+BOOT_UP, STOPPED, OPERATIONAL, PRE_OPERATIONAL = 0, 4, 5, 127
+#: the nodes' heartbeats (the firmware's is its own)
+NODE_HEARTBEATS = ("HB_DRIVE_X", "HB_DRIVE_Y", "HB_DRIVE_Z", "HB_ANGLE_SENSOR", "HB_WINCH_SENSOR", "HB_LOAD_CELL",
+                   "HB_ACCELEROMETER", "HB_PENDANT")
 SUBSTEPS = 2  # RK4 at 1 ms: (omega h)^4 is tiny for the pendulum and the 15 Hz drive loops
 #: with the elastic rope, more sub-steps when its axial mode would have omega h above this:
 #: RK4's numerical damping of a mode is about (omega h)^5 / 144 of critical and its frequency
@@ -112,7 +121,19 @@ class Simulator:
         #: metres per count of each drive's position and velocity objects (its encoder)
         self.count_m = {"X": d.cart_count_m, "Y": d.cart_count_m, "Z": d.winch_count_m}
         self.operator = Operator(scenario.operator, PERIOD_S)
-        self.receiver = Receiver(self.codec, {n: 1_000_000 for n in DRIVE_COMMANDS})
+        self.receiver = Receiver(self.codec, {n: 1_000_000 for n in (*DRIVE_COMMANDS, "HB_FIRMWARE", "NMT")})
+        # the drives as CANopen nodes: configured and started (what the firmware's NMT
+        # master does at start-up), their NMT states, the heartbeat they consume
+        self.nmt = {a: OPERATIONAL for a in "XYZ"}
+        self._boot_up: set[str] = set()         # a boot-up message due at the next SYNC
+        self._count_zero = {a: 0 for a in "XYZ"}  # position counted from here (a reset restarts it)
+        self._emcys: list[tuple[str, int]] = []  # (axis, error code) due at the next SYNC
+        self._was_fault = {a: False for a in "XYZ"}
+        self._master_seen: int | None = None     # the period the firmware's heartbeat last came
+        self._master_lost = False
+        self._consumer_cycles = max(1, round(d.heartbeat_consumer_s / PERIOD_S))
+        self._rebooted: set[int] = set()          # the drive_reboot faults already acted on
+        self._hb_specs = [(name, self.codec.specs[name]) for name in NODE_HEARTBEATS]
         pd = scenario.pendant
         self.pendant = PendantState(pd.deadman, _MODES[pd.mode], pd.float_on,
                                     target_x_m=g.x_m, target_y_m=g.y_m)
@@ -134,10 +155,38 @@ class Simulator:
     # -- input ------------------------------------------------------------------------------
     def on_frame(self, msg: can.Message) -> None:
         name = self.receiver.feed(msg)
-        if name is not None:
-            cmd = self.receiver[name].latest  # RPDO1: control word, target velocity in counts/s
+        if name is None:
+            return
+        frame = self.receiver[name].latest
+        if name == "HB_FIRMWARE":
+            self._master_seen, self._master_lost = self.cycle, False
+        elif name == "NMT":
+            for axis, node in (("X", 1), ("Y", 2), ("Z", 3)):
+                if frame.node_id in (0, node):
+                    self._nmt_command(axis, frame.command)
+        elif self.nmt[name[6]] == OPERATIONAL:  # RPDO1 (counts/s), taken only when operational
             axis = name[6]
-            self.drives[axis].command(cmd.control_word, cmd.target_velocity * self.count_m[axis])
+            self.drives[axis].command(frame.control_word, frame.target_velocity * self.count_m[axis])
+
+    def _nmt_command(self, axis: str, command: int) -> None:
+        if command in (NMT_RESET_NODE, NMT_RESET_COMMUNICATION):
+            self.reboot(axis)
+        elif command == NMT_START:
+            self.nmt[axis] = OPERATIONAL
+        elif command == NMT_STOP:
+            self.nmt[axis] = STOPPED
+        elif command == NMT_PRE_OPERATIONAL:
+            self.nmt[axis] = PRE_OPERATIONAL
+
+    def reboot(self, axis: str) -> None:
+        """A drive resets (a brown-out, its own watchdog): its state machine and position
+        counter start again, it sends its boot-up and waits pre-operational (no PDOs)
+        for the NMT master's start."""
+        d = self.drives[axis]
+        d.state, d.target_mps, d.velocity_reference = DriveState.SWITCH_ON_DISABLED, 0.0, 0.0
+        self._count_zero[axis] = self.feedback[axis].counts()
+        self.nmt[axis] = PRE_OPERATIONAL
+        self._boot_up.add(axis)
 
     # -- one period ----------------------------------------------------------------------
     def _apply_pendant_events(self) -> None:
@@ -171,11 +220,15 @@ class Simulator:
         plant, s = self.plant, self.plant.s
         overload = sum(f.extra_mass_kg for f in self._active("overload"))
         plant.m = self.base_mass + overload
-        for f in self.sc.faults:
+        for k, f in enumerate(self.sc.faults):
             if f.kind == "drive_fault":
                 self.drives[f.source].injected_fault = f.active(self.t_s)
             if f.kind == "drive_stall":
                 self.drives[f.source].stalled = f.active(self.t_s)
+            if f.kind == "drive_reboot" and f.active(self.t_s) and k not in self._rebooted:
+                self._rebooted.add(k)
+                self.reboot(f.source)
+        self._consume_master_heartbeat()
         velocities = {"X": s.vcx, "Y": s.vcy, "Z": s.length_rate_mps}
         before = {axis: drive.velocity_reference for axis, drive in self.drives.items()}
         for axis, drive in self.drives.items():
@@ -209,6 +262,41 @@ class Simulator:
         self.cycle += 1
         self.t_s = self.cycle * PERIOD_S
 
+    def _consume_master_heartbeat(self) -> None:
+        """The drives' consumer heartbeat of the firmware (from the first one heard):
+        lost, each drive does what its 0x6007 says, a quick stop, and sends EMCY 0x8130."""
+        if self._master_seen is None or self._master_lost or self.cycle - self._master_seen <= self._consumer_cycles:
+            return
+        self._master_lost = True
+        for axis, d in self.drives.items():
+            if self.nmt[axis] != OPERATIONAL:
+                continue
+            if d.state == DriveState.OPERATION_ENABLED:
+                d.state = DriveState.QUICK_STOP_ACTIVE
+            self._emcys.append((axis, EMCY_HEARTBEAT))
+
+    def _canopen_frames(self) -> dict[str, object]:
+        """This SYNC's heartbeats that are due (each node's own timer, here on the SYNCs),
+        boot-ups, and EMCYs (a drive entering or leaving its fault)."""
+        out: dict[str, object] = {}
+        for axis, d in self.drives.items():
+            fault = d.state == DriveState.FAULT
+            if fault != self._was_fault[axis]:
+                self._emcys.append((axis, EMCY_GENERIC if fault else 0))
+                self._was_fault[axis] = fault
+        silent = {f.source for f in self._active("heartbeat_loss")}
+        for name, spec in self._hb_specs:
+            axis = name[9] if name.startswith("HB_DRIVE_") else None
+            if axis in self._boot_up:
+                out[name] = Heartbeat(BOOT_UP)
+            elif spec.schedule.due(self.syncs - 1) and axis not in silent:
+                out[name] = Heartbeat(self.nmt[axis] if axis else OPERATIONAL)
+        self._boot_up.clear()
+        for axis, code in self._emcys:
+            out[f"DRIVE_{axis}_EMCY"] = Emcy(code, error_register_bits(code) if code else 0, 0)
+        self._emcys.clear()
+        return out
+
     def _frame_contents(self) -> dict[str, object]:
         """Every node's frame contents for this SYNC, after the sensor faults."""
         sen = self.sensors
@@ -218,8 +306,10 @@ class Simulator:
             "WINCH_SENSOR": sen.winch(drift.get("WINCH_SENSOR", 0.0)),
             "LOAD_CELL": sen.load_cell(drift.get("LOAD_CELL", 0.0)),
             "ACCELEROMETER": sen.accelerometer(drift.get("ACCELEROMETER", 0.0), self.t_s),
-            **{f"DRIVE_{a}_STATUS": DrivePdoStatus(self.drives[a].status_word | _REMOTE, self.feedback[a].counts())
-               for a in "XYZ"},
+            # TPDO1, sent only when operational (NMT)
+            **{f"DRIVE_{a}_STATUS": DrivePdoStatus(self.drives[a].status_word | _REMOTE,
+                                                   self.feedback[a].counts() - self._count_zero[a])
+               for a in "XYZ" if self.nmt[a] == OPERATIONAL},
         }
         spec = self.codec.specs["PENDANT"]
         if spec.schedule.due(self.syncs - 1):
@@ -227,6 +317,7 @@ class Simulator:
             frames["PENDANT"] = Pendant(int(p.deadman), int(p.mode), int(p.float_on), int(p.fault_reset),
                                         int(p.stop), p.target_x_m, p.target_y_m, p.target_length_m)
         self._analogue_faults(frames)
+        frames.update(self._canopen_frames())
         stuck_now = {f.source for f in self._active("stuck")}
         for name in list(self._stuck):
             if name not in stuck_now:

@@ -1,0 +1,148 @@
+"""The drives as CANopen nodes, supervised in the cycle (issue 16): their heartbeats (a
+CiA 301 consumer: lost, a boot-up, a state other than operational), their EMCYs, the
+drives' own consumer of the firmware's heartbeat, and the TPDO1's velocity differenced
+over the periods that passed. Lockstep runs on the simulator (seeded), and the pure
+parts on their own."""
+import math
+
+import pytest
+
+from drivers.codec import Packer
+from drivers.dbc import PERIOD_S
+from drivers.frames import DrivePdoStatus, FirmwareMode, Heartbeat
+from firmware.drive_feedback import DriveFeedback
+from firmware.safety import F
+from hil_sim import scenario as sc
+from hil_sim.drives import DriveState
+from hil_sim.experiments import common
+from hil_sim.lockstep import Lockstep
+from hil_sim.sim import Simulator
+
+INTENT = {"cooperation": {"law": "intent"}}
+FAULT_AT = 3.0
+
+
+def _run(faults, seconds=5.0, events=()):
+    scn = common.scenario("canopen", 1.25, seconds, 5, faults=faults,
+                          pendant_events=[{"at_s": 0.8, "mode": "cooperation"}, *events],
+                          operator=[{"kind": "steady", "start_s": 2.0, "duration_s": 3.0, "force_x_N": 10.0}])
+    ls = Lockstep(scn, common.config(INTENT))
+    return ls, ls.run(seconds)
+
+
+def _first(rec, text):
+    return next((k * PERIOD_S for k, e in rec.events if text in e), None)
+
+
+@pytest.mark.parametrize("axis", "XYZ")
+def test_a_drive_that_resets_mid_run_is_a_drive_fault_and_stops_the_crane(axis):
+    ls, rec = _run([{"kind": "drive_reboot", "source": axis, "start_s": FAULT_AT}],
+                   events=[{"at_s": 4.0, "fault_reset": "on"}, {"at_s": 4.1, "fault_reset": "off"}])
+    booted = _first(rec, f"drive {axis} booted")
+    assert booted is not None and FAULT_AT <= booted <= FAULT_AT + 2 * PERIOD_S, rec.events
+    assert _first(rec, "fault: drive_fault") == booted
+    assert _first(rec, "mode: COOPERATION -> CONTROLLED_STOP") == booted
+    assert _first(rec, f"drive {axis} is in NMT state PRE-OPERATIONAL") is not None
+    # pre-operational it sends no TPDO1 (its timeout too) and takes no command; the
+    # operator's reset cannot clear it: the drive needs its configuration and NMT start
+    assert ls.state.mode == FirmwareMode.FAULT and ls.state.faults & F.DRIVE_FAULT
+    assert ls.state.faults & {"X": F.DRIVE_X_TIMEOUT, "Y": F.DRIVE_Y_TIMEOUT, "Z": F.DRIVE_Z_TIMEOUT}[axis]
+    assert all(v == 0.0 for v in rec.commands[-1])
+
+
+def test_an_emcy_is_a_drive_fault_said_in_words_and_its_reset_is_said_too():
+    ls, rec = _run([{"kind": "drive_fault", "source": "Y", "start_s": FAULT_AT, "duration_s": 0.5}],
+                   events=[{"at_s": 4.0, "fault_reset": "on"}, {"at_s": 4.1, "fault_reset": "off"}])
+    emcy = next(e for _, e in rec.events if "EMCY 0x" in e)
+    assert emcy == "drive Y EMCY 0x1000 (Generic Error), error register 0x01 (generic)"
+    assert _first(rec, "EMCY 0x1000") == _first(rec, "fault: drive_fault")
+    reset = _first(rec, "drive Y EMCY error reset")
+    assert reset is not None and 4.0 <= reset < 4.1  # the firmware's fault reset cleared the drive
+
+
+def test_a_lost_drive_heartbeat_is_a_drive_fault_after_its_consumer_time():
+    ls, rec = _run([{"kind": "heartbeat_loss", "source": "Z", "start_s": FAULT_AT}])
+    timeout = ls.config.drives.heartbeat_timeout_s
+    producer = ls.codec.specs["HB_DRIVE_Z"].schedule.divider * PERIOD_S  # 50 ms
+    lost = _first(rec, "drive Z: heartbeat lost")
+    # the last heartbeat came at most one producer period before the loss began
+    assert lost is not None and FAULT_AT + timeout - producer <= lost <= FAULT_AT + timeout + 2 * PERIOD_S
+    assert _first(rec, "fault: drive_fault") == lost
+    assert ls.state.faults & F.DRIVE_FAULT and not ls.state.faults & F.DRIVE_Z_TIMEOUT  # its PDOs went on
+
+
+def test_heartbeat_consumer_time_is_the_configured_one():
+    scn = common.scenario("canopen", 1.25, 4.0, 5, faults=[{"kind": "heartbeat_loss", "source": "X",
+                                                            "start_s": FAULT_AT}])
+    times = []
+    for timeout in (0.125, 0.4):
+        ls = Lockstep(scn, common.config({**INTENT, "drives": {"heartbeat_timeout_s": timeout}}))
+        times.append(_first(ls.run(4.0), "drive X: heartbeat lost"))
+    assert times[1] - times[0] == pytest.approx(0.4 - 0.125, abs=0.05 + 2 * PERIOD_S)
+
+
+def test_drives_stop_on_their_own_when_the_firmwares_heartbeat_stops():
+    """The drive's consumer of the firmware's heartbeat (0x1016) runs out: 0x6007's quick
+    stop, and EMCY 0x8130 (heartbeat lost) from each drive."""
+    scn = sc.from_dict({"drives": {"heartbeat_consumer_s": 0.03}})
+    sim = Simulator(scn)
+    codec = sim.codec
+    packer = Packer(codec)
+    for d in sim.drives.values():
+        d.state = DriveState.OPERATION_ENABLED
+    seen, stopped_at, last = [], None, None
+    for k in range(200):
+        frames = sim.period()
+        seen += [codec.by_id[m.arbitration_id].name for m in frames if m.arbitration_id in codec.by_id]
+        if stopped_at is None and any(d.state != DriveState.OPERATION_ENABLED for d in sim.drives.values()):
+            stopped_at = k
+        if k < 100 and k % 5 == 0:  # the firmware's heartbeat every 10 ms, then none
+            sim.on_frame(packer.pack("HB_FIRMWARE", Heartbeat(5)))
+            last = k
+        for d in sim.drives.values():
+            d.cycles_since_command = 0  # commands keep coming: only the heartbeat stops
+    consumer = round(0.03 / PERIOD_S)
+    # the consumer time after the last heartbeat, not before, not much after
+    assert stopped_at is not None and last + consumer <= stopped_at <= last + consumer + 2, (last, stopped_at)
+    assert all(d.state != DriveState.OPERATION_ENABLED for d in sim.drives.values())
+    assert {"DRIVE_X_EMCY", "DRIVE_Y_EMCY", "DRIVE_Z_EMCY"} <= set(seen)
+
+
+def test_heartbeat_monitoring_starts_with_the_first_heartbeat_heard():
+    """A drive whose heartbeat was never heard is not lost (CiA 301): its TPDO1's timeout
+    watches it. Pure cycle over the simulator in lockstep with no drive heartbeat at all."""
+    scn = common.scenario("canopen", 1.25, 3.0, 5, faults=[{"kind": "heartbeat_loss", "source": a, "start_s": 0.0}
+                                                           for a in "XYZ"],
+                          pendant_events=[{"at_s": 0.8, "mode": "cooperation"}])
+    ls = Lockstep(scn, common.config(INTENT))
+    rec = ls.run(3.0)
+    assert ls.state.faults == 0 and ls.state.mode == FirmwareMode.COOPERATION, rec.events
+    assert ls.state.nmt_states == [None, None, None]
+
+
+def test_the_velocity_is_differenced_over_the_periods_a_lost_frame_spans():
+    fb = DriveFeedback(100_000.0)
+    assert fb.step(DrivePdoStatus(0x27, 0), True, 0).velocity_mps == 0.0     # nothing to difference yet
+    st = fb.step(DrivePdoStatus(0x27, 100), True, 1)                       # 1 mm in one period
+    assert st.velocity_mps == pytest.approx(0.5) and st.position_m == pytest.approx(0.001)
+    assert fb.step(DrivePdoStatus(0x27, 100), False, 2) is st              # not fresh: the same
+    st = fb.step(DrivePdoStatus(0x27, 300), True, 3)                       # 2 mm over two periods
+    assert st.velocity_mps == pytest.approx(0.5)
+    assert fb.step(None, False, 4) is None
+
+
+def test_counts_per_metre_come_from_the_site_configuration():
+    """The same motion with the drives' counts per metre doubled (a site whose encoders
+    count twice as fine): the firmware sees the same metres."""
+    results = []
+    for cpm in (100_000.0, 200_000.0):
+        scn = common.scenario("canopen", 1.25, 3.0, 5, drives={"cart_count_m": 1 / cpm, "winch_count_m": 1 / cpm},
+                              pendant_events=[{"at_s": 0.8, "mode": "cooperation"}],
+                              operator=[{"kind": "steady", "start_s": 1.5, "duration_s": 1.0, "force_x_N": 10.0}])
+        ls = Lockstep(scn, common.config({**INTENT, "drives": {f"counts_per_m_{a}": cpm for a in "xyz"}}))
+        rec = ls.run(3.0)
+        results.append((rec.truth[-1]["x_m"], ls.outputs.snapshot[0].cart_position_m[0]))
+    (true1, est1), (true2, est2) = results
+    assert true1 - 1.65 > 0.05                                  # it moved
+    assert abs(est1 - true1) < 1e-3 and abs(est2 - true2) < 1e-3  # a period's feedback delay at most
+    assert math.isclose(true1, true2, abs_tol=0.01)
