@@ -63,12 +63,15 @@ class SourceMonitor:
     """The latest good frame of one source, its age in cycles and its health."""
 
     def __init__(self, spec: FrameSpec, timeout_cycles: int, max_counter_step: int = 15,
-                 resync_frames: int = 0):
+                 resync_frames: int = 0, asynchronous: bool = False):
         if timeout_cycles < 1:
             raise ValueError(f"{spec.name}: timeout_cycles must be at least 1")
         if not 1 <= max_counter_step <= 15:
             raise ValueError(f"{spec.name}: max_counter_step must be 1 to 15")
         self.spec = spec
+        #: sent on the node's own timer or on an event (a heartbeat, an EMCY), not in
+        #: answer to a SYNC: never late, whenever in the period it comes
+        self.asynchronous = asynchronous
         self.timeout_cycles = timeout_cycles
         self.max_counter_step = max_counter_step
         self.resync_needed = resync_frames
@@ -136,7 +139,7 @@ class SourceMonitor:
                 self.health.resync_frames += 1
                 return False
         self._counter = counter
-        if late:
+        if late and not self.asynchronous:
             self.health.late_frames += 1
             return False
         self.health.frames_ok += 1
@@ -178,10 +181,11 @@ class Receiver:
     """Dispatches received frames to the monitors of the sources it watches."""
 
     def __init__(self, codec: Codec, timeouts_cycles: dict[str, int], max_counter_step: int = 15,
-                 resync_frames: int = 0, own_ids: frozenset[int] = frozenset()):
+                 resync_frames: int = 0, own_ids: frozenset[int] = frozenset(),
+                 asynchronous: frozenset[str] = frozenset()):
         self.codec = codec
         self.monitors: dict[str, SourceMonitor] = {
-            name: SourceMonitor(codec.specs[name], t, max_counter_step, resync_frames)
+            name: SourceMonitor(codec.specs[name], t, max_counter_step, resync_frames, name in asynchronous)
             for name, t in timeouts_cycles.items()}
         self._by_id = {m.spec.frame_id: m for m in self.monitors.values()}
         self.own_ids = own_ids

@@ -65,10 +65,13 @@ def source_timeouts(config: Config) -> dict[str, int]:
 
 def receiver(codec: Codec, config: Config) -> Receiver:
     """The firmware's receiver: its sources with their timeouts, the E2E counter
-    rules of the configuration, and its own identifiers watched for."""
+    rules of the configuration, and its own identifiers watched for. The drives'
+    heartbeats and EMCYs come on their own timers: one drained before SYNC is used,
+    not late (half of a 50 ms heartbeat's frames come outside the SYNC window)."""
     saf = config.safety
     return Receiver(codec, source_timeouts(config), saf.max_counter_step, saf.resync_frames,
-                    frozenset(codec.specs[name].frame_id for name in OWN_FRAMES))
+                    frozenset(codec.specs[name].frame_id for name in OWN_FRAMES),
+                    asynchronous=frozenset((*DRIVE_HEARTBEATS, *DRIVE_EMCYS)))
 
 
 @dataclass(frozen=True, slots=True)

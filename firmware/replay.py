@@ -45,7 +45,7 @@ from .inputs import receiver as make_receiver
 from .outputs import drive_pdos
 from .safety import describe
 
-FIRMWARE_OUTPUTS = ("DRIVE_X_CMD", "DRIVE_Y_CMD", "DRIVE_Z_CMD", "FW_STATUS", "FW_LOOP_STATS")
+FIRMWARE_OUTPUTS = ("DRIVE_X_CMD", "DRIVE_Y_CMD", "DRIVE_Z_CMD", "FW_STATUS", "FW_LOOP_STATS", "HB_FIRMWARE", "NMT")
 COMPARED = ("x_mps", "y_mps", "z_mps", "x_word", "y_word", "z_word")
 
 

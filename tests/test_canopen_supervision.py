@@ -7,9 +7,9 @@ import math
 
 import pytest
 
-from drivers.codec import Packer
+from drivers.codec import Codec, Packer
 from drivers.dbc import PERIOD_S
-from drivers.frames import DrivePdoStatus, FirmwareMode, Heartbeat
+from drivers.frames import DrivePdoStatus, FirmwareMode, Heartbeat, LoadCell
 from firmware.drive_feedback import DriveFeedback
 from firmware.safety import F
 from hil_sim import scenario as sc
@@ -146,3 +146,22 @@ def test_counts_per_metre_come_from_the_site_configuration():
     assert true1 - 1.65 > 0.05                                  # it moved
     assert abs(est1 - true1) < 1e-3 and abs(est2 - true2) < 1e-3  # a period's feedback delay at most
     assert math.isclose(true1, true2, abs_tol=0.01)
+
+
+def test_a_heartbeat_drained_before_sync_is_used_not_late():
+    """Heartbeats and EMCYs come on the nodes' own timers, often outside the SYNC window:
+    drained before the next SYNC they are still used (as late frames they would never be,
+    and a drive would seem lost while it beats on)."""
+    from firmware.config import Config
+    from firmware.inputs import inputs_from_receiver
+    from firmware.inputs import receiver as make_receiver
+
+    codec = Codec()
+    rx = make_receiver(codec, Config())
+    packer = Packer(codec)
+    rx.feed(packer.pack("HB_DRIVE_X", Heartbeat(5)), late=True)
+    rx.feed(packer.pack("LOAD_CELL", LoadCell(400.0, 0)), late=True)
+    inp = inputs_from_receiver(rx, 0)
+    assert inp.drive_heartbeats[0] == Heartbeat(5)
+    assert inp.load_cell is None and rx["LOAD_CELL"].health.late_frames == 1  # a SYNC answer late: not used
+    assert rx["HB_DRIVE_X"].health.late_frames == 0
