@@ -97,8 +97,12 @@ def test_e6_mass_estimation_methods(float_run):
     z, overall = res.extra["zones"], res.extra["overall"]
     assert z["II"]["individual"] < z["II"]["accelerometer"]          # the paper's zone II finding
     assert overall["fusion"] < overall["accelerometer"]
+    # relative RMS error of each method on this short run (seeded: accelerometer 7.8e-4,
+    # individual 1.9e-4, fusion 1.5e-4), within a factor of about two either way
+    bounds = {"accelerometer": (4e-4, 1.6e-3), "individual": (9e-5, 4e-4), "fusion": (7e-5, 3e-4)}
     for m in cases.METHODS:
-        assert 1e-5 < overall[m] < 0.02, (m, overall[m])
+        lo, hi = bounds[m]
+        assert lo < overall[m] < hi, (m, overall[m])
     # the force as the admittance sees it (through its filter): fusion well below the
     # accelerometer alone (0.20 against 0.50 N on this short run), and not a zero: the
     # load cell's and the terms' noise stay

@@ -171,7 +171,7 @@ def test_the_winch_sags_under_a_load_step_and_recovers():
     assert 2e-3 < np.max(rates[100:]) < 0.05   # the extra 196 N pays cable out briefly
     assert abs(rates[-1]) < 1e-3               # the integral takes the new load
     sag = lengths[-1] - lengths[0]
-    assert 1e-5 < sag < 3e-3
+    assert 3e-4 < sag < 1.5e-3  # 0.76 mm: the extra 196 N until the velocity loop's integral takes it
 
 
 def test_the_winch_follows_through_its_inertia():

@@ -101,9 +101,12 @@ def test_stop_fault_gives_controlled_stop_then_drives_disabled(fault):
     # (beyond the wall, the stop brakes harder: the wall curve, up to the acceleration limit)
     _check_controlled_stop(h, start, h.config.limits.acceleration_max_mps2 if fault == "WALL_BREACH"
                            else h.config.safety.stop_deceleration_mps2)
-    # reset while the cause is still there: nothing clears
+    # reset while the cause is still there: nothing clears, at any period from the press on
+    pressed = len(h.history)
     pulse_reset(h)
-    assert h.mode == FirmwareMode.FAULT and h.state.faults & bit
+    assert all(m == FirmwareMode.FAULT and f & bit for m, f, _, _ in h.history[pressed:]), \
+        next((k, m.name, Fault(f)) for k, (m, f, _, _) in enumerate(h.history[pressed:])
+             if m != FirmwareMode.FAULT or not f & bit)
     # cause gone: the reset clears it and the crane is ready again
     h.tamper = None
     h.plant.mode_request = ModeRequest.NONE
@@ -164,14 +167,27 @@ def test_homing_fails_when_the_cable_never_keeps_still():
 
 
 def test_nothing_moves_without_the_deadman():
+    """The request pressed once the crane is ready (held from power-up, only the edge
+    detector would be seen), the dead-man released: idle and 0 at every period, no
+    drive enabled; the same press with the dead-man starts cooperation."""
     h = Harness()
     h.plant.deadman = False
-    h.plant.mode_request = ModeRequest.COOPERATION
     h.plant.theta[0] = 5 * DEG
-    h.run(1500)
-    assert h.mode == FirmwareMode.IDLE
+    assert h.run(1500, until=lambda hh: hh.mode == FirmwareMode.IDLE)
+    start = len(h.history)
+    h.plant.mode_request = ModeRequest.COOPERATION
+    words = []
+    for _ in range(1000):
+        h.run(1)
+        words += [c.control_word for c in h.outputs.commands]
+    assert all(m == FirmwareMode.IDLE for m, _, _, _ in h.history[start:])
     assert all(c == (0.0, 0.0, 0.0) for _, _, c, _ in h.history)
-    assert h.outputs.commands[0].control_word != int(CW_ENABLE_OPERATION)
+    assert int(CW_ENABLE_OPERATION) not in words
+    h.plant.mode_request = ModeRequest.NONE
+    h.plant.deadman = True
+    h.run(5)
+    h.plant.mode_request = ModeRequest.COOPERATION
+    assert h.run(600, until=lambda hh: hh.mode == FirmwareMode.COOPERATION)
 
 
 def test_releasing_the_deadman_stops_without_a_fault():
@@ -223,10 +239,13 @@ def test_a_drive_that_disables_itself_is_a_drive_fault():
     """Its watchdog tripped (the firmware stalled), or it quick-stopped on its own."""
     h = moving_harness()
     h.tamper = change("drive_z", status_word=int(StatusWord.SWITCH_ON_DISABLED | StatusWord.VOLTAGE_ENABLED))
-    h.run(20)
+    n = h.config.safety.drive_enable_cycles
+    h.run(n)
     assert not h.state.faults & Fault.DRIVE_FAULT  # not at once: enabling takes a moment
+    h.run(1)
+    assert h.state.faults & Fault.DRIVE_FAULT, f"no drive fault {n + 1} periods off"
     h.run(600)
-    assert h.state.faults & Fault.DRIVE_FAULT and h.mode == FirmwareMode.FAULT
+    assert h.mode == FirmwareMode.FAULT
 
 
 @pytest.mark.parametrize("source", ["CABLE_ANGLE", "DRIVE_X_STATUS", "LOAD_CELL"])
