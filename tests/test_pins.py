@@ -7,6 +7,7 @@ The cycle is run pure (``firmware.cycle.step`` around the small plant of
 ``simplant``), every threshold read from the configuration."""
 import dataclasses
 import math
+from pathlib import Path
 
 import can
 import pytest
@@ -23,6 +24,8 @@ from firmware.units import G
 DT = 0.002
 DEG = math.pi / 180
 CFG = cfgmod.Config()
+GOLDEN = Path(__file__).resolve().parent / "data" / "golden"
+TRACE = GOLDEN / "hil_coop.log.gz"
 
 
 def _run_recording(h, cycles):
@@ -176,8 +179,6 @@ def test_a_drive_off_by_itself_is_a_fault_after_exactly_its_configured_cycles():
 def _shifted_excerpt(tmp_path, lsb_steps, cycles=300):
     """The golden trace's first ``cycles`` periods with every recorded X command moved
     by ``lsb_steps`` of its DBC scale (re-encoded: counter and CRC stay good)."""
-    from test_replay import GOLDEN, TRACE
-
     from drivers.tracelog import TraceWriter, read_trace
 
     codec = Codec()
