@@ -14,7 +14,7 @@ import pytest
 from simplant import Harness
 
 from drivers.codec import Codec
-from drivers.frames import CW_ENABLE_OPERATION, CW_SHUTDOWN, CableAngle, DriveCommand, FirmwareMode, ModeRequest, StatusWord
+from drivers.frames import CW_ENABLE_OPERATION, CW_SHUTDOWN, CableAngle, FirmwareMode, ModeRequest, StatusWord
 from firmware import config as cfgmod
 from firmware.cycle import initial_state
 from firmware.estimation import estimate
@@ -178,11 +178,13 @@ def test_a_drive_off_by_itself_is_a_fault_after_exactly_its_configured_cycles():
 # -- D8: a replay whose commands differ from the recording, either way, diverges --------
 def _shifted_excerpt(tmp_path, lsb_steps, cycles=300):
     """The golden trace's first ``cycles`` periods with every recorded X command moved
-    by ``lsb_steps`` of its DBC scale (re-encoded: counter and CRC stay good)."""
+    by ``lsb_steps`` counts per second of its RPDO1 (re-encoded), in m/s one count is
+    1 / counts_per_m_x."""
+    from drivers.frames import DrivePdoCommand
     from drivers.tracelog import TraceWriter, read_trace
 
     codec = Codec()
-    spec, lsb = codec.specs["DRIVE_X_CMD"], 1e-4
+    spec, lsb = codec.specs["DRIVE_X_CMD"], 1.0 / cfgmod.load(GOLDEN / "site.toml").drives.counts_per_m_x
     frames = read_trace(TRACE)
     syncs = [i for i, m in enumerate(frames) if m.arbitration_id == 0x80]
     path = tmp_path / "shifted.log"
@@ -190,7 +192,7 @@ def _shifted_excerpt(tmp_path, lsb_steps, cycles=300):
         for m in frames[: syncs[cycles]]:
             if m.arbitration_id == spec.frame_id:
                 cmd, counter = codec.decode(spec, m.data)
-                moved = DriveCommand(cmd.control_word, cmd.target_velocity_mps + lsb_steps * lsb)
+                moved = DrivePdoCommand(cmd.control_word, cmd.target_velocity + lsb_steps)
                 m = can.Message(
                     timestamp=m.timestamp, arbitration_id=m.arbitration_id, is_extended_id=False,
                     data=codec.encode("DRIVE_X_CMD", moved, counter=counter), channel=m.channel)
