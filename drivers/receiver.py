@@ -63,7 +63,7 @@ class SourceMonitor:
     """The latest good frame of one source, its age in cycles and its health."""
 
     def __init__(self, spec: FrameSpec, timeout_cycles: int, max_counter_step: int = 15,
-                 resync_frames: int = 0, asynchronous: bool = False):
+                 resync_frames: int = 0, asynchronous: bool = False, once_per_cycle: bool = False):
         if timeout_cycles < 1:
             raise ValueError(f"{spec.name}: timeout_cycles must be at least 1")
         if not 1 <= max_counter_step <= 15:
@@ -72,6 +72,9 @@ class SourceMonitor:
         #: sent on the node's own timer or on an event (a heartbeat, an EMCY), not in
         #: answer to a SYNC: never late, whenever in the period it comes
         self.asynchronous = asynchronous
+        #: a synchronous frame without E2E (a standard drive's TPDO1) answers each SYNC once:
+        #: a second one in a period is a replay or a duplicate, rejected as a repeat
+        self.once_per_cycle = once_per_cycle
         self.timeout_cycles = timeout_cycles
         self.max_counter_step = max_counter_step
         self.resync_needed = resync_frames
@@ -114,6 +117,10 @@ class SourceMonitor:
             frame, counter = codec.decode(self.spec, data)
         except FrameError as exc:
             self._reject(exc.kind)
+            return False
+        if self.once_per_cycle and self.fresh and not late:
+            self.health.repeats += 1
+            self.error_this_cycle = True
             return False
         if counter is not None and self._counter is not None:
             delta = counter_delta(self._counter, counter)
@@ -182,10 +189,11 @@ class Receiver:
 
     def __init__(self, codec: Codec, timeouts_cycles: dict[str, int], max_counter_step: int = 15,
                  resync_frames: int = 0, own_ids: frozenset[int] = frozenset(),
-                 asynchronous: frozenset[str] = frozenset()):
+                 asynchronous: frozenset[str] = frozenset(), once_per_cycle: frozenset[str] = frozenset()):
         self.codec = codec
         self.monitors: dict[str, SourceMonitor] = {
-            name: SourceMonitor(codec.specs[name], t, max_counter_step, resync_frames, name in asynchronous)
+            name: SourceMonitor(codec.specs[name], t, max_counter_step, resync_frames, name in asynchronous,
+                                name in once_per_cycle)
             for name, t in timeouts_cycles.items()}
         self._by_id = {m.spec.frame_id: m for m in self.monitors.values()}
         self.own_ids = own_ids

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 from drivers.bus import BusUnavailable, add_bus_arguments, bus_from_arguments, open_bus
+from drivers.canopen_master import StartupError
 from drivers.cli import ArgumentParser, output_file, positive_number
 from drivers.dbc import PERIOD_S
 from drivers.tracelog import BlackBox
@@ -24,6 +25,7 @@ from drivers.tracelog import BlackBox
 from . import config as cfgmod
 from . import realtime
 from .blackbox import write_meta
+from .drive_startup import start_drives
 from .outbox import Outbox
 from .safety import describe
 from .service import FirmwareLoop, LoopHooks, SignalsCsv, status_line
@@ -192,6 +194,16 @@ def main(argv: list[str] | None = None) -> int:
     svc = config.service
     for problem in realtime.apply(svc.realtime_priority, svc.cpu, svc.lock_memory):
         print(f"crane-firmware: {problem}", file=sys.stderr)
+    if config.drives.startup:
+        # the drives' NMT master, before the loop (SDO and NMT never run in the period)
+        try:
+            start_drives(port, config, _say)
+        except StartupError as exc:
+            print(f"crane-firmware: drive start-up failed: {exc}", file=sys.stderr)
+            port.close()
+            if blackbox is not None:
+                blackbox.close()
+            return 3
 
     # the outboxes' threads (log, signals, black box) share the GIL with the loop: at
     # Python's default 5 ms switch interval a writer holding it can delay a period past

@@ -323,6 +323,15 @@ class DrivesConfig:
                                 "of travel, its encoder and gearing (a site value)")
     counts_per_m_y: float = num(100_000.0, 1.0, 1e9, doc="trolley drive: counts per metre")
     counts_per_m_z: float = num(100_000.0, 1.0, 1e9, doc="winch drive: counts per metre of cable")
+    startup: bool = flag(True, doc="the service brings the drives up as their NMT master before its loop "
+                         "(boot-up, identity against the EDS, SDO configuration read back, NMT start); off: "
+                         "the drives are taken as configured and started already")
+    boot_timeout_s: float = num(10.0, 0.1, 600.0, doc="start-up: how long to wait for each drive's boot-up")
+    sdo_timeout_s: float = num(0.5, 0.01, 30.0, doc="start-up: one SDO answer")
+    eds: str = text("", doc="the drives' EDS; empty: the generic CiA 402 EDS shipped with the product "
+                    "(dbc/cia402_drive.eds)")
+    mode: str = choice("cyclic_sync_velocity", ("cyclic_sync_velocity", "profile_velocity"),
+                       doc="mode of operation 0x6060 written at start-up")
     heartbeat_timeout_s: float = num(0.125, 0.01, 10.0, doc="consumer time of each drive's heartbeat (its "
                                      "producer time 0x1017 is 50 ms): silent this long after it was first "
                                      "heard, the drive is lost (a drive fault)")

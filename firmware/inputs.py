@@ -67,11 +67,14 @@ def receiver(codec: Codec, config: Config) -> Receiver:
     """The firmware's receiver: its sources with their timeouts, the E2E counter
     rules of the configuration, and its own identifiers watched for. The drives'
     heartbeats and EMCYs come on their own timers: one drained before SYNC is used,
-    not late (half of a 50 ms heartbeat's frames come outside the SYNC window)."""
+    not late (half of a 50 ms heartbeat's frames come outside the SYNC window). The
+    drives' TPDO1s carry no alive counter: a second one in a period (a replay, a
+    duplicate) is rejected and counted as an E2E error, as a repeated counter is."""
     saf = config.safety
     return Receiver(codec, source_timeouts(config), saf.max_counter_step, saf.resync_frames,
                     frozenset(codec.specs[name].frame_id for name in OWN_FRAMES),
-                    asynchronous=frozenset((*DRIVE_HEARTBEATS, *DRIVE_EMCYS)))
+                    asynchronous=frozenset((*DRIVE_HEARTBEATS, *DRIVE_EMCYS)),
+                    once_per_cycle=frozenset(s.frame for s in SOURCES if not codec.specs[s.frame].protected))
 
 
 @dataclass(frozen=True, slots=True)

@@ -64,9 +64,11 @@ def run(sim: Simulator, port, clock: str, duration_s: float, truth: TruthWriter,
                 frames.write(msg, time.time())
 
     def received(msg):
-        sim.on_frame(msg)
+        answers = sim.on_frame(msg)  # SDO responses and boot-ups go out at once
         if frames is not None:  # the firmware's commands and status, for the record
             frames.write(msg, time.time())
+        if answers:
+            send(answers)
 
     def synced(msg):
         if frames is not None:  # the whole bus is on the record: SYNC too

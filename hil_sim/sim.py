@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import can
 
+from drivers import canopen_plan as plan
 from drivers.codec import Codec, Packer, signal_range
 from drivers.dbc import PERIOD_S
 from drivers.frames import (
@@ -36,6 +37,7 @@ from .drives import Drive, DriveState, Feedback, VelocityLoop
 from .operator_model import Operator
 from .plant import Plant
 from .scenario import ANALOGUE, Scenario
+from .sdo_server import PDO_NOT_VALID, SdoServer, plan_configuration
 from .sensors import LOAD_CELL_RATING_N, Sensors
 
 #: a drive that follows the bus's commands says so (CiA 402 status word bit 9)
@@ -43,6 +45,8 @@ _REMOTE = int(StatusWord.REMOTE)
 #: CiA 301 NMT: command specifiers, heartbeat states
 NMT_START, NMT_STOP, NMT_PRE_OPERATIONAL, NMT_RESET_NODE, NMT_RESET_COMMUNICATION = 1, 2, 128, 129, 130
 BOOT_UP, STOPPED, OPERATIONAL, PRE_OPERATIONAL = 0, 4, 5, 127
+#: the simulated drives' serial numbers (0x1018:04): this plus the node ID
+SERIAL_BASE = 0x51A0_0000
 #: the nodes' heartbeats (the firmware's is its own)
 NODE_HEARTBEATS = ("HB_DRIVE_X", "HB_DRIVE_Y", "HB_DRIVE_Z", "HB_ANGLE_SENSOR", "HB_WINCH_SENSOR", "HB_LOAD_CELL",
                    "HB_ACCELEROMETER", "HB_PENDANT")
@@ -121,7 +125,8 @@ class Simulator:
         #: metres per count of each drive's position and velocity objects (its encoder)
         self.count_m = {"X": d.cart_count_m, "Y": d.cart_count_m, "Z": d.winch_count_m}
         self.operator = Operator(scenario.operator, PERIOD_S)
-        self.receiver = Receiver(self.codec, {n: 1_000_000 for n in (*DRIVE_COMMANDS, "HB_FIRMWARE", "NMT")})
+        sdo_rx = tuple(f"DRIVE_{a}_SDO_RX" for a in "XYZ")
+        self.receiver = Receiver(self.codec, {n: 1_000_000 for n in (*DRIVE_COMMANDS, "HB_FIRMWARE", "NMT", *sdo_rx)})
         # the drives as CANopen nodes: configured and started (what the firmware's NMT
         # master does at start-up), their NMT states, the heartbeat they consume
         self.nmt = {a: OPERATIONAL for a in "XYZ"}
@@ -131,7 +136,12 @@ class Simulator:
         self._was_fault = {a: False for a in "XYZ"}
         self._master_seen: int | None = None     # the period the firmware's heartbeat last came
         self._master_lost = False
-        self._consumer_cycles = max(1, round(d.heartbeat_consumer_s / PERIOD_S))
+        # each drive's object dictionary and SDO server, commissioned with the network plan's
+        # values (stored: a reset brings them back, as 0x1010 does on a real drive)
+        consumer_ms = round(d.heartbeat_consumer_s * 1000)
+        self.sdo = {a: SdoServer(n, self._live(a), stored={**plan_configuration(n, consumer_ms),
+                                                           (0x1018, 4): SERIAL_BASE + n})
+                    for a, n in plan.DRIVE_NODES.items()}
         self._rebooted: set[int] = set()          # the drive_reboot faults already acted on
         self._hb_specs = [(name, self.codec.specs[name]) for name in NODE_HEARTBEATS]
         pd = scenario.pendant
@@ -153,30 +163,81 @@ class Simulator:
         self.frames_dropped = 0
 
     # -- input ------------------------------------------------------------------------------
-    def on_frame(self, msg: can.Message) -> None:
+    def on_frame(self, msg: can.Message) -> list[can.Message]:
+        """A frame from the firmware; returns what the nodes answer at once (SDO
+        responses, boot-ups), which the bus loop sends."""
         name = self.receiver.feed(msg)
         if name is None:
-            return
+            return []
         frame = self.receiver[name].latest
         if name == "HB_FIRMWARE":
             self._master_seen, self._master_lost = self.cycle, False
         elif name == "NMT":
-            for axis, node in (("X", 1), ("Y", 2), ("Z", 3)):
+            out = []
+            for axis, node in plan.DRIVE_NODES.items():
                 if frame.node_id in (0, node):
-                    self._nmt_command(axis, frame.command)
-        elif self.nmt[name[6]] == OPERATIONAL:  # RPDO1 (counts/s), taken only when operational
+                    out += self._nmt_command(axis, frame.command)
+            return out
+        elif name.endswith("_SDO_RX"):
+            axis = name[6]
+            if self.nmt[axis] not in (PRE_OPERATIONAL, OPERATIONAL):
+                return []  # no SDO in stopped
+            response = self.sdo[axis].request(msg.data)
+            self.drives[axis].quick_stop_option = self.sdo[axis].value(plan.QUICK_STOP_OPTION)
+            spec = self.codec.specs[f"DRIVE_{axis}_SDO_TX"]
+            return [can.Message(arbitration_id=spec.frame_id, data=response, is_extended_id=False)]
+        elif self._pdo_valid(name[6], 0x1400):  # RPDO1 (counts/s), taken only when operational
             axis = name[6]
             self.drives[axis].command(frame.control_word, frame.target_velocity * self.count_m[axis])
+        return []
 
-    def _nmt_command(self, axis: str, command: int) -> None:
-        if command in (NMT_RESET_NODE, NMT_RESET_COMMUNICATION):
+    def _live(self, axis: str):
+        """The objects a drive computes, as its SDO server reads them."""
+        def live(index: int, subindex: int):
+            d = self.drives[axis]
+            if index == plan.STATUS_WORD:
+                return d.status_word | _REMOTE
+            if index == plan.POSITION_ACTUAL:
+                return self.feedback[axis].counts() - self._count_zero[axis]
+            if index == plan.MODES_DISPLAY:
+                return self.sdo[axis].value(plan.MODES_OF_OPERATION)
+            if index == 0x603F:
+                return EMCY_GENERIC if d.state == DriveState.FAULT else 0
+            if index == 0x1001:
+                return error_register_bits(EMCY_GENERIC) if d.state == DriveState.FAULT else 0
+            return None
+        return live
+
+    def _pdo_valid(self, axis: str, comm: int) -> bool:
+        return self.nmt[axis] == OPERATIONAL and not self.sdo[axis].value(comm, 1) & PDO_NOT_VALID
+
+    def _consumer_cycles(self, axis: str) -> int | None:
+        """The drive's consumer time of the firmware's heartbeat (0x1016:01), in periods."""
+        value = self.sdo[axis].value(0x1016, 1)
+        if (value >> 16) & 0x7F != plan.FIRMWARE_NODE or not value & 0xFFFF:
+            return None
+        return max(1, round((value & 0xFFFF) / 1000 / PERIOD_S))
+
+    def _nmt_command(self, axis: str, command: int) -> list[can.Message]:
+        if command == NMT_RESET_NODE:
             self.reboot(axis)
+        elif command == NMT_RESET_COMMUNICATION:
+            self.sdo[axis].reset(communication_only=True)
+            self.nmt[axis] = PRE_OPERATIONAL
+            self._boot_up.add(axis)
         elif command == NMT_START:
             self.nmt[axis] = OPERATIONAL
         elif command == NMT_STOP:
             self.nmt[axis] = STOPPED
         elif command == NMT_PRE_OPERATIONAL:
             self.nmt[axis] = PRE_OPERATIONAL
+        return self._boot_ups()
+
+    def _boot_ups(self) -> list[can.Message]:
+        """The boot-up messages due (a node sends its at once, SYNC or not)."""
+        out = [self.packer.pack(f"HB_DRIVE_{a}", Heartbeat(BOOT_UP)) for a in sorted(self._boot_up)]
+        self._boot_up.clear()
+        return out
 
     def reboot(self, axis: str) -> None:
         """A drive resets (a brown-out, its own watchdog): its state machine and position
@@ -185,6 +246,7 @@ class Simulator:
         d = self.drives[axis]
         d.state, d.target_mps, d.velocity_reference = DriveState.SWITCH_ON_DISABLED, 0.0, 0.0
         self._count_zero[axis] = self.feedback[axis].counts()
+        self.sdo[axis].reset(communication_only=False)
         self.nmt[axis] = PRE_OPERATIONAL
         self._boot_up.add(axis)
 
@@ -265,13 +327,23 @@ class Simulator:
     def _consume_master_heartbeat(self) -> None:
         """The drives' consumer heartbeat of the firmware (from the first one heard):
         lost, each drive does what its 0x6007 says, a quick stop, and sends EMCY 0x8130."""
-        if self._master_seen is None or self._master_lost or self.cycle - self._master_seen <= self._consumer_cycles:
+        if self._master_seen is None or self._master_lost:
+            return
+        late = [a for a in self.drives if (c := self._consumer_cycles(a)) is not None
+                and self.cycle - self._master_seen > c]
+        if not late:
             return
         self._master_lost = True
-        for axis, d in self.drives.items():
+        for axis in late:
+            d = self.drives[axis]
             if self.nmt[axis] != OPERATIONAL:
                 continue
-            if d.state == DriveState.OPERATION_ENABLED:
+            option = self.sdo[axis].value(plan.ABORT_CONNECTION_OPTION)  # 0x6007
+            if option == plan.ABORT_FAULT:
+                d.fault()
+            elif option == plan.ABORT_DISABLE_VOLTAGE and d.state != DriveState.FAULT:
+                d.state = DriveState.SWITCH_ON_DISABLED
+            elif option == plan.ABORT_QUICK_STOP and d.state == DriveState.OPERATION_ENABLED:
                 d.state = DriveState.QUICK_STOP_ACTIVE
             self._emcys.append((axis, EMCY_HEARTBEAT))
 
@@ -289,7 +361,8 @@ class Simulator:
             axis = name[9] if name.startswith("HB_DRIVE_") else None
             if axis in self._boot_up:
                 out[name] = Heartbeat(BOOT_UP)
-            elif spec.schedule.due(self.syncs - 1) and axis not in silent:
+            elif spec.schedule.due(self.syncs - 1) and axis not in silent \
+                    and (axis is None or self.sdo[axis].value(0x1017)):  # producer time 0: none
                 out[name] = Heartbeat(self.nmt[axis] if axis else OPERATIONAL)
         self._boot_up.clear()
         for axis, code in self._emcys:
@@ -309,7 +382,7 @@ class Simulator:
             # TPDO1, sent only when operational (NMT)
             **{f"DRIVE_{a}_STATUS": DrivePdoStatus(self.drives[a].status_word | _REMOTE,
                                                    self.feedback[a].counts() - self._count_zero[a])
-               for a in "XYZ" if self.nmt[a] == OPERATIONAL},
+               for a in "XYZ" if self._pdo_valid(a, 0x1800)},
         }
         spec = self.codec.specs["PENDANT"]
         if spec.schedule.due(self.syncs - 1):

@@ -8,6 +8,18 @@ import time
 import can
 
 from drivers.bus import UDP_MULTICAST_GROUP, BusConfig, open_bus
+from drivers.codec import Codec
+from firmware.inputs import SOURCES
+from hil_sim.sim import NODE_HEARTBEATS
+
+CODEC = Codec()
+#: what the nodes answer SYNC k with: every source on its schedule, and the heartbeats
+#: due then (the simulator's nodes keep their heartbeats on the SYNCs)
+SENT = [CODEC.specs[n] for n in (*(s.frame for s in SOURCES), *NODE_HEARTBEATS)]
+
+
+def due(k):
+    return sorted(spec.frame_id for spec in SENT if spec.schedule.due(k))
 
 truth, syncs = sys.argv[1], int(sys.argv[2])
 with open_bus(BusConfig("udp_multicast", UDP_MULTICAST_GROUP)) as port:
@@ -21,11 +33,11 @@ with open_bus(BusConfig("udp_multicast", UDP_MULTICAST_GROUP)) as port:
     for k in range(syncs):
         port.send(can.Message(arbitration_id=0x80, data=b"", is_extended_id=False))
         got, deadline = [], time.monotonic() + 1.0
-        expected = 8 if k % 25 == 0 else 7
+        expected = len(due(k))
         while len(got) < expected and time.monotonic() < deadline:
             msg = port.recv(0.05)
             if msg is not None:
                 got.append(msg.arbitration_id)
         per_sync.append(sorted(got))
     out, _ = sim.communicate(timeout=20)
-print(json.dumps({"per_sync": per_sync, "rc": sim.returncode, "last": out.strip().splitlines()[-1]}))
+print(json.dumps({"per_sync": per_sync, "due": [due(k) for k in range(syncs)], "rc": sim.returncode, "last": out.strip().splitlines()[-1]}))

@@ -165,3 +165,26 @@ def test_a_heartbeat_drained_before_sync_is_used_not_late():
     assert inp.drive_heartbeats[0] == Heartbeat(5)
     assert inp.load_cell is None and rx["LOAD_CELL"].health.late_frames == 1  # a SYNC answer late: not used
     assert rx["HB_DRIVE_X"].health.late_frames == 0
+
+
+def test_a_second_tpdo1_in_a_period_is_a_repeat_and_an_e2e_error():
+    """A standard drive answers each SYNC with one TPDO1 and no counter: a second one in
+    the same period (an old frame replayed, a duplicate) is not used and counts."""
+    from firmware.config import Config
+    from firmware.inputs import inputs_from_receiver
+    from firmware.inputs import receiver as make_receiver
+
+    codec = Codec()
+    rx = make_receiver(codec, Config())
+    packer = Packer(codec)
+    assert rx.feed(packer.pack("DRIVE_X_STATUS", DrivePdoStatus(0x27, 1000))) == "DRIVE_X_STATUS"
+    assert rx.feed(packer.pack("DRIVE_X_STATUS", DrivePdoStatus(0x27, 990))) is None  # the old one again
+    inp = inputs_from_receiver(rx, 0)
+    assert inp.drive_x.position_actual == 1000 and inp.e2e_errors == 1
+    assert rx["DRIVE_X_STATUS"].health.repeats == 1
+    rx.tick()
+    assert rx.feed(packer.pack("DRIVE_X_STATUS", DrivePdoStatus(0x27, 1010))) == "DRIVE_X_STATUS"  # next period
+    # a late one (drained before SYNC, answering the last) and this period's: both fine
+    rx.tick()
+    rx.feed(packer.pack("DRIVE_X_STATUS", DrivePdoStatus(0x27, 1015)), late=True)
+    assert rx.feed(packer.pack("DRIVE_X_STATUS", DrivePdoStatus(0x27, 1020))) == "DRIVE_X_STATUS"

@@ -178,7 +178,9 @@ def test_a_full_disk_turns_the_black_box_off_and_the_crane_keeps_cycling(tmp_pat
         pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.strip()}")
     try:
         cfg = tmp_path / "bb.toml"
-        cfg.write_text(f'[blackbox]\nenabled = true\npath = "{disk}/bb.log"\nmax_bytes = 1000000\n')
+        # (no drives on this bus: none to bring up)
+        cfg.write_text(f'[blackbox]\nenabled = true\npath = "{disk}/bb.log"\nmax_bytes = 1000000\n'
+                       '[drives]\nstartup = false\n')
         proc = subprocess.run([sys.executable, "-m", "firmware", "--config", str(cfg), "--interface", "virtual",
                                "--duration", "3", "--quiet"], capture_output=True, text=True, timeout=60, cwd=ROOT)
     finally:

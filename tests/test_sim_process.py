@@ -56,9 +56,14 @@ def test_lockstep_process_over_udp_multicast(tmp_path):
                               capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     result = json.loads(proc.stdout.splitlines()[-1])
-    full = [0x190, 0x191, 0x192, 0x193, 0x181, 0x182, 0x183]
-    for k, ids in enumerate(result["per_sync"]):
-        assert ids == sorted(full + ([0x1A0] if k % 25 == 0 else [])), (k, ids)
+    full = [0x181, 0x182, 0x183, 0x190, 0x191, 0x192, 0x193]  # the drives' TPDO1, the sensors
+    heartbeats = set()
+    for k, (ids, due) in enumerate(zip(result["per_sync"], result["due"])):
+        assert ids == due, (k, ids)
+        assert set(full) <= set(ids) and (0x1A0 in ids) == (k % 25 == 0), (k, ids)
+        heartbeats |= {i for i in ids if i >= 0x700}
+    # in 100 SYNCs every node's heartbeat came (drives every 25, the others every 50)
+    assert heartbeats == {0x701, 0x702, 0x703, 0x710, 0x711, 0x712, 0x713, 0x720}
     assert result["rc"] == 0 and "duration reached" in result["last"]
     rows = list(csv.DictReader(truth.open()))
     assert len(rows) == 100 and float(rows[-1]["t_s"]) == 0.2
