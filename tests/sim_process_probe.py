@@ -40,4 +40,5 @@ with open_bus(BusConfig("udp_multicast", UDP_MULTICAST_GROUP)) as port:
                 got.append(msg.arbitration_id)
         per_sync.append(sorted(got))
     out, _ = sim.communicate(timeout=20)
-print(json.dumps({"per_sync": per_sync, "due": [due(k) for k in range(syncs)], "rc": sim.returncode, "last": out.strip().splitlines()[-1]}))
+print(json.dumps({"per_sync": per_sync, "due": [due(k) for k in range(syncs)],
+                  "rc": sim.returncode, "last": out.strip().splitlines()[-1]}))

@@ -83,7 +83,7 @@ def test_the_drives_are_booted_checked_configured_read_back_and_started(bench_fa
     assert all(i.vendor == 0x0043524E and i.product == 0x402 for i in ids.values())
     assert [ln.split(":")[1].strip() for ln in lines] == ["drive X (node 1)", "drive Y (node 2)", "drive Z (node 3)"]
     assert b.sim.nmt == {a: OPERATIONAL for a in "XYZ"}
-    for axis, node in plan.DRIVE_NODES.items():
+    for axis in plan.DRIVE_NODES:
         sdo = b.sim.sdo[axis]
         assert sdo.configured() == []
         assert sdo.value(plan.MODES_OF_OPERATION) == plan.MODE_CYCLIC_SYNC_VELOCITY
