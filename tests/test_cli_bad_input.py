@@ -92,10 +92,17 @@ def test_output_paths_that_are_not_files_are_refused_before_the_loop_starts(tmp_
         assert proc.returncode == 2 and "not a regular file" in proc.stderr, proc.stderr
 
 
+#: the firmware alone on a virtual bus: no drives to bring up as NMT master
+NO_DRIVES = "[drives]\nstartup = false\n"
+
+
 def test_a_closed_stdout_does_not_lose_the_statistics(tmp_path):
     stats = tmp_path / "stats.json"
-    proc = subprocess.run(f"{sys.executable} -m firmware --interface virtual --duration 1 --stats-json {stats} "
-                          "| head -c 0", shell=True, capture_output=True, text=True, timeout=60, cwd=ROOT)
+    cfg = tmp_path / "alone.toml"
+    cfg.write_text(NO_DRIVES)
+    proc = subprocess.run(f"{sys.executable} -m firmware --config {cfg} --interface virtual --duration 1 "
+                          f"--stats-json {stats} | head -c 0", shell=True, capture_output=True, text=True,
+                          timeout=60, cwd=ROOT)
     assert "Traceback" not in proc.stderr, proc.stderr
     assert json.loads(stats.read_text())["cycles"] > 100
 
@@ -315,7 +322,7 @@ def test_13_a_bitrate_must_be_a_can_bit_rate():
 
 def test_14_a_keep_alive_slower_than_half_the_units_watchdog_is_refused(tmp_path):
     cfg = tmp_path / "slow.toml"
-    cfg.write_text("[service]\nwatchdog_interval_s = 1.5\n")
+    cfg.write_text("[service]\nwatchdog_interval_s = 1.5\n" + NO_DRIVES)
     argv = ["firmware", "--config", cfg, "--interface", "virtual", "--duration", "1"]
     _refused(_run(*argv, env={"WATCHDOG_USEC": "2000000"}), "service.watchdog_interval_s = 1.5")
     assert _run(*argv, env={"WATCHDOG_USEC": "4000000"}).returncode == 0  # WatchdogSec=4 leaves it room
@@ -323,7 +330,7 @@ def test_14_a_keep_alive_slower_than_half_the_units_watchdog_is_refused(tmp_path
 
 def test_14_quiet_hides_only_the_periodic_statistics_never_the_events(tmp_path):
     cfg = tmp_path / "stats.toml"
-    cfg.write_text("[service]\nstats_interval_s = 0.5\n")
+    cfg.write_text("[service]\nstats_interval_s = 0.5\n" + NO_DRIVES)
     argv = ["firmware", "--config", cfg, "--interface", "virtual", "--lockstep", "--duration", "3"]
     loud, quiet = _run_many(argv, [*argv, "--quiet"])
     for proc in (loud, quiet):
