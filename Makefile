@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 NETNS  ?= crane-bench
 
-.PHONY: tune-fusion soak test-loaded runtime-deps experiments failure-table setup sysdeps run test busload bench-codec bench-cycle bench-sim bench-realtime bench-replay install-service vcan netns-up netns-down uml-run clean
+.PHONY: tune-fusion soak test-loaded runtime-deps experiments failure-table setup sysdeps run test busload bench-codec bench-cycle bench-sim bench-realtime bench-replay mutants install-service vcan netns-up netns-down uml-run clean
 
 setup: $(STAMP)
 
@@ -118,6 +118,14 @@ install-service:
 	  echo "an earlier, untemplated unit is installed: systemctl disable --now crane-firmware; rm $(UNIT_DIR)/crane-firmware.service"; \
 	fi; \
 	if [ -d /run/systemd/system ]; then systemctl daemon-reload; echo "now: systemctl enable --now crane-firmware@$$channel"; fi
+
+# Mutation testing of the safety code (mutmut, [tool.mutmut] in pyproject.toml; not in make test or CI):
+# one worker, niced; build/mutants/REPORT.md and mutants.json (survivors with their diffs)
+mutants: setup
+	$(BIN)/python -c "import mutmut" 2>/dev/null || $(BIN)/pip install --quiet --disable-pip-version-check -e '.[test,plot,dev]'
+	rm -rf mutants
+	-nice -n 19 $(BIN)/mutmut run --max-children 1
+	$(BIN)/python tests/mutants_report.py --out build/mutants
 
 # The paper's experiments E1-E7 and ours beyond them: build/experiments/{results.json,REPORT.md,*.png}
 experiments: setup

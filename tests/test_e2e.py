@@ -20,3 +20,24 @@ def test_counter_delta_wraps():
     assert counter_delta(15, 0) == 1
     assert counter_delta(3, 3) == 0
     assert counter_delta(15, 2) == 3
+
+
+def _crc8_bitwise(data: bytes, crc: int = 0xFF) -> int:
+    """CRC-8 SAE J1850 bit by bit, without a table (final XOR left to the caller)."""
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc
+
+
+def test_the_table_and_the_identifier_prefix_are_the_bitwise_crc():
+    """The lookup table and the per-identifier prefix are built once at import: built
+    again here, they are the bit-by-bit CRC (make mutants: the import-time tables
+    hide a wrong builder from every other test)."""
+    from drivers import e2e
+
+    assert e2e._make_table() == tuple(_crc8_bitwise(bytes([b]), 0) for b in range(256))
+    for ident in (0, 1, 0x80, 0x180, 0x2FF, 0x7FF, 0x800, 0x1FFF):
+        assert e2e._id_prefix(ident) == _crc8_bitwise(bytes([ident & 0xFF, (ident >> 8) & 0xFF]))
+    assert frame_crc(0x900, b"\x00\x01") == _crc8_bitwise(bytes([0x00, 0x09, 0x01])) ^ 0xFF

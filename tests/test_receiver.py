@@ -209,3 +209,138 @@ def test_own_identifiers_from_another_node_are_reported(e2e_rx, codec):
     assert e2e_rx.counters.foreign_own_ids == {codec.specs["DRIVE_X_CMD"].frame_id}
     e2e_rx.tick()
     assert e2e_rx.foreign_this_cycle == 0 and e2e_rx.counters.foreign_own == 1
+
+
+# --- pinned where make mutants found the suite blind (issue 17) ---------------------------
+
+def _bad_crc(msg):
+    data = bytearray(msg.data)
+    data[0] ^= 0xFF
+    return can.Message(arbitration_id=msg.arbitration_id, data=bytes(data), is_extended_id=False)
+
+
+@pytest.mark.parametrize("what", ["crc", "repeat", "wrong sequence", "jump"])
+def test_every_kind_of_error_is_an_e2e_error_of_its_period_and_only_of_it(codec, packer, what):
+    """A bad CRC, a repeat, a wrong sequence and a counter jump each set the source's
+    error of the period, which the cycle counts into the E2E bucket (one per source);
+    a clean period after the tick counts none. The firmware's own receiver, its window."""
+    from firmware.config import Config
+    from firmware.inputs import inputs_from_receiver
+    from firmware.inputs import receiver as firmware_receiver
+
+    rx = firmware_receiver(codec, Config())
+    window = Config().safety.max_counter_step
+    frames = _frames(packer, window + 3)
+    rx.feed(frames[0])
+    rx.tick()
+    assert not rx["LOAD_CELL"].error_this_cycle and inputs_from_receiver(rx, 1).e2e_errors == 0
+    bad = {"crc": _bad_crc(frames[1]), "repeat": frames[0], "wrong sequence": frames[1 + window],
+           "jump": frames[2]}[what]
+    rx.feed(bad)
+    assert rx["LOAD_CELL"].error_this_cycle is True
+    assert inputs_from_receiver(rx, 2).e2e_errors == 1
+    rx.tick()
+    assert inputs_from_receiver(rx, 3).e2e_errors == 0
+
+
+def test_counters_count_every_event_not_only_the_first(codec, packer):
+    """Two of each: wrong sequences, counter jumps with the frames they lost, late
+    frames and timeouts add up (they are the health the bench and the logs report)."""
+    rx = Receiver(codec, {"LOAD_CELL": 1}, max_counter_step=MAX_STEP)
+    m = rx["LOAD_CELL"]
+    f = _frames(packer, 40)
+    rx.feed(f[0])
+    rx.feed(f[2])   # jump: 1 lost
+    rx.feed(f[5])   # jump: 2 lost
+    assert (m.health.counter_jumps, m.health.lost_frames) == (2, 3)
+    rx.feed(f[10])  # wrong sequence (step 5)
+    rx.feed(f[15])  # wrong sequence again
+    assert m.health.wrong_sequence == 2
+    newest = m.latest
+    assert rx.feed(f[16], late=True) is None and rx.feed(f[17], late=True) is None
+    assert m.health.late_frames == 2 and m.latest is newest, "a late frame's data is never used"
+    for k in (18, 19):
+        rx.feed(f[k])
+        for _ in range(3):  # timeout 1: stale on the third tick without a frame
+            rx.tick()
+        assert not m.valid
+    assert m.health.timeouts == 2
+
+
+def test_the_health_partitions_every_frame_and_counts_the_errors(codec, packer):
+    """frames_seen is every frame fed (good, late, bad, resynchronising) and errors() the
+    bad ones plus the counter jumps, not the late or resynchronising frames."""
+    rx = Receiver(codec, {"LOAD_CELL": 100}, max_counter_step=MAX_STEP, resync_frames=RESYNC)
+    f = _frames(packer, 16)
+    # ok, ok, jump (taken), repeat, bad CRC, ok, wrong sequence, RESYNC in order, ok, late
+    fed = [f[0], f[1], f[3], f[3], _bad_crc(f[4]), f[4], f[9], f[10], f[11], f[12]]
+    for msg in fed:
+        rx.feed(msg)
+    rx.feed(f[13], late=True)
+    h = rx["LOAD_CELL"].health
+    assert (h.frames_ok, h.counter_jumps, h.repeats, h.crc_errors, h.wrong_sequence, h.resync_frames,
+            h.late_frames) == (5, 1, 1, 1, 1, RESYNC, 1)
+    assert h.frames_seen() == len(fed) + 1
+    assert h.errors() == 4  # repeat, CRC, wrong sequence and the jump
+
+
+def test_a_step_within_the_window_while_resynchronising_restarts_the_count(codec, packer):
+    """Resynchronising needs RESYNC frames strictly in order: a step of two (within the
+    window) restarts the count; the data is taken only after RESYNC more in order."""
+    rx = Receiver(codec, {"LOAD_CELL": 100}, max_counter_step=MAX_STEP, resync_frames=RESYNC)
+    m = rx["LOAD_CELL"]
+    f = _frames(packer, 20)
+    rx.feed(f[0])
+    assert rx.feed(f[5]) is None and m.health.wrong_sequence == 1
+    assert rx.feed(f[6]) is None            # one in order
+    assert rx.feed(f[8]) is None            # a step of two: the count restarts
+    assert rx.feed(f[9]) is None            # one in order again
+    assert rx.feed(f[10]) is None           # two: resynchronised
+    assert rx.feed(f[11]) == "LOAD_CELL"
+
+
+def test_a_monitor_built_with_its_defaults_takes_every_step_and_resynchronises_at_once(codec, packer):
+    """SourceMonitor's defaults: MaxDeltaCounter 15 (every step but a repeat taken), no
+    resynchronisation (after a wrong sequence the next frame in order is data), accept()
+    takes the data (not late) and keeps its timestamp and arrival time."""
+    from drivers.receiver import SourceMonitor
+
+    spec = codec.specs["LOAD_CELL"]
+    m = SourceMonitor(spec, 3)
+    f = _frames(packer, 20)
+    assert m.latest is None and m.max_counter_step == 15
+    assert m.accept(codec, f[0].data, 1.5, 2.5) is True
+    assert (m.latest_timestamp_s, m.arrival_s) == (1.5, 2.5) and m.silent_cycles == 0
+    assert m.accept(codec, f[15].data, 3.0) is True and m.health.lost_frames == 14
+    m3 = SourceMonitor(spec, 3, max_counter_step=3)
+    m3.accept(codec, f[0].data, None)
+    assert m3.accept(codec, f[5].data, None) is False
+    assert m3.accept(codec, f[6].data, None) is True, "no resynchronisation by default"
+
+
+def test_silent_cycles_count_the_ticks_since_any_frame(codec, packer):
+    """What the service reads to know whether a node is there: 0 right after a frame
+    (good or bad), one more each tick."""
+    rx = Receiver(codec, {"LOAD_CELL": 3})
+    m = rx["LOAD_CELL"]
+    f = _frames(packer, 3)
+    rx.feed(f[0])
+    assert m.silent_cycles == 0
+    for k in range(1, 4):
+        rx.tick()
+        assert m.silent_cycles == k
+    rx.feed(_bad_crc(f[1]))
+    assert m.silent_cycles == 0
+
+
+@pytest.mark.parametrize("timeout,step,ok", [(1, 15, True), (0, 15, False), (3, 1, True), (3, 0, False),
+                                             (3, 16, False)])
+def test_the_monitor_rejects_a_timeout_below_one_and_a_window_outside_1_to_15(codec, timeout, step, ok):
+    from drivers.receiver import SourceMonitor
+
+    spec = codec.specs["LOAD_CELL"]
+    if ok:
+        assert SourceMonitor(spec, timeout, step).timeout_cycles == timeout
+    else:
+        with pytest.raises(ValueError, match="LOAD_CELL: (timeout_cycles must be at least 1|max_counter_step must be 1 to 15)"):
+            SourceMonitor(spec, timeout, step)

@@ -275,3 +275,13 @@ def test_a_node_silent_for_a_moment_during_start_up_delays_it_and_one_that_stays
     h.run(3)
     assert h.state.faults & fault and h.mode == FirmwareMode.FAULT
     assert all(cmd == (0.0, 0.0, 0.0) for _, _, cmd, _ in h.history)
+
+
+def test_the_plain_fault_bits_are_the_fault_flags():
+    """safety.F (plain ints for the cycle) is built at import: built again, every bit is
+    its Fault's (make mutants: an import-time builder is seen by no other test)."""
+    from firmware.safety import _Bits
+
+    bits = _Bits()
+    assert {f.name: getattr(bits, f.name) for f in Fault} == {f.name: int(f) for f in Fault}
+    assert all(type(getattr(bits, f.name)) is int for f in Fault)

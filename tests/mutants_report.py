@@ -1,0 +1,104 @@
+"""The report of `make mutants`: mutmut's results (mutants/*.meta) as
+build/mutants/REPORT.md and build/mutants/mutants.json.
+
+Per module: mutants total, killed, survived, timeout (and any other state mutmut
+gives: no tests, suspicious, not checked), the score (killed and timed out over
+those checked), and every survivor with its diff. Run from the project's root
+after `mutmut run`; `--equivalent FILE` names the survivors judged equivalent
+(one `name: why` a line) so the report says so next to them.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import Counter
+from pathlib import Path
+
+from mutmut.configuration import config
+from mutmut.mutation.data import SourceFileMutationData
+from mutmut.mutation.diff_apply import get_diff_for_mutant
+from mutmut.stats import status_by_exit_code
+
+DETECTED = ("killed", "timeout")
+
+
+def collect() -> list[dict]:
+    modules = []
+    for pattern in config().only_mutate:
+        path = Path(pattern)
+        data = SourceFileMutationData(path=path)
+        data.load()
+        mutants = []
+        for name, code in sorted(data.exit_code_by_key.items()):
+            status = status_by_exit_code[code]
+            entry = {"name": name, "status": status, "exit_code": code}
+            if status not in DETECTED:
+                try:
+                    entry["diff"] = get_diff_for_mutant(name, path=path)
+                except Exception as exc:  # a mutant mutmut cannot show: say so, do not stop
+                    entry["diff"] = f"(no diff: {exc})"
+            mutants.append(entry)
+        counts = Counter(m["status"] for m in mutants)
+        checked = sum(v for k, v in counts.items() if k in DETECTED or k == "survived")
+        detected = sum(counts[k] for k in DETECTED)
+        modules.append({"module": str(path), "total": len(mutants), "killed": counts["killed"],
+                        "survived": counts["survived"], "timeout": counts["timeout"],
+                        "other": {k: v for k, v in counts.items() if k not in (*DETECTED, "survived")},
+                        "score": detected / checked if checked else None, "mutants": mutants})
+    return modules
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("build/mutants"))
+    ap.add_argument("--equivalent", type=Path, default=Path("tests/mutants_equivalent.txt"))
+    args = ap.parse_args(argv)
+    if not Path("mutants").is_dir():
+        print("no mutants/ here: run `mutmut run` first (make mutants)", file=sys.stderr)
+        return 2
+    why = {}
+    if args.equivalent.exists():
+        for line in args.equivalent.read_text().splitlines():
+            if line.strip() and not line.startswith("#"):
+                name, _, reason = line.partition(":")
+                why[name.strip()] = reason.strip()
+    modules = collect()
+    for m in modules:
+        for mu in m["mutants"]:
+            if mu["status"] == "survived" and mu["name"] in why:
+                mu["equivalent"] = why[mu["name"]]
+    total = {k: sum(m[k] for m in modules) for k in ("total", "killed", "survived", "timeout")}
+    checked = total["killed"] + total["timeout"] + total["survived"]
+    total["score"] = (total["killed"] + total["timeout"]) / checked if checked else None
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "mutants.json").write_text(json.dumps({"overall": total, "modules": modules}, indent=1))
+
+    def pct(x):
+        return "-" if x is None else f"{100 * x:.1f} %"
+
+    lines = ["# Mutation testing (mutmut)", "",
+             "Score: (killed + timeout) / (killed + timeout + survived).", "",
+             "| module | total | killed | survived | timeout | other | score |", "|---|---|---|---|---|---|---|"]
+    for m in modules:
+        other = ", ".join(f"{k} {v}" for k, v in m["other"].items()) or "-"
+        lines.append(f"| {m['module']} | {m['total']} | {m['killed']} | {m['survived']} | {m['timeout']} | {other} "
+                     f"| {pct(m['score'])} |")
+    lines.append(f"| **all** | {total['total']} | {total['killed']} | {total['survived']} | {total['timeout']} | "
+                 f"| {pct(total['score'])} |")
+    for m in modules:
+        left = [mu for mu in m["mutants"] if mu["status"] not in DETECTED]
+        if not left:
+            continue
+        lines += ["", f"## {m['module']}: not detected ({len(left)})"]
+        for mu in left:
+            note = f" (equivalent: {mu['equivalent']})" if "equivalent" in mu else ""
+            lines += ["", f"### {mu['name']}: {mu['status']}{note}", "", "```diff", mu.get("diff", ""), "```"]
+    (args.out / "REPORT.md").write_text("\n".join(lines) + "\n")
+    print(f"{args.out / 'REPORT.md'}: {total['total']} mutants, {total['killed']} killed, "
+          f"{total['survived']} survived, {total['timeout']} timeout, score {pct(total['score'])}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
