@@ -21,8 +21,8 @@ from drivers.frames import (
     CW_ENABLE_OPERATION,
     Accelerometer,
     CableAngle,
-    DriveCommand,
-    DriveStatus,
+    DrivePdoCommand,
+    DrivePdoStatus,
     LoadCell,
     Sync,
     WinchSensor,
@@ -38,12 +38,13 @@ def cycle_frames(k: int):
         ("WINCH_SENSOR", WinchSensor(0.1 * s, 1.25 + 0.1 * s)),
         ("LOAD_CELL", LoadCell(441.0 + 5 * s, 0)),
         ("ACCELEROMETER", Accelerometer(0.3 * s, -0.2 * s, -9.81 + 0.1 * s)),
-        ("DRIVE_X_STATUS", DriveStatus(0x37, 1.6 + 0.2 * s, 0.3 * s)),
-        ("DRIVE_Y_STATUS", DriveStatus(0x37, 1.0 - 0.2 * s, -0.3 * s)),
-        ("DRIVE_Z_STATUS", DriveStatus(0x37, 1.25, 0.05 * s)),
-        ("DRIVE_X_CMD", DriveCommand(int(CW_ENABLE_OPERATION), 0.3 * s)),
-        ("DRIVE_Y_CMD", DriveCommand(int(CW_ENABLE_OPERATION), -0.3 * s)),
-        ("DRIVE_Z_CMD", DriveCommand(int(CW_ENABLE_OPERATION), 0.05 * s)),
+        # the drives' TPDO1 and RPDO1, in counts (10 um)
+        ("DRIVE_X_STATUS", DrivePdoStatus(0x237, round((1.6 + 0.2 * s) * 1e5))),
+        ("DRIVE_Y_STATUS", DrivePdoStatus(0x237, round((1.0 - 0.2 * s) * 1e5))),
+        ("DRIVE_Z_STATUS", DrivePdoStatus(0x237, 125_000)),
+        ("DRIVE_X_CMD", DrivePdoCommand(int(CW_ENABLE_OPERATION), round(0.3 * s * 1e5))),
+        ("DRIVE_Y_CMD", DrivePdoCommand(int(CW_ENABLE_OPERATION), round(-0.3 * s * 1e5))),
+        ("DRIVE_Z_CMD", DrivePdoCommand(int(CW_ENABLE_OPERATION), round(0.05 * s * 1e5))),
     ]
 
 

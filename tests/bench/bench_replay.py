@@ -25,6 +25,7 @@ from firmware import replay  # noqa: E402
 from firmware.blackbox import write_meta  # noqa: E402
 from firmware.cycle import step  # noqa: E402
 from firmware.inputs import inputs_from_receiver  # noqa: E402
+from firmware.outputs import drive_pdos  # noqa: E402
 from hil_sim import scenario  # noqa: E402
 from hil_sim.lockstep import Lockstep  # noqa: E402
 
@@ -47,7 +48,7 @@ def record(path: Path, seconds: float) -> int:
             inputs = inputs_from_receiver(ls.receiver, k)
             ls.receiver.tick()
             ls.state, out = step(ls.state, inputs, ls.config)
-            for j, (name, c) in enumerate(zip(DRIVE_COMMANDS, out.commands)):
+            for j, (name, c) in enumerate(zip(DRIVE_COMMANDS, drive_pdos(out.commands, ls.config.drives))):
                 m = packer.pack(name, c)
                 w.write(m, t + 0.0005 + j * 0.00002)
                 ls.sim.on_frame(m)
@@ -61,10 +62,11 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--out", default="build/bench/replay.json")
     parser.add_argument("--trace", default="build/bench/replay-trace.log")
+    parser.add_argument("--seconds", type=float, default=62.0, help="the recording's length")
     args = parser.parse_args(argv)
     trace = Path(args.trace)
     trace.parent.mkdir(parents=True, exist_ok=True)
-    cycles = record(trace, 62.0)
+    cycles = record(trace, args.seconds)
     cfg = cfgmod.load()
     t0 = time.perf_counter()
     cmp, _ = replay.offline(str(trace), cfg, None, None, 0.0, report=lambda *a: None)
