@@ -209,3 +209,25 @@ def test_black_box_rotates_within_its_bound(tmp_path):
     assert sum(f.stat().st_size for f in files) < 3 * 20_000 + 2_000
     newest = max(files, key=lambda f: f.stat().st_mtime)
     assert len(read_trace(newest)) > 100
+
+
+def test_inspect_decodes_the_canopen_frames_by_name(tmp_path):
+    """Heartbeats (boot-up too), EMCY, SDO and NMT are shown decoded, by their DBC names."""
+    from drivers.codec import Codec, Packer
+    from drivers.frames import Emcy, Heartbeat, Nmt, Sdo
+
+    codec = Codec()
+    packer = Packer(codec)
+    path = tmp_path / "canopen.log"
+    frames = [("NMT", Nmt(0x82, 2)), ("HB_DRIVE_Y", Heartbeat(0)), ("DRIVE_Y_SDO_RX", Sdo(0x40, 0x1018, 1, 0)),
+              ("DRIVE_Y_SDO_TX", Sdo(0x43, 0x1018, 1, 0x43524E)), ("DRIVE_Y_EMCY", Emcy(0x8130, 0x11, 0)),
+              ("HB_DRIVE_Y", Heartbeat(5))]
+    with TraceWriter(path) as w:
+        for k, (name, frame) in enumerate(frames):
+            w.write(packer.pack(name, frame), 1.0 + k * 0.001)
+    lines = []
+    replay.inspect(str(path), True, out=lines.append)
+    text = "\n".join(lines)
+    for name, frame in frames:
+        assert f"{name} {frame}" in text, (name, text)  # e.g. "HB_DRIVE_Y Heartbeat(nmt_state=0, toggle=0)"
+    assert "unknown identifiers: none" in text
