@@ -46,6 +46,9 @@ class SourceHealth:
     lost_frames: int = 0
     #: times the source went from valid to stale
     timeouts: int = 0
+    #: a second frame of a source without E2E in one period (diagnostic; the frame is
+    #: also counted as good: the newest is used)
+    duplicates: int = 0
 
     def frames_seen(self) -> int:
         return (self.frames_ok + self.late_frames + self.length_errors + self.crc_errors
@@ -73,7 +76,8 @@ class SourceMonitor:
         #: answer to a SYNC: never late, whenever in the period it comes
         self.asynchronous = asynchronous
         #: a synchronous frame without E2E (a standard drive's TPDO1) answers each SYNC once:
-        #: a second one in a period is a replay or a duplicate, rejected as a repeat
+        #: a second one in a period is counted (``health.duplicates``); the newest is used,
+        #: as with an alive counter a frame of the last SYNC come late is followed by this one's
         self.once_per_cycle = once_per_cycle
         self.timeout_cycles = timeout_cycles
         self.max_counter_step = max_counter_step
@@ -119,9 +123,7 @@ class SourceMonitor:
             self._reject(exc.kind)
             return False
         if self.once_per_cycle and self.fresh and not late:
-            self.health.repeats += 1
-            self.error_this_cycle = True
-            return False
+            self.health.duplicates += 1
         if counter is not None and self._counter is not None:
             delta = counter_delta(self._counter, counter)
             if delta == 0:

@@ -316,11 +316,6 @@ class Simulator:
             fy = self.loops["Y"].force(ref["Y"], s.vcy, h)
             fw = self.winch_loop.force(ref["Z"], s.length_rate_mps, h)
             plant.step(h, fx, fy, 0.0, fop, winch_force_N=fw)
-        # the drives' encoders latch on their own clock (in real time the SYNCs that ask for
-        # their reports come when the firmware sends them, not every period exactly)
-        self.feedback["X"].latch(s.cx)
-        self.feedback["Y"].latch(s.cy)
-        self.feedback["Z"].latch(s.length_m - self.sc.payload.cm_offset_m)
         self.cycle += 1
         self.t_s = self.cycle * PERIOD_S
 
@@ -427,8 +422,18 @@ class Simulator:
         self.advance()
         return self.answer_sync()
 
-    def answer_sync(self) -> list[can.Message]:
-        """Every node's frames for the current state (after the frame faults)."""
+    def answer_sync(self, since_tick_s: float = 0.0) -> list[can.Message]:
+        """Every node's frames for the current state (after the frame faults).
+        ``since_tick_s``: how long after the physics' last period the SYNC came (real
+        time): a CiA 402 drive in a cyclic synchronous mode samples its encoder at SYNC,
+        so its position is the axis's at that moment (the firmware differences
+        consecutive positions over the SYNC periods: sampled on the drive's own clock
+        instead, a SYNC that came between two of its ticks, or after none, doubled or
+        zeroed the velocity)."""
+        s, ahead = self.plant.s, min(max(since_tick_s, 0.0), PERIOD_S)
+        self.feedback["X"].latch(s.cx + s.vcx * ahead)
+        self.feedback["Y"].latch(s.cy + s.vcy * ahead)
+        self.feedback["Z"].latch(s.length_m - self.sc.payload.cm_offset_m + s.length_rate_mps * ahead)
         self.syncs += 1
         self._apply_pendant_events()
         out = []

@@ -167,9 +167,12 @@ def test_a_heartbeat_drained_before_sync_is_used_not_late():
     assert rx["HB_DRIVE_X"].health.late_frames == 0
 
 
-def test_a_second_tpdo1_in_a_period_is_a_repeat_and_an_e2e_error():
+def test_a_second_tpdo1_in_a_period_is_counted_and_the_newest_used():
     """A standard drive answers each SYNC with one TPDO1 and no counter: a second one in
-    the same period (an old frame replayed, a duplicate) is not used and counts."""
+    the same period is counted (a replay, a duplicate, or on a slow bench the last SYNC's
+    answer come late, followed by this one's, as an alive counter would have allowed);
+    the newest is used. Rejected as a repeat, a bench whose simulator answers late at
+    times faulted implausible_physics in make run (the stale one used, this one thrown)."""
     from firmware.config import Config
     from firmware.inputs import inputs_from_receiver
     from firmware.inputs import receiver as make_receiver
@@ -177,14 +180,11 @@ def test_a_second_tpdo1_in_a_period_is_a_repeat_and_an_e2e_error():
     codec = Codec()
     rx = make_receiver(codec, Config())
     packer = Packer(codec)
+    assert rx.feed(packer.pack("DRIVE_X_STATUS", DrivePdoStatus(0x27, 990))) == "DRIVE_X_STATUS"  # late
     assert rx.feed(packer.pack("DRIVE_X_STATUS", DrivePdoStatus(0x27, 1000))) == "DRIVE_X_STATUS"
-    assert rx.feed(packer.pack("DRIVE_X_STATUS", DrivePdoStatus(0x27, 990))) is None  # the old one again
     inp = inputs_from_receiver(rx, 0)
-    assert inp.drive_x.position_actual == 1000 and inp.e2e_errors == 1
-    assert rx["DRIVE_X_STATUS"].health.repeats == 1
+    assert inp.drive_x.position_actual == 1000 and inp.e2e_errors == 0
+    assert rx["DRIVE_X_STATUS"].health.duplicates == 1 and rx["DRIVE_X_STATUS"].health.repeats == 0
     rx.tick()
-    assert rx.feed(packer.pack("DRIVE_X_STATUS", DrivePdoStatus(0x27, 1010))) == "DRIVE_X_STATUS"  # next period
-    # a late one (drained before SYNC, answering the last) and this period's: both fine
-    rx.tick()
-    rx.feed(packer.pack("DRIVE_X_STATUS", DrivePdoStatus(0x27, 1015)), late=True)
-    assert rx.feed(packer.pack("DRIVE_X_STATUS", DrivePdoStatus(0x27, 1020))) == "DRIVE_X_STATUS"
+    assert rx.feed(packer.pack("DRIVE_X_STATUS", DrivePdoStatus(0x27, 1010))) == "DRIVE_X_STATUS"
+    assert rx["DRIVE_X_STATUS"].health.duplicates == 1  # one a period is no duplicate

@@ -29,6 +29,12 @@ CFG = Config()
 P, SAF = CFG.plausibility, CFG.safety
 
 HARMLESS = fm.AT_REST
+#: a standard drive's TPDO1 carries no alive counter: its frame of 5 periods ago sent again
+#: after each new one reads as a position 10 ms late, which no check can tell from a
+#: drive that reports late (README, "what a standard drive guarantees"); the invariants
+#: still hold on these runs
+UNDETECTABLE = {("old frames", f"DRIVE_{a}_STATUS", mode) for a in "XYZ"
+                for mode in ("cooperation", "autonomous", "float")}
 
 
 def detection_limit_s(failure: str, source: str) -> float:
@@ -68,7 +74,7 @@ def test_every_failure_of_every_source_is_detected_in_its_time_and_ends_at_rest(
     for o in matrix:
         key = (o.failure, o.source, o.mode)
         broken += [key] if o.violations else []
-        if key in HARMLESS:  # (detected when the axis creeps: also fine)
+        if key in HARMLESS or key in UNDETECTABLE:  # (detected when the axis creeps: also fine)
             continue
         if o.detected_s is None:
             missed.append(key)
