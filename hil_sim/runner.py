@@ -70,13 +70,12 @@ def run(sim: Simulator, port, clock: str, duration_s: float, truth: TruthWriter,
         if answers:
             send(answers)
 
-    last_tick = [None]  # when the physics last advanced (real time)
-
     def synced(msg):
         if frames is not None:  # the whole bus is on the record: SYNC too
             frames.write(msg, time.time())
-        since = time.monotonic() - last_tick[0] if last_tick[0] is not None else 0.0
-        send(sim.answer_sync(since))
+        # (real time: the drives sample on the SYNCs' grid, which the counter gives)
+        counter = msg.data[0] if clock != "lockstep" and len(msg.data) == 1 and 1 <= msg.data[0] <= 240 else None
+        send(sim.answer_sync(counter))
 
     if clock == "lockstep":
         last = time.monotonic()
@@ -119,7 +118,6 @@ def run(sim: Simulator, port, clock: str, duration_s: float, truth: TruthWriter,
         now = time.monotonic()
         if now >= deadline:
             sim.advance()
-            last_tick[0] = time.monotonic()
             truth.write(sim.truth())
             deadline += PERIOD_S
             if now - deadline > 0.1:  # far behind (suspended): do not try to catch up

@@ -143,6 +143,8 @@ class Simulator:
                                                            (0x1018, 4): SERIAL_BASE + n})
                     for a, n in plan.DRIVE_NODES.items()}
         self._rebooted: set[int] = set()          # the drive_reboot faults already acted on
+        #: (physics time of the first SYNC with a counter, the last counter, periods since)
+        self._sync_grid: tuple[float, int, int] | None = None
         self._hb_specs = [(name, self.codec.specs[name]) for name in NODE_HEARTBEATS]
         pd = scenario.pendant
         self.pendant = PendantState(pd.deadman, _MODES[pd.mode], pd.float_on,
@@ -422,15 +424,29 @@ class Simulator:
         self.advance()
         return self.answer_sync()
 
-    def answer_sync(self, since_tick_s: float = 0.0) -> list[can.Message]:
+    def answer_sync(self, sync_counter: int | None = None) -> list[can.Message]:
         """Every node's frames for the current state (after the frame faults).
-        ``since_tick_s``: how long after the physics' last period the SYNC came (real
-        time): a CiA 402 drive in a cyclic synchronous mode samples its encoder at SYNC,
-        so its position is the axis's at that moment (the firmware differences
-        consecutive positions over the SYNC periods: sampled on the drive's own clock
-        instead, a SYNC that came between two of its ticks, or after none, doubled or
-        zeroed the velocity)."""
-        s, ahead = self.plant.s, min(max(since_tick_s, 0.0), PERIOD_S)
+
+        The drives sample their encoders at SYNC, on the SYNCs' own grid: a CiA 402
+        drive in a cyclic synchronous mode locks its servo cycle to SYNC, so the k-th
+        SYNC's position is the axis's k periods after the first (``sync_counter``, the
+        SYNC's CiA 301 counter, counts the periods the firmware skipped too). In real
+        time this process's physics runs on its own clock and falls behind at times,
+        then answers SYNCs in bursts: the position is carried to the grid with the
+        axis's speed (sampled at the physics' last period instead, two SYNCs answered
+        back to back read as a velocity of zero, then twice the real one)."""
+        if sync_counter is None or self._sync_grid is None:
+            ahead = 0.0
+            if sync_counter is not None:
+                self._sync_grid = (self.t_s, sync_counter, 0)
+        else:
+            t0, last, periods = self._sync_grid
+            periods += (sync_counter - last) % 240 or 1
+            ahead = t0 + periods * PERIOD_S - self.t_s
+            if abs(ahead) > 10 * PERIOD_S:  # the physics gave up catching up: the grid anew
+                t0, periods, ahead = self.t_s, 0, 0.0
+            self._sync_grid = (t0, sync_counter, periods)
+        s = self.plant.s
         self.feedback["X"].latch(s.cx + s.vcx * ahead)
         self.feedback["Y"].latch(s.cy + s.vcy * ahead)
         self.feedback["Z"].latch(s.length_m - self.sc.payload.cm_offset_m + s.length_rate_mps * ahead)

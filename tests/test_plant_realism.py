@@ -355,3 +355,26 @@ def test_a_drive_interpolates_its_setpoint_so_the_sampled_acceleration_is_the_pe
     gain = float(np.dot(sampled, mean_accel) / np.dot(mean_accel, mean_accel))
     assert gain == pytest.approx(1.0, abs=0.01)
     assert np.sqrt(np.mean((sampled - mean_accel) ** 2)) < 0.02 * np.sqrt(np.mean(mean_accel ** 2))
+
+
+def test_syncs_answered_in_a_burst_still_sample_on_the_sync_grid():
+    """In real time this process's physics falls behind at times and then answers SYNCs
+    back to back: the drives sample on the SYNCs' grid (their counter), carried there with
+    the axis's speed, so the firmware's differenced velocity stays the axis's (sampled at
+    the physics' last period, a burst read as zero, then twice the speed)."""
+    sim = Simulator(scenario.from_dict({}))
+    d = _enabled(sim, "X")
+    d.command(CW, 0.2)
+    for _ in range(400):
+        sim.period()
+    fb, cycle, counter, reported = DriveFeedback(1 / sim.count_m["X"]), 0, 1, []
+    plan = [1, 1, 0, 2, 1, 0, 0, 3, 1, 1] * 4  # physics periods run before each SYNC is answered
+    for ticks in plan:
+        for _ in range(ticks):
+            sim.advance()
+        frame = _status(sim, sim.answer_sync(counter), "DRIVE_X_STATUS")
+        reported.append(fb.step(frame, True, cycle).velocity_mps)
+        cycle, counter = cycle + 1, counter % 240 + 1
+    steady = reported[2:]
+    assert np.mean(steady) == pytest.approx(0.2, abs=0.003)
+    assert max(steady) < 0.2 + 0.006 and min(steady) > 0.2 - 0.006
