@@ -9,6 +9,7 @@ never onto the bus.
 from __future__ import annotations
 
 import csv
+import gc
 import os
 import signal
 import time
@@ -45,6 +46,12 @@ class TruthWriter:
 def run(sim: Simulator, port, clock: str, duration_s: float, truth: TruthWriter,
         frames: TraceWriter | None, idle_timeout_s: float, stop) -> str:
     """The bus loop; returns why it ended."""
+    # what exists now (the plant, the drives' object dictionaries from the EDS, the codec)
+    # lives for the whole run: frozen, the collector never walks it again, so a full
+    # collection cannot stall a period (the drives' dictionaries made one long enough to
+    # time every source out in the real-time float case)
+    gc.collect()
+    gc.freeze()
     sync_id = sim.codec.specs["SYNC"].frame_id
     crash_at = min((f.start_s for f in sim.sc.faults if f.kind == "sim_crash"), default=None)
     if crash_at is not None:
