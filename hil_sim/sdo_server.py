@@ -16,11 +16,12 @@ from canopen import objectdictionary as odmod
 
 from drivers import canopen_plan as plan
 
+from .canopen_drive import PDO_NOT_VALID
+
 # CiA 301 SDO abort codes
 NO_OBJECT, NO_SUBINDEX, READ_ONLY, NOT_MAPPABLE, MAPPING_NOW = 0x06020000, 0x06090011, 0x06010002, 0x06040041, \
     0x06040043
 VALUE_RANGE, VALUE_HIGH, VALUE_LOW, COMMAND_UNKNOWN = 0x06090030, 0x06090031, 0x06090032, 0x05040001
-PDO_NOT_VALID = 1 << 31
 #: the simulator's drives' fixed PDO contents, by mapping object
 FIXED_MAPS = {0x1600: plan.RPDO1_MAP, 0x1A00: plan.TPDO1_MAP, 0x1A01: plan.TPDO2_MAP}
 
@@ -121,14 +122,11 @@ class SdoServer:
         if index == plan.MODES_OF_OPERATION and value not in (plan.MODE_PROFILE_VELOCITY,
                                                               plan.MODE_CYCLIC_SYNC_VELOCITY):
             raise _Abort(VALUE_RANGE)
-        if index in FIXED_MAPS or index in (0x1601, 0x1A01):
+        if 0x1600 <= index <= 0x1601 or 0x1A00 <= index <= 0x1A01:  # a PDO's mapping
             if self.values[(index - 0x200, 1)] & PDO_NOT_VALID == 0:
                 raise _Abort(MAPPING_NOW)  # mapping only while the PDO is disabled
-            fixed = FIXED_MAPS.get(index, ())
-            if subindex == 0 and value > len(fixed):
-                raise _Abort(NOT_MAPPABLE)
-            if subindex and value != (fixed[subindex - 1][0] << 16 | fixed[subindex - 1][1] << 8
-                                      | fixed[subindex - 1][2] if subindex <= len(fixed) else -1):
+            fixed = [i << 16 | sub << 8 | bits for i, sub, bits in FIXED_MAPS.get(index, ())]
+            if (value > len(fixed)) if subindex == 0 else (subindex > len(fixed) or value != fixed[subindex - 1]):
                 raise _Abort(NOT_MAPPABLE)
         self.values[(index, subindex)] = value
 

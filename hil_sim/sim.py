@@ -32,7 +32,20 @@ from drivers.frames import (
 from drivers.receiver import Receiver
 from firmware.units import G
 
-from .canopen_drive import EMCY_GENERIC, EMCY_HEARTBEAT, error_register_bits
+from .canopen_drive import (
+    EMCY_GENERIC,
+    EMCY_HEARTBEAT,
+    NMT_PRE_OPERATIONAL,
+    NMT_RESET_COMMUNICATION,
+    NMT_RESET_NODE,
+    NMT_START,
+    NMT_STOP,
+    STATE_INITIALISING,
+    STATE_OPERATIONAL,
+    STATE_PRE_OPERATIONAL,
+    STATE_STOPPED,
+    error_register_bits,
+)
 from .drives import Drive, DriveState, Feedback, VelocityLoop
 from .operator_model import Operator
 from .plant import Plant
@@ -42,9 +55,9 @@ from .sensors import LOAD_CELL_RATING_N, Sensors
 
 #: a drive that follows the bus's commands says so (CiA 402 status word bit 9)
 _REMOTE = int(StatusWord.REMOTE)
-#: CiA 301 NMT: command specifiers, heartbeat states
-NMT_START, NMT_STOP, NMT_PRE_OPERATIONAL, NMT_RESET_NODE, NMT_RESET_COMMUNICATION = 1, 2, 128, 129, 130
-BOOT_UP, STOPPED, OPERATIONAL, PRE_OPERATIONAL = 0, 4, 5, 127
+#: CiA 301 NMT heartbeat states (the command specifiers are canopen_drive's too)
+BOOT_UP, STOPPED, OPERATIONAL, PRE_OPERATIONAL = STATE_INITIALISING, STATE_STOPPED, STATE_OPERATIONAL, \
+    STATE_PRE_OPERATIONAL
 #: the simulated drives' serial numbers (0x1018:04): this plus the node ID
 SERIAL_BASE = 0x51A0_0000
 #: the nodes' heartbeats (the firmware's is its own)
