@@ -16,6 +16,7 @@ from .config import Config
 from .estimation import Estimates
 from .inputs import SOURCES, CycleInputs
 from .safety import ACTIVE_MODES, INHIBIT_LIFT, STOPPING
+from .supervision import drives_operational
 
 
 class PendantRequest(NamedTuple):
@@ -69,7 +70,7 @@ def _next_mode(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config:
     if mode == FirmwareMode.STARTUP:
         if stop:
             return FirmwareMode.FAULT
-        ready = homed(s) and all(getattr(inp, src.field) is not None for src in SOURCES)
+        ready = homed(s) and drives_operational(s) and all(getattr(inp, src.field) is not None for src in SOURCES)
         return FirmwareMode.IDLE if ready else mode
     if mode == FirmwareMode.FAULT:
         # a reset homes the angle and the cable length again before anything can move

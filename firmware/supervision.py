@@ -110,31 +110,35 @@ def drive_faults(s, inp: CycleInputs, config: Config) -> int:
 
 #: CiA 301 NMT states in a heartbeat
 NMT_BOOT_UP, NMT_OPERATIONAL = 0, 5
+#: our mark for a drive whose heartbeat was heard and then lost
+HEARTBEAT_LOST = -1
 
 
 def canopen_faults(s, inp: CycleInputs) -> tuple[int, list[str]]:
     """The drives as CANopen nodes: each one's heartbeat (monitored from the first one
     heard, as a CiA 301 consumer does: lost, a boot-up of a drive that reset, any NMT
     state but operational) and its EMCYs (an error code other than 0, the error reset,
-    is a drive fault; both said in words). During the start-up grace a drive may still
-    be booting: only its EMCYs count then."""
+    is a drive fault; both said in words). During the start-up grace (drives disabled,
+    nothing can move) a drive may still be booting, or its heartbeat stall for a moment as
+    the sensors' frames may (source_faults): its EMCYs count, its heartbeat not yet, and
+    start-up waits for every drive heard to be operational (``drives_operational``)."""
     grace = s.mode == FirmwareMode.STARTUP and s.cycles_in_mode < round(STARTUP_GRACE_S / PERIOD_S)
     active, events = 0, []
     for k, (axis, hb, emcy) in enumerate(zip("XYZ", inp.drive_heartbeats, inp.drive_emcys)):
         seen = s.nmt_states[k]
         if hb is not None:
             if hb.nmt_state != seen:
-                if seen is not None or hb.nmt_state != NMT_OPERATIONAL:
+                if seen == HEARTBEAT_LOST:
+                    events.append(f"drive {axis}: heartbeat back, NMT state {nmt_state_text(hb.nmt_state)}")
+                elif seen is not None or hb.nmt_state != NMT_OPERATIONAL:
                     what = ("booted (it reset): it needs its configuration again" if hb.nmt_state == NMT_BOOT_UP
                             else f"is in NMT state {nmt_state_text(hb.nmt_state)}")
                     events.append(f"drive {axis} {what}")
                 s.nmt_states[k] = hb.nmt_state
-            if hb.nmt_state != NMT_OPERATIONAL and not grace:
-                active |= F.DRIVE_FAULT
-        elif seen is not None:
-            if seen != -1:
-                events.append(f"drive {axis}: heartbeat lost")
-                s.nmt_states[k] = -1
+        elif seen is not None and seen != HEARTBEAT_LOST:
+            events.append(f"drive {axis}: heartbeat lost")
+            s.nmt_states[k] = HEARTBEAT_LOST
+        if not grace and s.nmt_states[k] not in (None, NMT_OPERATIONAL):
             active |= F.DRIVE_FAULT
         if emcy is not None:
             if emcy.error_code:
@@ -143,6 +147,11 @@ def canopen_faults(s, inp: CycleInputs) -> tuple[int, list[str]]:
             else:
                 events.append(f"drive {axis} EMCY error reset (its errors cleared)")
     return active, events
+
+
+def drives_operational(s) -> bool:
+    """Every drive whose heartbeat has been heard is operational now (start-up waits for it)."""
+    return all(state in (None, NMT_OPERATIONAL) for state in s.nmt_states)
 
 
 def motion_faults(s, inp: CycleInputs, est: Estimates, config: Config) -> int:

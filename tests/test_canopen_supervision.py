@@ -120,6 +120,37 @@ def test_heartbeat_monitoring_starts_with_the_first_heartbeat_heard():
     assert ls.state.nmt_states == [None, None, None]
 
 
+def _startup_run(start_s, duration_s, seconds=3.0):
+    scn = common.scenario("canopen", 1.25, seconds, 5,
+                          faults=[{"kind": "heartbeat_loss", "source": "Y", "start_s": start_s,
+                                   "duration_s": duration_s}])
+    ls = Lockstep(scn, common.config(INTENT))
+    return ls, ls.run(seconds)
+
+
+def test_a_drive_heartbeat_that_stalls_during_start_up_is_waited_for_not_a_fault():
+    """In start-up (drives disabled, nothing moves) a drive's heartbeat may stall for a
+    moment, as a process starting on a loaded machine does (CI saw a 100 ms stall trip it):
+    said, not latched; start-up leaves only when the drive is heard operational again."""
+    base_ls, base = _startup_run(0.0, 0.0)
+    idle_base = _first(base, "mode: STARTUP -> IDLE")
+    ls, rec = _startup_run(0.2, 0.6)
+    lost, back = _first(rec, "drive Y: heartbeat lost"), _first(rec, "drive Y: heartbeat back, NMT state OPERATIONAL")
+    idle = _first(rec, "mode: STARTUP -> IDLE")
+    assert lost is not None and back is not None and lost < back, rec.events
+    assert _first(rec, "fault: drive_fault") is None and ls.state.faults == 0, rec.events
+    assert idle_base is not None and idle is not None and idle >= back
+    assert idle >= idle_base - 1e-9  # the loss never hurried start-up
+    assert idle_base < 0.8 or idle - back < 0.1  # (the loss spans the normal start-up: it waited)
+
+
+def test_a_drive_heartbeat_still_lost_when_the_start_up_grace_ends_is_a_drive_fault():
+    ls, rec = _startup_run(0.2, 10.0)
+    fault = _first(rec, "fault: drive_fault")
+    assert fault is not None and abs(fault - 2.0) <= 2 * PERIOD_S, rec.events  # STARTUP_GRACE_S
+    assert _first(rec, "mode: STARTUP -> IDLE") is None and ls.state.mode == FirmwareMode.FAULT
+
+
 def test_the_velocity_is_differenced_over_the_periods_a_lost_frame_spans():
     fb = DriveFeedback(100_000.0)
     assert fb.step(DrivePdoStatus(0x27, 0), True, 0).velocity_mps == 0.0     # nothing to difference yet

@@ -111,10 +111,10 @@ def _stopped_under_control(rec: Record, fault: str, first: tuple[str, ...] = ())
     """``fault`` raised, and the stop it (or one of ``first``, which may see the same
     failure sooner) started ran to rest under control."""
     ev = rec.events()
-    assert any("fault: " in e and fault in e for e in ev), ev
+    assert any("fault: " in e and fault in e for e in ev), rec.firmware_out
     i = next(k for k, e in enumerate(ev) if "fault: " in e and any(f in e for f in (fault, *first)))
-    assert any("-> CONTROLLED_STOP" in e for e in ev[i:i + 3]), ev
-    assert any("CONTROLLED_STOP -> FAULT" in e for e in ev[i:]), ev
+    assert any("-> CONTROLLED_STOP" in e for e in ev[i:i + 3]), rec.firmware_out
+    assert any("CONTROLLED_STOP -> FAULT" in e for e in ev[i:]), rec.firmware_out
     for axis in "XYZ":
         assert rec.commands[axis][-1][1].target_velocity_mps == 0.0
     assert abs(rec.truth[-1]["vx_mps"]) < 0.01 and abs(rec.truth[-1]["vy_mps"]) < 0.01
