@@ -357,7 +357,9 @@ class CanopenMaster:
 
     def recover(self, node: int) -> Identity:
         """A drive that rebooted mid-run: identity, configuration and NMT start again,
-        then its ``rebooted`` flag is cleared (blocking SDO: outside the 2 ms period)."""
+        then its ``rebooted`` flag is cleared (blocking SDO: outside the 2 ms period). A
+        stopped node answers no SDO: it is sent to pre-operational first."""
+        self.nodes[node].nmt.send_command(0x80)
         ident = self.check_identity(node)
         self.configure(node)
         self.nodes[node].nmt.send_command(0x01)

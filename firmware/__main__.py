@@ -25,7 +25,7 @@ from drivers.tracelog import BlackBox
 from . import config as cfgmod
 from . import realtime
 from .blackbox import write_meta
-from .drive_startup import start_drives
+from .drive_startup import DriveRecovery, PortSender, start_drives
 from .outbox import Outbox
 from .safety import describe
 from .service import FirmwareLoop, LoopHooks, SignalsCsv, status_line
@@ -217,12 +217,16 @@ def main(argv: list[str] | None = None) -> int:
     # the statistics are read and printed on the log thread, never in the period
     signal.signal(signal.SIGUSR1, lambda *_: log.put(_print_stats, loop_ref[0]) if loop_ref else None)
     hooks, outboxes = _hooks(args, config, blackbox, log, loop_ref, stopping)
-    loop = FirmwareLoop(port, config, lockstep=args.lockstep, hooks=hooks)
+    # a drive that resets mid-run is configured again on the operator's reset, by a thread
+    recovery = DriveRecovery(PortSender(port), config) if config.drives.startup else None
+    loop = FirmwareLoop(port, config, lockstep=args.lockstep, hooks=hooks, recovery=recovery)
     loop_ref.append(loop)
     _say(f"crane-firmware: running on {bus.describe()}{' (lockstep)' if args.lockstep else ''}, {1 / PERIOD_S:g} Hz")
     try:
         result = loop.run(args.duration)
     finally:
+        if recovery is not None:
+            recovery.close()
         port.close()
         for box in (*outboxes, log):
             box.close()

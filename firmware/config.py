@@ -335,6 +335,13 @@ class DrivesConfig:
     heartbeat_timeout_s: float = num(0.125, 0.01, 10.0, doc="consumer time of each drive's heartbeat (its "
                                      "producer time 0x1017 is 50 ms): silent this long after it was first "
                                      "heard, the drive is lost (a drive fault)")
+    drive_consumer_s: float = num(0.03, 0.02, 10.0, doc="what start-up writes into each drive's consumer "
+                                  "time of the firmware's heartbeat (0x1016:01; the firmware sends it every "
+                                  "10 ms): the firmware silent this long, each drive does what 0x6007 says "
+                                  "(a quick stop) and sends EMCY 0x8130")
+    reconfigure_timeout_s: float = num(5.0, 0.1, 600.0, doc="a drive that reset mid-run is configured again "
+                                       "on the operator's fault reset (outside the loop); the reset applies "
+                                       "once it is operational with its TPDO1 back, or lapses after this long")
 
     def counts_per_m(self, axis: str) -> float:
         return {"X": self.counts_per_m_x, "Y": self.counts_per_m_y, "Z": self.counts_per_m_z}[axis]

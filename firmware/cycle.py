@@ -42,7 +42,7 @@ from .modes import read_pendant, update_mode
 from .outputs import CycleOutputs, outputs
 from .plausibility import Plausibility
 from .safety import NO_FAULT, F, LeakyBucket, drives_enabled
-from .supervision import supervise
+from .supervision import drive_recovery, supervise
 
 
 @dataclass
@@ -80,6 +80,12 @@ class FirmwareState:
     axes: tuple[CartAxis, CartAxis, WinchAxis] = ()
     #: X, Y, Z: each drive's NMT state from its heartbeat (None: none heard yet; -1: lost)
     nmt_states: list = field(default_factory=lambda: [None, None, None])
+    #: the drives (axis letters) to configure again, asked this period (the service's
+    #: background worker, or the lockstep, does it: SDO never runs in the period)
+    reconfigure: tuple = ()
+    #: the drives being configured again, and the periods left for the reset to apply
+    reconfiguring: tuple = ()
+    reconfigure_wait: int = 0
     #: X, Y, Z: each drive's TPDO1 in SI (its last position, for the velocity)
     feedback: tuple[DriveFeedback, DriveFeedback, DriveFeedback] = ()
 
@@ -129,7 +135,9 @@ def _period(s: FirmwareState, inp: CycleInputs, config: Config) -> CycleOutputs:
     inp = hall_length_calibrated(inp, config.winch.hall_offset_m)
     est = estimate(s, inp, config)
     req = read_pendant(s, inp.pendant, inp.shutdown)
-    events = supervise(s, inp, est, insane, req.reset, config)
+    reset, events = drive_recovery(s, inp, req.reset, config)
+    req = req._replace(reset=reset)
+    events += supervise(s, inp, est, insane, req.reset, config)
     events += update_mode(s, inp, est, req, config)
     ctl = control(s, inp, est, req, config)
     if limit_commands(s.axes, ctl.commands, PERIOD_S, drives_enabled(s.mode)):

@@ -21,13 +21,21 @@ FRAMES = ("DRIVE_X_STATUS", "DRIVE_Y_STATUS", "DRIVE_Z_STATUS")
 class DriveFeedback:
     """One drive's TPDO1 (counts) as ``DriveStatus`` (m, m/s)."""
 
-    __slots__ = ("counts_per_m", "_counts", "_cycle", "_status")
+    __slots__ = ("counts_per_m", "_counts", "_cycle", "_status", "_offset_counts", "_rereference")
 
     def __init__(self, counts_per_m: float):
         self.counts_per_m = counts_per_m
         self._counts: int | None = None
         self._cycle = 0
         self._status: DriveStatus | None = None
+        #: added to the drive's counts: where its counter started again after a reset
+        self._offset_counts = 0
+        self._rereference = False
+
+    def rereference(self) -> None:
+        """The drive reset (its boot-up): its position counter starts again from 0. Its
+        next TPDO1 is taken as the last position known, and counted on from there."""
+        self._rereference = True
 
     def step(self, frame, fresh: bool, cycle: int) -> DriveStatus | None:
         if frame is None:
@@ -35,9 +43,15 @@ class DriveFeedback:
         if not isinstance(frame, DrivePdoStatus):
             return frame  # already in SI (a test's or a plant model's own frame)
         if fresh or self._status is None:
-            counts, elapsed = frame.position_actual, cycle - self._cycle
-            if self._counts is None or elapsed <= 0:
-                velocity = self._status.velocity_mps if self._status is not None else 0.0
+            restarted = self._rereference and fresh and self._counts is not None
+            if fresh:
+                self._rereference = False
+            if restarted:
+                self._offset_counts = self._counts - frame.position_actual
+            counts, elapsed = frame.position_actual + self._offset_counts, cycle - self._cycle
+            if restarted or self._counts is None or elapsed <= 0:
+                # (a drive that restarted stood disabled: nothing to difference across its reset)
+                velocity = self._status.velocity_mps if self._status is not None and not restarted else 0.0
             else:
                 velocity = (counts - self._counts) / (self.counts_per_m * elapsed * PERIOD_S)
             self._counts, self._cycle = counts, cycle

@@ -9,14 +9,22 @@ its consumer time of the firmware's) and read back, then NMT start for all
 service's own bus for the duration, with its notifier thread; both are gone when the
 loop starts, which then consumes the drives' heartbeats and EMCYs itself (the cycle's
 supervision), and sends the firmware's heartbeat.
+
+``DriveRecovery`` configures a drive again while the loop runs (one that reset mid-run,
+on the operator's fault reset, asked by the cycle): its own thread and queue run the
+SDO transfers and the NMT start; the loop only hands it the drives' SDO answers it
+receives and reads back what happened, never waiting for it.
 """
 from __future__ import annotations
+
+import queue
+import threading
 
 import can
 import canopen
 
 from drivers import canopen_plan as plan
-from drivers.canopen_master import CanopenMaster, DriveConfig, Identity
+from drivers.canopen_master import CanopenMaster, DriveConfig, Identity, StartupError
 
 from .config import Config
 
@@ -26,10 +34,11 @@ MODES = {"cyclic_sync_velocity": plan.MODE_CYCLIC_SYNC_VELOCITY, "profile_veloci
 def drive_config(config: Config) -> DriveConfig:
     """What start-up writes into every drive, from the site's [drives] section."""
     d = config.drives
-    return DriveConfig(mode=MODES[d.mode], heartbeat_timeout_ms=round(d.heartbeat_timeout_s * 1000))
+    return DriveConfig(mode=MODES[d.mode], heartbeat_timeout_ms=round(d.heartbeat_timeout_s * 1000),
+                       consumer_heartbeat_ms=round(d.drive_consumer_s * 1000))
 
 
-class _Sender:
+class PortSender:
     """What the library sends goes through the service's port (on udp_multicast it tags
     its frames, so that their echo is not taken for another node's)."""
 
@@ -45,7 +54,7 @@ def start_drives(port, config: Config, say=print) -> dict[int, Identity]:
     ``drivers.bus.CanPort``); raises ``drivers.canopen_master.StartupError`` (its message
     names the drive and why)."""
     d = config.drives
-    network = canopen.Network(_Sender(port))
+    network = canopen.Network(PortSender(port))
     network.notifier = can.Notifier(port.bus, network.listeners, 0.05)
     master = CanopenMaster(network, eds=d.eds or None, config=drive_config(config), sdo_timeout_s=d.sdo_timeout_s)
     try:
@@ -57,3 +66,64 @@ def start_drives(port, config: Config, say=print) -> dict[int, Identity]:
     for node, ident in identities.items():
         say(f"crane-firmware: {master.name(node)}: {ident}; configured, operational")
     return identities
+
+
+class DriveRecovery:
+    """Drives configured again while the loop runs, on a background thread.
+
+    ``request(axes)`` queues the work (the cycle's ``reconfigure``: a drive that reset
+    mid-run, on the operator's fault reset); the thread checks each drive's identity,
+    writes its configuration by SDO and reads it back, then sends its NMT start
+    (``CanopenMaster.recover``). The loop hands it every frame it receives (``notify``:
+    a set lookup; only the drives' SDO answers go on) and takes its reports with
+    ``events()``, never blocking. ``sender``: what the library sends (the service's port,
+    or the lockstep's simulator)."""
+
+    def __init__(self, sender, config: Config, threaded: bool = True):
+        d = config.drives
+        self.network = canopen.Network(sender)  # no notifier: the loop hands it the answers
+        self.master = CanopenMaster(self.network, eds=d.eds or None, config=drive_config(config),
+                                    sdo_timeout_s=d.sdo_timeout_s)
+        self._answers = frozenset(plan.SDO_TX_BASE + n for n in plan.DRIVE_NODES.values())
+        self._work: queue.SimpleQueue = queue.SimpleQueue()
+        self._reports: queue.SimpleQueue = queue.SimpleQueue()
+        self._thread = None
+        if threaded:
+            self._thread = threading.Thread(target=self._run, name="drive-recovery", daemon=True)
+            self._thread.start()
+
+    def request(self, axes) -> None:
+        if self._thread is None:
+            self._recover(axes)  # (lockstep: at once, the simulator answers in the call)
+        else:
+            self._work.put(tuple(axes))
+
+    def notify(self, msg: can.Message) -> None:
+        if msg.arbitration_id in self._answers:
+            self.network.notify(msg.arbitration_id, msg.data, msg.timestamp)
+
+    def events(self) -> list[str]:
+        out = []
+        while not self._reports.empty():
+            out.append(self._reports.get_nowait())
+        return out
+
+    def _run(self) -> None:
+        while (axes := self._work.get()) is not None:
+            self._recover(axes)
+
+    def _recover(self, axes) -> None:
+        for axis in axes:
+            node = plan.DRIVE_NODES[axis]
+            try:
+                ident = self.master.recover(node)
+                self._reports.put(f"{self.master.name(node)}: {ident}; configured again, NMT start sent")
+            except StartupError as exc:
+                self._reports.put(f"drive {axis}: configuring it again failed: {exc}")
+
+    def close(self) -> None:
+        if self._thread is not None:
+            self._work.put(None)
+            self._thread.join(2.0)
+            self._thread = None
+        self.master.close()

@@ -41,6 +41,9 @@ class CycleOutputs:
     #: what the signals are made of, taken as the period ended (the state moves on)
     snapshot: tuple = ()
     _signals: dict | None = None
+    #: the drives (axis letters) to configure again now: a drive that reset mid-run, on
+    #: the operator's fault reset (the service's background worker does it, never the loop)
+    reconfigure: tuple[str, ...] = ()
 
     @property
     def signals(self) -> dict[str, float]:
@@ -119,4 +122,5 @@ def outputs(s, inp: CycleInputs, est: Estimates, ctl: Control, req: PendantReque
     word = control_word(s.mode, inp.shutdown, req.reset)
     x, y, z = s.axes
     commands = (DriveCommand(word, x.commanded), DriveCommand(word, y.commanded), DriveCommand(word, z.commanded))
-    return CycleOutputs(commands, status(s, est, req), tuple(events), _snapshot(s, est, ctl))
+    return CycleOutputs(commands, status(s, est, req), tuple(events), _snapshot(s, est, ctl),
+                        reconfigure=s.reconfigure)

@@ -98,8 +98,11 @@ class FirmwareLoop:
     """The firmware on a bus: ``run`` is read, update, write on absolute deadlines."""
 
     def __init__(self, port: CanPort, config: Config, lockstep: bool = False,
-                 codec: Codec | None = None, hooks: LoopHooks | None = None):
+                 codec: Codec | None = None, hooks: LoopHooks | None = None, recovery=None):
         self.port = port
+        #: configures a drive again when the cycle asks (``drive_startup.DriveRecovery``,
+        #: its own thread); None: nobody can (a drive that reset stays in fault)
+        self.recovery = recovery
         self.config = config
         self.lockstep = lockstep
         self.codec = codec or Codec()
@@ -238,7 +241,15 @@ class FirmwareLoop:
 
     def _housekeeping(self, out: CycleOutputs) -> None:
         """Events and hooks, the next deadline, the systemd watchdog, the garbage collector."""
-        for e in out.events:
+        events = out.events
+        if self.recovery is not None:
+            if out.reconfigure:
+                self.recovery.request(out.reconfigure)
+            events = (*events, *self.recovery.events())
+        elif out.reconfigure:
+            events = (*events, f"drive {', '.join(out.reconfigure)}: nobody to configure it again "
+                      "(the service started without its NMT master, [drives] startup = false)")
+        for e in events:
             self._events.append((self._cycle, e))
             if self.hooks.on_event:
                 # real time since start; in lockstep, the time the periods stand for
@@ -308,6 +319,8 @@ class FirmwareLoop:
             if self.hooks.recorder is not None:
                 self.hooks.recorder(msg, False)
             self.receiver.feed(msg, now)
+            if self.recovery is not None:
+                self.recovery.notify(msg)
             waiting.discard(msg.arbitration_id)
 
     def _drain(self) -> None:
@@ -318,6 +331,8 @@ class FirmwareLoop:
             if self.hooks.recorder is not None:
                 self.hooks.recorder(msg, False)
             self.receiver.feed(msg, late=True)
+            if self.recovery is not None:
+                self.recovery.notify(msg)
             drained = True
         if drained:  # the good late frames of the sources (a bad one is counted as what it is)
             self.stats.late_frames = sum(m.health.late_frames for m in self.receiver.monitors.values())

@@ -128,10 +128,17 @@ def canopen_faults(s, inp: CycleInputs) -> tuple[int, list[str]]:
         seen = s.nmt_states[k]
         if hb is not None:
             if hb.nmt_state != seen:
+                if hb.nmt_state == NMT_BOOT_UP:
+                    # its position counter starts again: the next TPDO1 continues from the
+                    # last position known (a disabled drive holds its brake; said, as a
+                    # cart pushed meanwhile is off by as much)
+                    s.feedback[k].rereference()
                 if seen == HEARTBEAT_LOST:
                     events.append(f"drive {axis}: heartbeat back, NMT state {nmt_state_text(hb.nmt_state)}")
                 elif seen is not None or hb.nmt_state != NMT_OPERATIONAL:
-                    what = ("booted (it reset): it needs its configuration again" if hb.nmt_state == NMT_BOOT_UP
+                    what = ("booted (it reset): it needs its configuration again (the fault reset gives it); its "
+                            "position counter restarted, continued from the last position known"
+                            if hb.nmt_state == NMT_BOOT_UP
                             else f"is in NMT state {nmt_state_text(hb.nmt_state)}")
                     events.append(f"drive {axis} {what}")
                 s.nmt_states[k] = hb.nmt_state
@@ -147,6 +154,39 @@ def canopen_faults(s, inp: CycleInputs) -> tuple[int, list[str]]:
             else:
                 events.append(f"drive {axis} EMCY error reset (its errors cleared)")
     return active, events
+
+
+def drive_recovery(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bool, list[str]]:
+    """A drive that reset mid-run (boot-up, then pre-operational: no PDOs) needs its
+    configuration and an NMT start again, which only its master can give: on the
+    operator's fault reset the cycle asks for it (``s.reconfigure``, this period only;
+    the service's background worker runs the SDO transfers, never the loop). The reset
+    itself is held until those drives are operational with their TPDO1 back, then
+    applied (one press does it all), or lapses after ``[drives] reconfigure_timeout_s``.
+    Returns this period's reset and the events."""
+    s.reconfigure, events = (), []
+    if s.reconfiguring:
+        back = all(s.nmt_states["XYZ".index(a)] == NMT_OPERATIONAL
+                   and getattr(inp, f"drive_{a.lower()}") is not None for a in s.reconfiguring)
+        s.reconfigure_wait -= 1
+        names = ", ".join(s.reconfiguring)
+        if back:
+            s.reconfiguring, s.reconfigure_wait = (), 0
+            events.append(f"drive {names} operational again after its configuration: the fault reset applies")
+            return True, events
+        if s.reconfigure_wait <= 0:
+            s.reconfiguring = ()
+            events.append(f"drive {names} not operational {config.drives.reconfigure_timeout_s:g} s after its "
+                          "configuration was asked: the fault reset lapsed (the drive fault stays)")
+        return reset, events
+    if reset:
+        need = tuple(a for a, state in zip("XYZ", s.nmt_states) if state not in (None, NMT_OPERATIONAL, HEARTBEAT_LOST))
+        if need:
+            s.reconfigure = s.reconfiguring = need
+            s.reconfigure_wait = max(1, round(config.drives.reconfigure_timeout_s / PERIOD_S))
+            events.append(f"fault reset: drive {', '.join(need)} configured again (identity, SDO configuration, "
+                          "NMT start); the reset applies once it is operational")
+    return reset, events
 
 
 def drives_operational(s) -> bool:

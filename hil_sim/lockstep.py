@@ -8,6 +8,7 @@ the experiments; the two-process bench puts the same exchange on a real bus.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 from drivers.codec import Codec, Packer
@@ -23,6 +24,17 @@ from firmware.supervision import NMT_OPERATIONAL
 from .invariants import InvariantChecker
 from .scenario import Scenario
 from .sim import Simulator
+
+
+class _ToSimulator:
+    """The master's frames straight to the simulator, its answers straight back."""
+
+    def __init__(self, lockstep: Lockstep):
+        self.lockstep = lockstep
+
+    def send(self, msg, timeout=None) -> None:
+        for answer in self.lockstep.sim.on_frame(msg):
+            self.lockstep.recovery.notify(answer)
 
 
 @dataclass
@@ -54,6 +66,18 @@ class Lockstep:
         self.outputs: CycleOutputs | None = None
         #: the safety invariants, checked on every period (SPEC 14)
         self.invariants = InvariantChecker(self.config)
+        #: configures a drive again when the cycle asks (built when first needed)
+        self.recovery = None
+
+    def _recover(self, axes) -> list[str]:
+        """The cycle asks for drives to be configured again (the operator's reset after a
+        drive reset): the service's worker, at once here (the simulator answers each SDO
+        request in the call; built on first use, the EDS's parse is not cheap)."""
+        if self.recovery is None:
+            from firmware.drive_startup import DriveRecovery
+            self.recovery = DriveRecovery(_ToSimulator(self), self.config, threaded=False)
+        self.recovery.request(axes)
+        return self.recovery.events()
 
     def step(self) -> CycleOutputs:
         for msg in self.sim.period():            # the nodes answer the SYNC
@@ -68,6 +92,8 @@ class Lockstep:
             self.sim.on_frame(self.packer.pack(name, pdo))
         if self._heartbeat_spec.schedule.due(self.cycle):  # as the service sends it
             self.sim.on_frame(self._heartbeat)
+        if out.reconfigure:  # (what the service's worker reports, as its events)
+            out = dataclasses.replace(out, events=(*out.events, *self._recover(out.reconfigure)))
         self.cycle += 1
         self.outputs = out
         return out

@@ -63,9 +63,10 @@ class DrivesSection:
     quick_stop_mps2: float = num(2.5, 0.01, 100.0)
     watchdog_s: float = num(0.05, 0.004, 10.0, doc="no valid command this long: quick stop")
     heartbeat_consumer_s: float = num(0.03, 0.004, 10.0, doc="the drives' consumer time of the firmware's "
-                                      "heartbeat (0x1016, the network plan's 30 ms): silent this long after it "
-                                      "was first heard, each drive does what 0x6007 says (a quick stop) and "
-                                      "sends EMCY 0x8130")
+                                      "heartbeat (0x1016, the network plan's 30 ms) as commissioned: silent this "
+                                      "long after it was first heard, each drive does what 0x6007 says (a quick "
+                                      "stop) and sends EMCY 0x8130. The firmware's start-up writes its own "
+                                      "([drives] drive_consumer_s) over it")
     winch_bandwidth_hz: float = num(20.0, 0.1, 200.0, doc="winch velocity loop (PI on the drum's inertia "
                                     "and the payload)")
     winch_accel_max_mps2: float = num(3.0, 0.01, 100.0, doc="the winch drive's reference ramp")

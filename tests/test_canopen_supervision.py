@@ -16,6 +16,7 @@ from hil_sim import scenario as sc
 from hil_sim.drives import DriveState
 from hil_sim.experiments import common
 from hil_sim.lockstep import Lockstep
+from hil_sim.sim import OPERATIONAL as OPERATIONAL_STATE
 from hil_sim.sim import Simulator
 
 INTENT = {"cooperation": {"law": "intent"}}
@@ -34,20 +35,86 @@ def _first(rec, text):
     return next((k * PERIOD_S for k, e in rec.events if text in e), None)
 
 
+def _reboot_run(axis, events, seconds, config=None, faults=()):
+    scn = common.scenario("canopen", 1.25, seconds, 5,
+                          faults=[{"kind": "drive_reboot", "source": axis, "start_s": FAULT_AT}, *faults],
+                          pendant_events=[{"at_s": 0.8, "mode": "cooperation"}, *events],
+                          operator=[{"kind": "steady", "start_s": 2.0, "duration_s": 3.0, "force_x_N": 10.0,
+                                     "force_y_N": 8.0}])
+    ls = Lockstep(scn, common.config({**INTENT, **(config or {})}))
+    return ls, ls.run(seconds)
+
+
+RESET = [{"at_s": 4.0, "fault_reset": "on"}, {"at_s": 4.1, "fault_reset": "off"}]
+
+
 @pytest.mark.parametrize("axis", "XYZ")
 def test_a_drive_that_resets_mid_run_is_a_drive_fault_and_stops_the_crane(axis):
-    ls, rec = _run([{"kind": "drive_reboot", "source": axis, "start_s": FAULT_AT}],
-                   events=[{"at_s": 4.0, "fault_reset": "on"}, {"at_s": 4.1, "fault_reset": "off"}])
+    ls, rec = _reboot_run(axis, [], 3.9)
     booted = _first(rec, f"drive {axis} booted")
     assert booted is not None and FAULT_AT <= booted <= FAULT_AT + 2 * PERIOD_S, rec.events
     assert _first(rec, "fault: drive_fault") == booted
     assert _first(rec, "mode: COOPERATION -> CONTROLLED_STOP") == booted
     assert _first(rec, f"drive {axis} is in NMT state PRE-OPERATIONAL") is not None
-    # pre-operational it sends no TPDO1 (its timeout too) and takes no command; the
-    # operator's reset cannot clear it: the drive needs its configuration and NMT start
+    # pre-operational it sends no TPDO1 (its timeout too) and takes no command
     assert ls.state.mode == FirmwareMode.FAULT and ls.state.faults & F.DRIVE_FAULT
     assert ls.state.faults & {"X": F.DRIVE_X_TIMEOUT, "Y": F.DRIVE_Y_TIMEOUT, "Z": F.DRIVE_Z_TIMEOUT}[axis]
     assert all(v == 0.0 for v in rec.commands[-1])
+    assert ls.recovery is None  # nothing configures a drive before the operator's reset
+
+
+def _positions(ls, rec):
+    """(estimate, truth) of the carts' positions at the end, and the cable length's error
+    there against its error before the reset (the truth's length is the payload's: the
+    hook's offset apart)."""
+    est, truth = ls.outputs.snapshot[0], ls.sim.truth()
+    before = round(2.9 / PERIOD_S)
+    offset = rec.signals[before]["cable_length_m"] - rec.truth[before]["length_m"]
+    return ((est.cart_position_m[0], truth["x_m"]), (est.cart_position_m[1], truth["y_m"]),
+            (est.cable_length_m - offset, truth["length_m"]))
+
+
+@pytest.mark.parametrize("axis", "XYZ")
+def test_one_reset_configures_a_drive_that_reset_again_and_its_position_carries_on(axis):
+    """The operator's reset after a drive reset: the drive configured again (outside the
+    period), operational, the reset applied when its TPDO1 is back (one press), start-up
+    and homing again; its position counter restarted from 0, the firmware continues it
+    from where the drive was, so the carts and the cable are where the firmware thinks."""
+    ls, rec = _reboot_run(axis, [*RESET, {"at_s": 5.0, "mode": "idle"}, {"at_s": 5.1, "mode": "cooperation"}], 6.0)
+    asked = _first(rec, f"fault reset: drive {axis} configured again")
+    configured = _first(rec, "configured again, NMT start sent")
+    back = _first(rec, f"drive {axis} operational again after its configuration: the fault reset applies")
+    reset = next((k * PERIOD_S for k, e in rec.events if e.startswith("reset: ")), None)
+    assert asked is not None and 4.0 <= asked <= 4.0 + 2 * PERIOD_S, rec.events
+    assert configured == asked and back is not None and asked < back < asked + 0.2
+    assert reset == back and _first(rec, "mode: FAULT -> STARTUP") == back
+    again = [k * PERIOD_S for k, e in rec.events if e in ("mode: STARTUP -> IDLE", "mode: IDLE -> COOPERATION")]
+    assert len(again) == 4 and back < again[2] < again[3] and again[3] > 5.0, rec.events  # homed again, then moving
+    assert ls.state.faults == 0 and ls.state.mode == FirmwareMode.COOPERATION, rec.events
+    assert ls.sim.nmt[axis] == OPERATIONAL_STATE and ls.sim.sdo[axis].configured() == []
+    for est, true in _positions(ls, rec):
+        assert abs(est - true) < 0.005, _positions(ls, rec)
+    assert ls.violations == []
+
+
+def test_a_reset_lapses_when_the_drive_does_not_come_back():
+    """Configured again, but its heartbeat never says operational (here: silent): the reset
+    lapses after [drives] reconfigure_timeout_s, said, and the fault stays."""
+    ls, rec = _reboot_run("Y", RESET, 5.0, config={"drives": {"reconfigure_timeout_s": 0.4}},
+                          faults=[{"kind": "heartbeat_loss", "source": "Y", "start_s": 4.01}])
+    lapsed = _first(rec, "drive Y not operational 0.4 s after its configuration was asked")
+    assert lapsed is not None and abs(lapsed - (4.0 + 0.4)) <= 2 * PERIOD_S, rec.events
+    assert not any(e.startswith("reset: ") for _, e in rec.events) and ls.state.mode == FirmwareMode.FAULT
+    assert ls.state.faults & F.DRIVE_FAULT
+
+
+def test_a_second_reset_while_one_is_held_asks_nothing_more():
+    """Held for the drive, a press of the reset again does not configure it twice."""
+    ls, rec = _reboot_run("X", [*RESET, {"at_s": 4.2, "fault_reset": "on"}, {"at_s": 4.3, "fault_reset": "off"}],
+                          5.0, config={"drives": {"reconfigure_timeout_s": 0.4}},
+                          faults=[{"kind": "heartbeat_loss", "source": "X", "start_s": 4.01, "duration_s": 0.9}])
+    asked = [k for k, e in rec.events if e.startswith("fault reset: drive X configured again")]
+    assert len(asked) == 1, rec.events
 
 
 def test_an_emcy_is_a_drive_fault_said_in_words_and_its_reset_is_said_too():
@@ -219,3 +286,20 @@ def test_a_second_tpdo1_in_a_period_is_counted_and_the_newest_used():
     rx.tick()
     assert rx.feed(packer.pack("DRIVE_X_STATUS", DrivePdoStatus(0x27, 1010))) == "DRIVE_X_STATUS"
     assert rx["DRIVE_X_STATUS"].health.duplicates == 1  # one a period is no duplicate
+
+
+def test_a_drive_whose_counter_restarted_continues_from_its_last_position():
+    fb = DriveFeedback(1000.0)
+    fb.step(DrivePdoStatus(0x27, 1500), True, 0)
+    assert fb.step(DrivePdoStatus(0x27, 1502), True, 1).position_m == pytest.approx(1.502)
+    fb.rereference()                      # its boot-up: the counter starts from 0 again
+    held = fb.step(DrivePdoStatus(0x27, 1502), False, 2)  # no fresh frame yet: the last one held
+    assert held.position_m == pytest.approx(1.502)
+    first = fb.step(DrivePdoStatus(0x40, 3), True, 500)
+    assert first.position_m == pytest.approx(1.502) and first.velocity_mps == 0.0
+    nxt = fb.step(DrivePdoStatus(0x27, 5), True, 501)
+    assert nxt.position_m == pytest.approx(1.504) and nxt.velocity_mps == pytest.approx(0.002 / PERIOD_S)
+    # a boot-up before any position was known: nothing to continue, its counts as they come
+    fresh = DriveFeedback(1000.0)
+    fresh.rereference()
+    assert fresh.step(DrivePdoStatus(0x27, 700), True, 0).position_m == pytest.approx(0.7)

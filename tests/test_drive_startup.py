@@ -2,6 +2,7 @@
 the simulator's drives (their SDO server over the shipped EDS, hil_sim/sdo_server.py),
 in one process on python-can's virtual bus: the full start-up with its read-back, and
 each way it can fail with one clear error."""
+import re
 import threading
 
 import can
@@ -11,7 +12,7 @@ from drivers import canopen_plan as plan
 from drivers.bus import BusConfig, open_bus
 from drivers.canopen_master import BootTimeout, ConfigurationError, IdentityMismatch
 from firmware.config import Config, from_dict
-from firmware.drive_startup import start_drives
+from firmware.drive_startup import DriveRecovery, PortSender, start_drives
 from hil_sim import scenario
 from hil_sim.sdo_server import VALUE_RANGE, _Abort
 from hil_sim.sim import OPERATIONAL, PRE_OPERATIONAL, Simulator
@@ -101,6 +102,13 @@ def test_profile_velocity_from_the_site_configuration(bench_factory):
     assert all(b.sim.sdo[a].value(plan.MODES_OF_OPERATION) == plan.MODE_PROFILE_VELOCITY for a in "XYZ")
 
 
+def test_the_drives_consumer_time_of_the_firmwares_heartbeat_is_the_sites(bench_factory):
+    b = bench_factory()
+    start_drives(b.port, from_dict({"drives": {"drive_consumer_s": 0.2}}), lambda _: None)
+    assert all(b.sim.sdo[a].value(0x1016, 1) == plan.FIRMWARE_NODE << 16 | 200 for a in "XYZ")
+    assert all(b.sim._consumer_cycles(a) == round(0.2 / 0.002) for a in "XYZ")
+
+
 def test_a_drive_that_never_boots_is_named(bench_factory):
     b = bench_factory(deaf="Y")
     with pytest.raises(BootTimeout, match=r"drive Y \(node 2\): no boot-up within 0.3 s"):
@@ -147,3 +155,78 @@ def test_the_drives_refuse_a_mapping_they_cannot_send(bench_factory):
     assert server.request(enable)[0] == 0x60
     same = bytes([0x23, 0x00, 0x1A, 0x01]) + (0x60410010).to_bytes(4, "little")
     assert int.from_bytes(server.request(same)[4:], "little") == 0x06040043
+
+
+def test_a_drive_that_reset_is_configured_again_by_the_background_worker(bench_factory):
+    """DriveRecovery, as the service runs it: its own thread does the SDO transfers and the
+    NMT start; the loop's part is to hand it the frames it receives (here a reader thread)
+    and to read its reports without waiting."""
+    b = bench_factory()
+    b.sim.sdo["Y"].stored = {}  # a drive never commissioned: it comes back with the EDS's defaults
+    b.sim.reboot("Y")
+    sdo = b.sim.sdo["Y"]
+    assert (sdo.value(0x1017), sdo.value(0x1016, 1), sdo.value(plan.MODES_OF_OPERATION)) == (0, 0, 0)
+    assert b.sim.nmt["Y"] == PRE_OPERATIONAL
+    recovery = DriveRecovery(PortSender(b.port), Config())
+    stop = threading.Event()
+
+    def loop():
+        while not stop.is_set():
+            msg = b.port.recv(0.01)
+            if msg is not None:
+                recovery.notify(msg)
+    reader = threading.Thread(target=loop, daemon=True)
+    reader.start()
+    try:
+        assert recovery.events() == []
+        recovery.request(("Y",))
+        reports = []
+        for _ in range(300):
+            reports += recovery.events()
+            if reports:
+                break
+            stop.wait(0.01)
+        assert len(reports) == 1 and re.fullmatch(r"drive Y \(node 2\): vendor 0x0043524E, product 0x00000402, "
+                                                  r"revision 0x00010000, serial \d+; configured again, NMT start sent",
+                                                  reports[0]), reports
+        assert sdo.configured() == [] and b.sim.nmt["Y"] == OPERATIONAL
+        assert sdo.value(0x1017) == plan.DRIVE_HEARTBEAT_MS
+        assert sdo.value(0x1016, 1) == plan.FIRMWARE_NODE << 16 | plan.DRIVE_CONSUMER_MS
+        assert sdo.value(plan.MODES_OF_OPERATION) == plan.MODE_CYCLIC_SYNC_VELOCITY
+        assert b.sim.nmt["X"] == b.sim.nmt["Z"] == OPERATIONAL
+        assert not any(n.startswith(("DRIVE_X_SDO", "DRIVE_Z_SDO")) for n in b.seen)  # only the drive asked for
+    finally:
+        stop.set()
+        reader.join(1)
+        recovery.close()
+
+
+def test_a_drive_that_cannot_be_configured_again_is_reported_in_words(bench_factory):
+    b = bench_factory()
+    b.sim.sdo["Z"].stored[(0x1018, 2)] = 0x999  # another product than the EDS's, after its reset
+    b.sim.reboot("Z")
+    recovery = DriveRecovery(PortSender(b.port), from_dict({"drives": {"sdo_timeout_s": 0.2}}))
+    done = threading.Event()
+
+    def loop():
+        while not done.is_set():
+            msg = b.port.recv(0.01)
+            if msg is not None:
+                recovery.notify(msg)
+    reader = threading.Thread(target=loop, daemon=True)
+    reader.start()
+    try:
+        recovery.request(("Z",))
+        reports = []
+        for _ in range(300):
+            reports += recovery.events()
+            if reports:
+                break
+            done.wait(0.01)
+        assert len(reports) == 1 and reports[0].startswith("drive Z: configuring it again failed: drive Z (node 3): "
+                                                           "identity vendor 0x0043524E product 0x00000999"), reports
+        assert b.sim.nmt["Z"] != OPERATIONAL
+    finally:
+        done.set()
+        reader.join(1)
+        recovery.close()
