@@ -26,6 +26,7 @@ CASES = {
     "disagree": ("hil_disagree", {}),
     "overload": ("hil_overload", {}),
     "slack": ("hil_slack", {}),
+    "reboot": ("hil_reboot", {}),
     "kill_sim": ("hil_sim_crash", {"sim_dies": True}),
 }
 

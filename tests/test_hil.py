@@ -29,8 +29,8 @@ BATCH = HERE / "hil_batch.py"
 CONFIG = load_config(HERE / "data" / "hil_firmware.toml")
 DEG = math.pi / 180
 REALTIME_CASES = ["coop", "float", "kill_firmware", "silent", "crc", "disagree", "overload", "slack",
-                  "kill_sim"]
-LOCKSTEP_CASES = ["coop", "float", "silent", "crc", "kill_sim"]
+                  "reboot", "kill_sim"]
+LOCKSTEP_CASES = ["coop", "float", "silent", "crc", "reboot", "kill_sim"]
 
 
 @pytest.fixture(scope="module")
@@ -180,6 +180,28 @@ def check_slack(rec):
     # on the elastic rope the accelerometer, riding the rope, sees the cable unload a few
     # milliseconds before the tension has been below the slack threshold long enough
     _stopped_under_control(rec, "slack_cable", first=("implausible_physics",))
+
+
+def check_reboot(rec: Record):
+    """A drive that resets mid-run, over the bus: its fault and stop, then one fault reset
+    configures it again (the service's background NMT master, SDO on the bus while the loop
+    runs) and the crane moves on, the trolley's position carried over its counter's restart."""
+    out = rec.firmware_out
+    ev = rec.events()
+    for said in ("drive Y booted (it reset)", "fault reset: drive Y configured again",
+                 "drive Y (node 2): vendor 0x0043524E, product 0x00000402", "configured again, NMT start sent",
+                 "drive Y operational again after its configuration: the fault reset applies"):
+        assert said in out, out
+    i = next(k for k, e in enumerate(ev) if "fault: drive_fault" in e)
+    assert "-> CONTROLLED_STOP" in ev[i + 1] and any("CONTROLLED_STOP -> FAULT" in e for e in ev[i:]), out
+    assert any(ln.split(" s: ", 1)[-1].startswith("reset: ") and "drive_fault" in ln for ln in out.splitlines()), out
+    assert [e.split(": ", 2)[-1] for e in ev if "-> COOPERATION" in e] == ["mode: IDLE -> COOPERATION"] * 2, out
+    assert "duration reached; faults: none" in out, out
+    # the trolley moved after the recovery, and where the firmware thinks it is
+    t, y = rec.column("t_s"), rec.column("y_m")
+    moved = [yy for tt, yy in zip(t, y) if tt > 6.1]
+    assert max(moved) - min(moved) > 0.03, (min(moved), max(moved))
+    _commands_within_limits(rec)
 
 
 def check_overload(rec: Record):
