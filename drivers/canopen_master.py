@@ -109,8 +109,13 @@ class DriveConfig:
     transmission_type: int = plan.TRANSMISSION_SYNC
     #: the firmware's consumer time of each drive's heartbeat
     heartbeat_timeout_ms: int = plan.FIRMWARE_CONSUMER_MS
-    #: 0x6085 in counts/s^2 (the site's quick stop deceleration times its counts per metre); None leaves the drive's
-    quick_stop_deceleration: int | None = None
+    #: 0x6085 in counts/s^2 (the site's quick stop deceleration times its counts per metre), one
+    #: for every drive or one per node ({node: counts/s^2}); None leaves the drive's
+    quick_stop_deceleration: int | dict | None = None
+
+    def quick_stop_for(self, node: int) -> int | None:
+        q = self.quick_stop_deceleration
+        return q.get(node) if isinstance(q, dict) else q
 
 
 @dataclass(frozen=True, slots=True)
@@ -306,8 +311,8 @@ class CanopenMaster:
             (plan.ABORT_CONNECTION_OPTION, 0, cfg.abort_option),
             (0x1017, 0, cfg.producer_heartbeat_ms),
             (0x1016, 1, cfg.firmware_node << 16 | cfg.consumer_heartbeat_ms),
-        ] + ([(plan.QUICK_STOP_DECELERATION, 0, cfg.quick_stop_deceleration)]
-             if cfg.quick_stop_deceleration is not None else [])
+        ] + ([(plan.QUICK_STOP_DECELERATION, 0, cfg.quick_stop_for(node))]
+             if cfg.quick_stop_for(node) is not None else [])
         for index, sub, value in writes:
             self.write(node, index, sub, value)
         final: dict[tuple[int, int], int] = {}

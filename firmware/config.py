@@ -339,6 +339,10 @@ class DrivesConfig:
                                   "time of the firmware's heartbeat (0x1016:01; the firmware sends it every "
                                   "10 ms): the firmware silent this long, each drive does what 0x6007 says "
                                   "(a quick stop) and sends EMCY 0x8130")
+    quick_stop_deceleration_mps2: float = num(2.5, 0.1, 50.0, doc="the drives' own quick stop (0x6085, written "
+                                              "at start-up in each drive's counts/s^2 by its counts per metre): "
+                                              "what stops an axis on a communication loss (0x6007) or a quick-stop "
+                                              "command; at least the controlled stop's deceleration")
     reconfigure_timeout_s: float = num(5.0, 0.1, 600.0, doc="a drive that reset mid-run is configured again "
                                        "on the operator's fault reset (outside the loop); the reset applies "
                                        "once it is operational with its TPDO1 back, or lapses after this long")
@@ -421,6 +425,10 @@ def _cross_checks(cfg: Config) -> list[str]:
     if cfg.safety.stop_deceleration_mps2 > cfg.limits.acceleration_max_mps2:
         problems.append(f"safety.stop_deceleration_mps2 = {cfg.safety.stop_deceleration_mps2}: must not "
                         f"exceed limits.acceleration_max_mps2 = {cfg.limits.acceleration_max_mps2}")
+    if cfg.drives.quick_stop_deceleration_mps2 < cfg.safety.stop_deceleration_mps2:
+        problems.append(f"drives.quick_stop_deceleration_mps2 = {cfg.drives.quick_stop_deceleration_mps2}: must "
+                        f"not be below safety.stop_deceleration_mps2 = {cfg.safety.stop_deceleration_mps2} "
+                        "(the drives' own stop, when the firmware is gone, would be the longer one)")
     if not cfg.blackbox.path.endswith(TRACE_SUFFIXES):
         problems.append(f"blackbox.path = {cfg.blackbox.path!r}: its suffix picks the format, one of "
                         f"{', '.join(TRACE_SUFFIXES)}")

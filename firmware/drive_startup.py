@@ -35,7 +35,9 @@ def drive_config(config: Config) -> DriveConfig:
     """What start-up writes into every drive, from the site's [drives] section."""
     d = config.drives
     return DriveConfig(mode=MODES[d.mode], heartbeat_timeout_ms=round(d.heartbeat_timeout_s * 1000),
-                       consumer_heartbeat_ms=round(d.drive_consumer_s * 1000))
+                       consumer_heartbeat_ms=round(d.drive_consumer_s * 1000),
+                       quick_stop_deceleration={node: round(d.quick_stop_deceleration_mps2 * d.counts_per_m(axis))
+                                                for axis, node in plan.DRIVE_NODES.items()})
 
 
 class PortSender:

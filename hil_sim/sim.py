@@ -152,7 +152,10 @@ class Simulator:
         # each drive's object dictionary and SDO server, commissioned with the network plan's
         # values (stored: a reset brings them back, as 0x1010 does on a real drive)
         consumer_ms = round(d.heartbeat_consumer_s * 1000)
+        # (its quick stop, 0x6085, in its counts/s^2: the scenario's deceleration until written)
         self.sdo = {a: SdoServer(n, self._live(a), stored={**plan_configuration(n, consumer_ms),
+                                                           (plan.QUICK_STOP_DECELERATION, 0):
+                                                               round(d.quick_stop_mps2 / self.count_m[a]),
                                                            (0x1018, 4): SERIAL_BASE + n})
                     for a, n in plan.DRIVE_NODES.items()}
         self._rebooted: set[int] = set()          # the drive_reboot faults already acted on
@@ -199,6 +202,7 @@ class Simulator:
                 return []  # no SDO in stopped
             response = self.sdo[axis].request(msg.data)
             self.drives[axis].quick_stop_option = self.sdo[axis].value(plan.QUICK_STOP_OPTION)
+            self.drives[axis].quick_stop = self.sdo[axis].value(plan.QUICK_STOP_DECELERATION) * self.count_m[axis]
             spec = self.codec.specs[f"DRIVE_{axis}_SDO_TX"]
             return [can.Message(arbitration_id=spec.frame_id, data=response, is_extended_id=False)]
         elif self._pdo_valid(name[6], 0x1400):  # RPDO1 (counts/s), taken only when operational
@@ -262,6 +266,7 @@ class Simulator:
         d.state, d.target_mps, d.velocity_reference = DriveState.SWITCH_ON_DISABLED, 0.0, 0.0
         self._count_zero[axis] = self.feedback[axis].counts()
         self.sdo[axis].reset(communication_only=False)
+        d.quick_stop = self.sdo[axis].value(plan.QUICK_STOP_DECELERATION) * self.count_m[axis]  # as stored
         self.nmt[axis] = PRE_OPERATIONAL
         self._boot_up.add(axis)
 

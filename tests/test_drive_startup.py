@@ -11,7 +11,7 @@ import pytest
 from drivers import canopen_plan as plan
 from drivers.bus import BusConfig, open_bus
 from drivers.canopen_master import BootTimeout, ConfigurationError, IdentityMismatch
-from firmware.config import Config, from_dict
+from firmware.config import Config, ConfigError, from_dict
 from firmware.drive_startup import DriveRecovery, PortSender, start_drives
 from hil_sim import scenario
 from hil_sim.sdo_server import VALUE_RANGE, _Abort
@@ -107,6 +107,19 @@ def test_the_drives_consumer_time_of_the_firmwares_heartbeat_is_the_sites(bench_
     start_drives(b.port, from_dict({"drives": {"drive_consumer_s": 0.2}}), lambda _: None)
     assert all(b.sim.sdo[a].value(0x1016, 1) == plan.FIRMWARE_NODE << 16 | 200 for a in "XYZ")
     assert all(b.sim._consumer_cycles(a) == round(0.2 / 0.002) for a in "XYZ")
+
+
+def test_the_drives_quick_stop_is_the_sites_in_each_drives_counts(bench_factory):
+    """0x6085 from [drives] quick_stop_deceleration_mps2 by each axis's counts per metre;
+    the simulator's drive then stops at it (its quick stop, on a communication loss)."""
+    b = bench_factory()
+    cfg = from_dict({"drives": {"quick_stop_deceleration_mps2": 3.0, "counts_per_m_z": 40_000.0}})
+    start_drives(b.port, cfg, lambda _: None)
+    assert [b.sim.sdo[a].value(plan.QUICK_STOP_DECELERATION) for a in "XYZ"] == [300_000, 300_000, 120_000]
+    assert b.sim.drives["X"].quick_stop == pytest.approx(3.0)
+    with pytest.raises(ConfigError, match="drives.quick_stop_deceleration_mps2 = 1.0: must not be below "
+                                          "safety.stop_deceleration_mps2 = 1.5"):
+        from_dict({"drives": {"quick_stop_deceleration_mps2": 1.0}})
 
 
 def test_a_drive_that_never_boots_is_named(bench_factory):

@@ -285,3 +285,10 @@ def test_the_plain_fault_bits_are_the_fault_flags():
     bits = _Bits()
     assert {f.name: getattr(bits, f.name) for f in Fault} == {f.name: int(f) for f in Fault}
     assert all(type(getattr(bits, f.name)) is int for f in Fault)
+
+
+def test_faults_are_described_by_name_in_bit_order_and_none_is_said():
+    from firmware.safety import describe
+    assert describe(0) == "none"
+    assert describe(Fault.OVERLOAD) == "overload"
+    assert describe(Fault.SLACK_CABLE | Fault.ANGLE_SENSOR_TIMEOUT) == "angle_sensor_timeout, slack_cable"
