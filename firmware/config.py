@@ -343,7 +343,7 @@ class DrivesConfig:
                                               "at start-up in each drive's counts/s^2 by its counts per metre): "
                                               "what stops an axis on a communication loss (0x6007) or a quick-stop "
                                               "command; at least the controlled stop's deceleration")
-    reconfigure_timeout_s: float = num(5.0, 0.1, 600.0, doc="a drive that reset mid-run is configured again "
+    reconfigure_timeout_s: float = num(5.0, 0.5, 600.0, doc="a drive that reset mid-run is configured again "
                                        "on the operator's fault reset (outside the loop); the reset applies "
                                        "once it is operational with its TPDO1 back, or lapses after this long")
 

@@ -42,7 +42,7 @@ from .modes import read_pendant, update_mode
 from .outputs import CycleOutputs, outputs
 from .plausibility import Plausibility
 from .safety import NO_FAULT, F, LeakyBucket, drives_enabled
-from .supervision import drive_recovery, supervise
+from .supervision import drive_recovery, drive_restarts, supervise
 
 
 @dataclass
@@ -86,6 +86,10 @@ class FirmwareState:
     #: the drives being configured again, and the periods left for the reset to apply
     reconfiguring: tuple = ()
     reconfigure_wait: int = 0
+    #: of those, the ones the worker reported configured
+    reconfigure_done: set = field(default_factory=set)
+    #: X, Y, Z: the drive may have reset since it was last configured (it needs it again)
+    drive_restarted: list = field(default_factory=lambda: [False, False, False])
     #: X, Y, Z: each drive's TPDO1 in SI (its last position, for the velocity)
     feedback: tuple[DriveFeedback, DriveFeedback, DriveFeedback] = ()
 
@@ -130,6 +134,7 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config) -> tuple[FirmwareSt
 
 
 def _period(s: FirmwareState, inp: CycleInputs, config: Config) -> CycleOutputs:
+    drive_restarts(s, inp)  # (before the feedback: a TPDO1 may come with the boot-up)
     inp = drive_feedback(s.feedback, inp)
     inp, insane = sanitise(inp)
     inp = hall_length_calibrated(inp, config.winch.hall_offset_m)

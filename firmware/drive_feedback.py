@@ -33,8 +33,11 @@ class DriveFeedback:
         self._rereference = False
 
     def rereference(self) -> None:
-        """The drive reset (its boot-up): its position counter starts again from 0. Its
-        next TPDO1 is taken as the last position known, and counted on from there."""
+        """The drive may have reset (its boot-up, or it left operational): its position
+        counter may have started again from 0, or kept counting (an absolute encoder, or no
+        reset after all). At its next TPDO1 the hypothesis that implies the shorter travel
+        since the last position known is taken: counted on from that position (a restart:
+        the counts since it are the travel while the drive was down), or as it was."""
         self._rereference = True
 
     def step(self, frame, fresh: bool, cycle: int) -> DriveStatus | None:
@@ -43,15 +46,16 @@ class DriveFeedback:
         if not isinstance(frame, DrivePdoStatus):
             return frame  # already in SI (a test's or a plant model's own frame)
         if fresh or self._status is None:
-            restarted = self._rereference and fresh and self._counts is not None
-            if fresh:
+            if self._rereference and fresh:
                 self._rereference = False
-            if restarted:
-                self._offset_counts = self._counts - frame.position_actual
+                if self._counts is not None:
+                    kept = frame.position_actual + self._offset_counts
+                    restarted = frame.position_actual + self._counts
+                    if abs(restarted - self._counts) < abs(kept - self._counts):
+                        self._offset_counts = self._counts
             counts, elapsed = frame.position_actual + self._offset_counts, cycle - self._cycle
-            if restarted or self._counts is None or elapsed <= 0:
-                # (a drive that restarted stood disabled: nothing to difference across its reset)
-                velocity = self._status.velocity_mps if self._status is not None and not restarted else 0.0
+            if self._counts is None or elapsed <= 0:
+                velocity = self._status.velocity_mps if self._status is not None else 0.0
             else:
                 velocity = (counts - self._counts) / (self.counts_per_m * elapsed * PERIOD_S)
             self._counts, self._cycle = counts, cycle

@@ -61,6 +61,10 @@ def start_drives(port, config: Config, say=print) -> dict[int, Identity]:
     master = CanopenMaster(network, eds=d.eds or None, config=drive_config(config), sdo_timeout_s=d.sdo_timeout_s)
     try:
         identities = master.start_up(boot_timeout_s=d.boot_timeout_s, heartbeat=False)
+    except StartupError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - an EDS that does not fit the drive, a library error: one clear error
+        raise StartupError(f"{type(exc).__name__}: {exc}") from exc
     finally:
         master.close()
         network.notifier.stop(0.5)
@@ -104,11 +108,15 @@ class DriveRecovery:
         if msg.arbitration_id in self._answers:
             self.network.notify(msg.arbitration_id, msg.data, msg.timestamp)
 
-    def events(self) -> list[str]:
-        out = []
+    def poll(self) -> tuple[list[str], frozenset, frozenset]:
+        """What happened since the last call: (its reports in words, the axes configured
+        again, the axes it failed to configure); never blocks."""
+        texts, done, failed = [], set(), set()
         while not self._reports.empty():
-            out.append(self._reports.get_nowait())
-        return out
+            axis, ok, text = self._reports.get_nowait()
+            texts.append(text)
+            (done if ok else failed).add(axis)
+        return texts, frozenset(done), frozenset(failed)
 
     def _run(self) -> None:
         while (axes := self._work.get()) is not None:
@@ -119,9 +127,13 @@ class DriveRecovery:
             node = plan.DRIVE_NODES[axis]
             try:
                 ident = self.master.recover(node)
-                self._reports.put(f"{self.master.name(node)}: {ident}; configured again, NMT start sent")
+                self._reports.put((axis, True, f"{self.master.name(node)}: {ident}; configured again, NMT start sent"))
             except StartupError as exc:
-                self._reports.put(f"drive {axis}: configuring it again failed: {exc}")
+                self._reports.put((axis, False, f"drive {axis}: configuring it again failed: {exc}"))
+            except Exception as exc:  # noqa: BLE001 - a vendor's EDS that does not fit its drive, a library error:
+                # said, and the worker lives on for the next request (a dead thread would lapse every reset)
+                self._reports.put((axis, False, f"drive {axis}: configuring it again failed: "
+                                                f"{type(exc).__name__}: {exc}"))
 
     def close(self) -> None:
         if self._thread is not None:

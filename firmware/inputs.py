@@ -94,6 +94,10 @@ class CycleInputs:
     drive_heartbeats: tuple[Heartbeat | None, Heartbeat | None, Heartbeat | None] = (None, None, None)
     #: X, Y, Z: an EMCY a drive sent this period (None: none)
     drive_emcys: tuple[Emcy | None, Emcy | None, Emcy | None] = (None, None, None)
+    #: the drives (axis letters) the service's background master finished configuring
+    #: since the last period (``DriveRecovery``), and those it failed to
+    drives_configured: frozenset[str] = frozenset()
+    drives_not_configured: frozenset[str] = frozenset()
     #: names of the sources that sent a new good frame this period
     fresh: frozenset[str] = frozenset()
     #: sources with a counter or CRC error this period
@@ -110,7 +114,7 @@ class CycleInputs:
 
 
 def inputs_from_receiver(receiver, cycle: int, overruns_in_row: int = 0, shutdown: bool = False,
-                         periods: int = 1) -> CycleInputs:
+                         periods: int = 1, configured: tuple = (frozenset(), frozenset())) -> CycleInputs:
     """Collect one period's inputs from a drivers.receiver.Receiver (no I/O)."""
     monitors = receiver.monitors
     return CycleInputs(
@@ -118,6 +122,7 @@ def inputs_from_receiver(receiver, cycle: int, overruns_in_row: int = 0, shutdow
         drive_heartbeats=tuple(receiver.latest(n) if n in monitors else None for n in DRIVE_HEARTBEATS),
         drive_emcys=tuple(monitors[n].latest if n in monitors and monitors[n].fresh else None
                           for n in DRIVE_EMCYS),
+        drives_configured=configured[0], drives_not_configured=configured[1],
         fresh=frozenset(s.frame for s in SOURCES if monitors[s.frame].fresh),
         e2e_errors=sum(1 for s in SOURCES if monitors[s.frame].error_this_cycle),
         foreign_frames=receiver.foreign_this_cycle, overruns_in_row=overruns_in_row, shutdown=shutdown, periods=periods)

@@ -70,7 +70,9 @@ def _next_mode(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config:
     if mode == FirmwareMode.STARTUP:
         if stop:
             return FirmwareMode.FAULT
-        ready = homed(s) and drives_operational(s) and all(getattr(inp, src.field) is not None for src in SOURCES)
+        # (a drive being configured again: not before it is)
+        ready = homed(s) and drives_operational(s) and not s.reconfiguring \
+            and all(getattr(inp, src.field) is not None for src in SOURCES)
         return FirmwareMode.IDLE if ready else mode
     if mode == FirmwareMode.FAULT:
         # a reset homes the angle and the cable length again before anything can move

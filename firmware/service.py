@@ -14,6 +14,7 @@ every node's answer.
 """
 from __future__ import annotations
 
+import collections
 import gc
 import time
 from dataclasses import asdict, dataclass, field
@@ -35,6 +36,10 @@ from .realtime import SystemdNotifier
 from .safety import describe
 from .supervision import NMT_OPERATIONAL
 from .units import DEG
+
+_NONE_CONFIGURED = (frozenset(), frozenset())
+#: events a run keeps for its result (the log has them all)
+MAX_EVENTS_KEPT = 10_000
 
 
 def status_line(cycle: int, out: CycleOutputs) -> str:
@@ -103,6 +108,8 @@ class FirmwareLoop:
         #: configures a drive again when the cycle asks (``drive_startup.DriveRecovery``,
         #: its own thread); None: nobody can (a drive that reset stays in fault)
         self.recovery = recovery
+        #: what the recovery reported since the last period: (configured, failed) axes
+        self._configured = _NONE_CONFIGURED
         self.config = config
         self.lockstep = lockstep
         self.codec = codec or Codec()
@@ -156,7 +163,8 @@ class FirmwareLoop:
         self._shutdown_cycles: int | None = None
         self._finished = False
         self._reason = "duration reached"
-        self._events: list[tuple[int, str]] = []
+        # the last events for the result (bounded: an EMCY storm must not grow the loop's memory)
+        self._events: collections.deque[tuple[int, str]] = collections.deque(maxlen=MAX_EVENTS_KEPT)
         self._out: CycleOutputs | None = None
         self._warm_up()
         self._notifier.notify("READY=1")
@@ -209,7 +217,8 @@ class FirmwareLoop:
         self._send(self._syncs[self._sync_index])
         self._collect(self._t_sync)
         inputs = inputs_from_receiver(self.receiver, self._cycle, self.stats.overruns_in_row,
-                                      self._shutdown_cycles is not None, periods)
+                                      self._shutdown_cycles is not None, periods, self._configured)
+        self._configured = _NONE_CONFIGURED
         self.receiver.tick()
         return inputs
 
@@ -245,7 +254,10 @@ class FirmwareLoop:
         if self.recovery is not None:
             if out.reconfigure:
                 self.recovery.request(out.reconfigure)
-            events = (*events, *self.recovery.events())
+            reports, done, failed = self.recovery.poll()
+            if reports:
+                events = (*events, *reports)
+                self._configured = (done, failed)  # the next period's inputs
         elif out.reconfigure:
             events = (*events, f"drive {', '.join(out.reconfigure)}: nobody to configure it again "
                       "(the service started without its NMT master, [drives] startup = false)")
@@ -285,7 +297,7 @@ class FirmwareLoop:
         errors = {n: {k: v for k, v in asdict(m.health).items() if v and k != "frames_ok"}
                   for n, m in self.receiver.monitors.items() if m.health.errors()}
         return LoopResult(self._cycle, self.stats, self._out, self._reason, self.state.faults,
-                          self._events, errors)
+                          list(self._events), errors)
 
     # -- the bus ------------------------------------------------------------------------------
     def _send(self, msg: can.Message) -> None:

@@ -128,16 +128,11 @@ def canopen_faults(s, inp: CycleInputs) -> tuple[int, list[str]]:
         seen = s.nmt_states[k]
         if hb is not None:
             if hb.nmt_state != seen:
-                if hb.nmt_state == NMT_BOOT_UP:
-                    # its position counter starts again: the next TPDO1 continues from the
-                    # last position known (a disabled drive holds its brake; said, as a
-                    # cart pushed meanwhile is off by as much)
-                    s.feedback[k].rereference()
                 if seen == HEARTBEAT_LOST:
                     events.append(f"drive {axis}: heartbeat back, NMT state {nmt_state_text(hb.nmt_state)}")
                 elif seen is not None or hb.nmt_state != NMT_OPERATIONAL:
                     what = ("booted (it reset): it needs its configuration again (the fault reset gives it); its "
-                            "position counter restarted, continued from the last position known"
+                            "position continues from the last one known"
                             if hb.nmt_state == NMT_BOOT_UP
                             else f"is in NMT state {nmt_state_text(hb.nmt_state)}")
                     events.append(f"drive {axis} {what}")
@@ -156,36 +151,67 @@ def canopen_faults(s, inp: CycleInputs) -> tuple[int, list[str]]:
     return active, events
 
 
+def drive_restarts(s, inp: CycleInputs) -> None:
+    """Before the drives' feedback is read: a drive whose heartbeat says it may have reset
+    (a boot-up; or it left operational, the boot-up perhaps hidden by the state after it
+    in the same period; or it comes back in any state but operational after its heartbeat
+    was lost) has its position re-referenced at its next TPDO1 (``DriveFeedback``), and
+    needs its configuration again (the operator's fault reset gives it)."""
+    for k, hb in enumerate(inp.drive_heartbeats):
+        if hb is None:
+            continue
+        seen, state = s.nmt_states[k], hb.nmt_state
+        if state == seen or state == NMT_OPERATIONAL:
+            continue
+        if state == NMT_BOOT_UP or seen in (NMT_OPERATIONAL, HEARTBEAT_LOST):
+            s.feedback[k].rereference()
+            s.drive_restarted[k] = True
+
+
 def drive_recovery(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bool, list[str]]:
     """A drive that reset mid-run (boot-up, then pre-operational: no PDOs) needs its
     configuration and an NMT start again, which only its master can give: on the
     operator's fault reset the cycle asks for it (``s.reconfigure``, this period only;
-    the service's background worker runs the SDO transfers, never the loop). The reset
-    itself is held until those drives are operational with their TPDO1 back, then
-    applied (one press does it all), or lapses after ``[drives] reconfigure_timeout_s``.
+    the service's background worker runs the SDO transfers, never the loop), for every
+    drive that may have reset since it was configured (``drive_restarts``), or is not
+    operational, or silent. The press clears at once what is gone; the drives' faults
+    are cleared by the reset applied again when the worker has reported them configured
+    (``inp.drives_configured``) and they are operational with their TPDO1 back (one press
+    does it all); it lapses if the worker failed, or after ``[drives] reconfigure_timeout_s``.
     Returns this period's reset and the events."""
     s.reconfigure, events = (), []
     if s.reconfiguring:
-        back = all(s.nmt_states["XYZ".index(a)] == NMT_OPERATIONAL
+        s.reconfigure_done |= inp.drives_configured & set(s.reconfiguring)
+        names = ", ".join(s.reconfiguring)
+        failed = inp.drives_not_configured & set(s.reconfiguring)
+        if failed:
+            s.reconfiguring, s.reconfigure_wait, s.reconfigure_done = (), 0, set()
+            events.append(f"drive {', '.join(sorted(failed))} could not be configured again: the fault reset "
+                          "lapsed (the drive fault stays; press it again to retry)")
+            return reset, events
+        back = all(a in s.reconfigure_done and s.nmt_states["XYZ".index(a)] == NMT_OPERATIONAL
                    and getattr(inp, f"drive_{a.lower()}") is not None for a in s.reconfiguring)
         s.reconfigure_wait -= 1
-        names = ", ".join(s.reconfiguring)
         if back:
-            s.reconfiguring, s.reconfigure_wait = (), 0
+            for a in s.reconfiguring:
+                s.drive_restarted["XYZ".index(a)] = False
+            s.reconfiguring, s.reconfigure_wait, s.reconfigure_done = (), 0, set()
             events.append(f"drive {names} operational again after its configuration: the fault reset applies")
             return True, events
         if s.reconfigure_wait <= 0:
-            s.reconfiguring = ()
+            s.reconfiguring, s.reconfigure_done = (), set()
             events.append(f"drive {names} not operational {config.drives.reconfigure_timeout_s:g} s after its "
                           "configuration was asked: the fault reset lapsed (the drive fault stays)")
         return reset, events
     if reset:
-        need = tuple(a for a, state in zip("XYZ", s.nmt_states) if state not in (None, NMT_OPERATIONAL, HEARTBEAT_LOST))
+        need = tuple(a for a, state, restarted in zip("XYZ", s.nmt_states, s.drive_restarted)
+                     if restarted or state not in (None, NMT_OPERATIONAL))
         if need:
             s.reconfigure = s.reconfiguring = need
+            s.reconfigure_done = set()
             s.reconfigure_wait = max(1, round(config.drives.reconfigure_timeout_s / PERIOD_S))
             events.append(f"fault reset: drive {', '.join(need)} configured again (identity, SDO configuration, "
-                          "NMT start); the reset applies once it is operational")
+                          "NMT start); the reset applies to its faults once it is operational")
     return reset, events
 
 

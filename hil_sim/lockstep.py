@@ -68,6 +68,7 @@ class Lockstep:
         self.invariants = InvariantChecker(self.config)
         #: configures a drive again when the cycle asks (built when first needed)
         self.recovery = None
+        self._configured = (frozenset(), frozenset())
 
     def _recover(self, axes) -> list[str]:
         """The cycle asks for drives to be configured again (the operator's reset after a
@@ -77,12 +78,15 @@ class Lockstep:
             from firmware.drive_startup import DriveRecovery
             self.recovery = DriveRecovery(_ToSimulator(self), self.config, threaded=False)
         self.recovery.request(axes)
-        return self.recovery.events()
+        texts, done, failed = self.recovery.poll()
+        self._configured = (done, failed)
+        return texts
 
     def step(self) -> CycleOutputs:
         for msg in self.sim.period():            # the nodes answer the SYNC
             self.receiver.feed(msg)
-        inputs = inputs_from_receiver(self.receiver, self.cycle)
+        inputs = inputs_from_receiver(self.receiver, self.cycle, configured=self._configured)
+        self._configured = (frozenset(), frozenset())
         self.receiver.tick()
         self.state, out = step(self.state, inputs, self.config)
         est = out.snapshot[0]

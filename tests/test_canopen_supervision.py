@@ -100,10 +100,10 @@ def test_one_reset_configures_a_drive_that_reset_again_and_its_position_carries_
 def test_a_reset_lapses_when_the_drive_does_not_come_back():
     """Configured again, but its heartbeat never says operational (here: silent): the reset
     lapses after [drives] reconfigure_timeout_s, said, and the fault stays."""
-    ls, rec = _reboot_run("Y", RESET, 5.0, config={"drives": {"reconfigure_timeout_s": 0.4}},
+    ls, rec = _reboot_run("Y", RESET, 5.0, config={"drives": {"reconfigure_timeout_s": 0.6}},
                           faults=[{"kind": "heartbeat_loss", "source": "Y", "start_s": 4.01}])
-    lapsed = _first(rec, "drive Y not operational 0.4 s after its configuration was asked")
-    assert lapsed is not None and abs(lapsed - (4.0 + 0.4)) <= 2 * PERIOD_S, rec.events
+    lapsed = _first(rec, "drive Y not operational 0.6 s after its configuration was asked")
+    assert lapsed is not None and abs(lapsed - (4.0 + 0.6)) <= 2 * PERIOD_S, rec.events
     assert not any(e.startswith("reset: ") for _, e in rec.events) and ls.state.mode == FirmwareMode.FAULT
     assert ls.state.faults & F.DRIVE_FAULT
 
@@ -111,7 +111,7 @@ def test_a_reset_lapses_when_the_drive_does_not_come_back():
 def test_a_second_reset_while_one_is_held_asks_nothing_more():
     """Held for the drive, a press of the reset again does not configure it twice."""
     ls, rec = _reboot_run("X", [*RESET, {"at_s": 4.2, "fault_reset": "on"}, {"at_s": 4.3, "fault_reset": "off"}],
-                          5.0, config={"drives": {"reconfigure_timeout_s": 0.4}},
+                          5.0, config={"drives": {"reconfigure_timeout_s": 0.6}},
                           faults=[{"kind": "heartbeat_loss", "source": "X", "start_s": 4.01, "duration_s": 0.9}])
     asked = [k for k, e in rec.events if e.startswith("fault reset: drive X configured again")]
     assert len(asked) == 1, rec.events
@@ -292,14 +292,99 @@ def test_a_drive_whose_counter_restarted_continues_from_its_last_position():
     fb = DriveFeedback(1000.0)
     fb.step(DrivePdoStatus(0x27, 1500), True, 0)
     assert fb.step(DrivePdoStatus(0x27, 1502), True, 1).position_m == pytest.approx(1.502)
-    fb.rereference()                      # its boot-up: the counter starts from 0 again
+    fb.rereference()                      # its boot-up: the counter may start from 0 again
     held = fb.step(DrivePdoStatus(0x27, 1502), False, 2)  # no fresh frame yet: the last one held
     assert held.position_m == pytest.approx(1.502)
+    # 3 counts since its restart (its travel while it was down): from the last position on,
+    # the velocity the average over the periods that passed
     first = fb.step(DrivePdoStatus(0x40, 3), True, 500)
-    assert first.position_m == pytest.approx(1.502) and first.velocity_mps == 0.0
+    assert first.position_m == pytest.approx(1.505) and first.velocity_mps == pytest.approx(0.003 / (499 * PERIOD_S))
     nxt = fb.step(DrivePdoStatus(0x27, 5), True, 501)
-    assert nxt.position_m == pytest.approx(1.504) and nxt.velocity_mps == pytest.approx(0.002 / PERIOD_S)
+    assert nxt.position_m == pytest.approx(1.507) and nxt.velocity_mps == pytest.approx(0.002 / PERIOD_S)
+    # it had not restarted after all (an absolute encoder, an NMT state change): counted as it was
+    fb.rereference()
+    kept = fb.step(DrivePdoStatus(0x27, 9), True, 600)
+    assert kept.position_m == pytest.approx(1.511)
     # a boot-up before any position was known: nothing to continue, its counts as they come
     fresh = DriveFeedback(1000.0)
     fresh.rereference()
     assert fresh.step(DrivePdoStatus(0x27, 700), True, 0).position_m == pytest.approx(0.7)
+
+
+def _reset_run(seconds, events, operator, **sections):
+    scn = common.scenario("canopen", 1.25, seconds, 5, faults=[{"kind": "drive_reboot", "source": "Y", "start_s": 3.0}],
+                          pendant_events=[{"at_s": 0.8, "mode": "cooperation"}, *events], operator=operator, **sections)
+    return Lockstep(scn, common.config(INTENT))
+
+
+@pytest.mark.parametrize("how", ["boot-up hidden by the next heartbeat", "its first TPDO1 with the boot-up"])
+def test_a_reset_the_cycle_does_not_see_as_a_boot_up_keeps_the_position(how):
+    """(a) the boot-up and the first pre-operational heartbeat in one period (the receiver
+    keeps the latest: 5 -> 127, never 0); (b) a drive that starts itself, its first TPDO1
+    (counted from 0) in the period of its boot-up. Either way the trolley must stay where
+    it is, for the firmware as for the truth, and be driven within its workspace after."""
+    ls = _reset_run(12.0, [*RESET, {"at_s": 5.0, "mode": "idle"}, {"at_s": 5.1, "mode": "cooperation"}],
+                    [{"kind": "steady", "start_s": 2.0, "duration_s": 1.0, "force_y_N": 8.0},
+                     {"kind": "hold_speed", "start_s": 5.5, "duration_s": 6.0, "speed_y_mps": 0.3, "max_force_N": 60.0}])
+    sim = ls.sim
+    if how.startswith("boot-up hidden"):
+        period, hb = sim.period, ls.codec.specs["HB_DRIVE_Y"].frame_id
+
+        def with_heartbeat():
+            out = period()
+            if any(m.arbitration_id == hb and m.data[0] == 0 for m in out):
+                out.append(sim.packer.pack("HB_DRIVE_Y", Heartbeat(127)))
+            return out
+        sim.period = with_heartbeat
+    else:
+        reboot = sim.reboot
+
+        def self_starting(axis):
+            reboot(axis)
+            sim.nmt[axis] = OPERATIONAL_STATE
+        sim.reboot = self_starting
+    rec = ls.run(12.0)
+    assert _first(rec, "fault: drive_fault") is not None
+    ys = [r["y_m"] for r in rec.truth]
+    est = ls.outputs.snapshot[0].cart_position_m[1]
+    assert abs(est - ys[-1]) < 0.005, (est, ys[-1])
+    assert max(ys) <= ls.config.geometry.workspace_y_m, max(ys)
+    assert ls.violations == []
+
+
+def test_a_drive_that_started_itself_after_its_reset_is_configured_again():
+    """Back operational on its own with its factory values: the reset configures it anyway."""
+    ls = _reset_run(5.0, RESET, [{"kind": "steady", "start_s": 2.0, "duration_s": 1.0, "force_y_N": 8.0}])
+    sim, due = ls.sim, {}
+    reboot, advance = sim.reboot, sim.advance
+
+    def factory_reboot(axis):
+        reboot(axis)
+        due[axis] = sim.cycle + 20
+        sim.sdo[axis].values[(0x1016, 1)] = 0
+        sim.sdo[axis].values[(0x6007, 0)] = 1
+
+    def self_start():
+        advance()
+        for a, c in list(due.items()):
+            if sim.cycle >= c:
+                sim.nmt[a] = OPERATIONAL_STATE
+                del due[a]
+    sim.reboot, sim.advance = factory_reboot, self_start
+    rec = ls.run(5.0)
+    assert _first(rec, "fault reset: drive Y configured again") is not None, rec.events
+    assert sim.sdo["Y"].value(0x1016, 1) != 0 and sim.sdo["Y"].value(0x6007) == 3
+    assert ls.state.faults == 0
+
+
+def test_a_drive_silent_after_its_reset_is_configured_again_and_its_heartbeat_returns():
+    """Reset to the EDS's defaults (nothing stored): 0x1017 = 0, no heartbeat at all after
+    its boot-up; the reset configures it (0x1017 written) and it is heard operational."""
+    ls = _reset_run(6.0, RESET, [{"kind": "steady", "start_s": 2.0, "duration_s": 1.0, "force_y_N": 8.0}])
+    stored = ls.sim.sdo["Y"].stored
+    for key in [k for k in stored if k[0] != 0x1018]:
+        del stored[key]
+    rec = ls.run(6.0)
+    assert _first(rec, "drive Y: heartbeat lost") is not None
+    assert _first(rec, "fault reset: drive Y configured again") is not None, rec.events
+    assert ls.state.nmt_states[1] == 5 and ls.state.faults == 0, rec.events

@@ -191,14 +191,18 @@ def test_a_drive_that_reset_is_configured_again_by_the_background_worker(bench_f
     reader = threading.Thread(target=loop, daemon=True)
     reader.start()
     try:
-        assert recovery.events() == []
+        assert recovery.poll() == ([], frozenset(), frozenset())
         recovery.request(("Y",))
-        reports = []
+        reports, done = [], set()
         for _ in range(300):
-            reports += recovery.events()
+            texts, ok, failed = recovery.poll()
+            reports += texts
+            done |= ok
+            assert not failed
             if reports:
                 break
             stop.wait(0.01)
+        assert done == {"Y"}
         assert len(reports) == 1 and re.fullmatch(r"drive Y \(node 2\): vendor 0x0043524E, product 0x00000402, "
                                                   r"revision 0x00010000, serial \d+; configured again, NMT start sent",
                                                   reports[0]), reports
@@ -230,12 +234,16 @@ def test_a_drive_that_cannot_be_configured_again_is_reported_in_words(bench_fact
     reader.start()
     try:
         recovery.request(("Z",))
-        reports = []
+        reports, failed = [], set()
         for _ in range(300):
-            reports += recovery.events()
+            texts, ok, bad = recovery.poll()
+            reports += texts
+            failed |= bad
+            assert not ok
             if reports:
                 break
             done.wait(0.01)
+        assert failed == {"Z"}
         assert len(reports) == 1 and reports[0].startswith("drive Z: configuring it again failed: drive Z (node 3): "
                                                            "identity vendor 0x0043524E product 0x00000999"), reports
         assert b.sim.nmt["Z"] != OPERATIONAL
