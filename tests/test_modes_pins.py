@@ -1,0 +1,180 @@
+"""The mode machine's decisions one at a time (firmware/modes.py), each at its edge: what
+the pendant asks (edges, the dead-man, the stop button, a shutdown), what IDLE lets
+through, and when a controlled stop is over. Pure: the state from ``initial_state``, the
+estimates as the few numbers the machine reads. Each test pins a decision that
+``make mutants`` found unpinned by the fast tests."""
+from types import SimpleNamespace
+
+import pytest
+
+from drivers.dbc import PERIOD_S
+from drivers.frames import FirmwareMode, ModeRequest, Pendant
+from firmware import modes
+from firmware.config import Config, from_dict
+from firmware.cycle import initial_state
+from firmware.modes import PendantRequest, _next_mode, read_pendant, update_mode
+from firmware.safety import F
+
+CONFIG = Config()
+M = FirmwareMode
+
+
+def _pendant(deadman=1, mode=ModeRequest.NONE, float_request=0, reset=0, stop=0):
+    return Pendant(deadman, int(mode), float_request, reset, stop, 0.0, 0.0)
+
+
+def _req(deadman=True, mode=ModeRequest.NONE, float_on=False, reset=False, stop=False):
+    return PendantRequest(deadman, int(mode), float_on, reset, stop)
+
+
+@pytest.fixture(autouse=True)
+def _homed(monkeypatch):
+    """Every axis homed (its own tests pin homing): the machine asks ``modes.homed``."""
+    monkeypatch.setattr(modes, "homed", lambda s: True)
+
+
+def _state(mode, config=CONFIG):
+    s = initial_state(config)
+    s.mode = mode
+    return s
+
+
+def _est(push=0.0, v=(0.0, 0.0), mass_valid=True):
+    return SimpleNamespace(operator_force_xy_N=(push, 0.0), cart_velocity_mps=v, mass_valid=mass_valid)
+
+
+def _inp(shutdown=False, vz=0.0):
+    dz = None if vz is None else SimpleNamespace(velocity_mps=vz)
+    return SimpleNamespace(shutdown=shutdown, drive_z=dz)
+
+
+# -- the pendant -----------------------------------------------------------------------------
+def test_a_mode_request_acts_on_its_press_not_while_held():
+    s = _state(M.IDLE)
+    assert read_pendant(s, _pendant(mode=ModeRequest.COOPERATION), False).mode == ModeRequest.COOPERATION
+    assert read_pendant(s, _pendant(mode=ModeRequest.COOPERATION), False).mode == ModeRequest.NONE  # held
+    assert read_pendant(s, _pendant(mode=ModeRequest.NONE), False).mode == ModeRequest.NONE
+    assert read_pendant(s, _pendant(mode=ModeRequest.COOPERATION), False).mode == ModeRequest.COOPERATION
+
+
+def test_a_lost_pendant_forgets_the_button_so_its_return_is_a_press():
+    s = _state(M.IDLE)
+    read_pendant(s, _pendant(mode=ModeRequest.COOPERATION), False)
+    assert read_pendant(s, None, False) == PendantRequest(False, ModeRequest.NONE, False, False, False)
+    assert s.previous_request == ModeRequest.NONE
+    assert read_pendant(s, _pendant(mode=ModeRequest.COOPERATION), False).mode == ModeRequest.COOPERATION
+
+
+def test_without_the_dead_man_no_mode_and_no_float_are_asked():
+    s = _state(M.IDLE)
+    req = read_pendant(s, _pendant(deadman=0, mode=ModeRequest.AUTONOMOUS, float_request=1), False)
+    assert req.mode == ModeRequest.NONE and req.float_on is False and req.deadman is False
+
+
+def test_the_stop_button_is_a_stop_request():
+    s = _state(M.IDLE)
+    assert read_pendant(s, _pendant(stop=1), False).stop is True
+    assert read_pendant(s, _pendant(stop=0), False).stop is False
+
+
+def test_a_shutdown_asks_a_stop_and_nothing_else():
+    s = _state(M.COOPERATION)
+    req = read_pendant(s, _pendant(mode=ModeRequest.AUTONOMOUS, float_request=1), True)
+    assert req == PendantRequest(True, ModeRequest.NONE, False, False, True)
+    assert read_pendant(s, None, True) == PendantRequest(False, ModeRequest.NONE, False, False, True)
+
+
+# -- IDLE ------------------------------------------------------------------------------------
+def test_idle_takes_no_request_while_shutting_down_even_homed():
+    s = _state(M.IDLE)
+    assert _next_mode(s, _inp(shutdown=True), _est(), _req(mode=ModeRequest.COOPERATION), CONFIG) == M.IDLE
+
+
+def test_idle_takes_no_request_while_the_stop_is_held_with_the_dead_man():
+    s = _state(M.IDLE)
+    assert _next_mode(s, _inp(), _est(), _req(mode=ModeRequest.COOPERATION, stop=True), CONFIG) == M.IDLE
+
+
+def test_releasing_the_dead_man_cancels_a_waiting_cooperation_request():
+    s = _state(M.IDLE)
+    s.coop_wait = 5
+    assert _next_mode(s, _inp(), _est(), _req(deadman=False), CONFIG) == M.IDLE
+    assert s.coop_wait == 0 and isinstance(s.coop_wait, int)
+    s.coop_wait = 5  # another request than cooperation cancels it too
+    assert _next_mode(s, _inp(), _est(), _req(mode=ModeRequest.AUTONOMOUS), CONFIG) == M.AUTONOMOUS
+    assert s.coop_wait == 0 and isinstance(s.coop_wait, int)
+
+
+def test_a_cooperation_request_waits_for_the_hand_off_then_goes():
+    start = CONFIG.cooperation.start_force_N
+    s = _state(M.IDLE)
+    assert _next_mode(s, _inp(), _est(push=start + 0.1), _req(mode=ModeRequest.COOPERATION), CONFIG) == M.IDLE
+    assert s.coop_wait == 1
+    # the button is not pressed again: the request goes on waiting, and goes once the force is low
+    assert _next_mode(s, _inp(), _est(push=start + 0.1), _req(), CONFIG) == M.IDLE and s.coop_wait == 2
+    assert _next_mode(s, _inp(), _est(push=start), _req(), CONFIG) == M.COOPERATION and s.coop_wait == 0
+
+
+def test_the_paper_law_does_not_wait_for_the_force():
+    paper = from_dict({"cooperation": {"law": "paper"}})
+    s = _state(M.IDLE, paper)
+    assert _next_mode(s, _inp(), _est(push=20.0), _req(mode=ModeRequest.COOPERATION), paper) == M.COOPERATION
+
+
+def test_a_cooperation_request_is_refused_after_its_wait():
+    s = _state(M.IDLE)
+    limit = round(CONFIG.cooperation.start_wait_s / PERIOD_S)
+    s.coop_wait = limit - 1
+    _next_mode(s, _inp(), _est(push=5.0), _req(), CONFIG)
+    assert s.coop_wait == limit and s.refusal is None
+    _next_mode(s, _inp(), _est(push=5.0), _req(), CONFIG)
+    assert s.coop_wait == 0 and s.refusal.startswith("cooperation refused: 5.0 N on the payload")
+    events = update_mode(s, _inp(), _est(push=5.0), _req(), CONFIG)
+    assert events == [] and s.refusal is None  # said once, in its period
+
+
+def test_update_mode_says_a_refusal_in_its_period():
+    s = _state(M.IDLE)
+    s.coop_wait = round(CONFIG.cooperation.start_wait_s / PERIOD_S)
+    assert update_mode(s, _inp(), _est(push=5.0), _req(), CONFIG)[0].startswith("cooperation refused")
+
+
+# -- the active modes and the stop -----------------------------------------------------------
+def test_a_stopping_fault_stops_toward_fault_a_release_toward_idle():
+    s = _state(M.COOPERATION)
+    s.faults = F.SLACK_CABLE
+    assert _next_mode(s, _inp(), _est(), _req(), CONFIG) == M.CONTROLLED_STOP and s.stop_target == M.FAULT
+    s = _state(M.COOPERATION)
+    assert _next_mode(s, _inp(), _est(), _req(deadman=False), CONFIG) == M.CONTROLLED_STOP
+    assert s.stop_target == M.IDLE
+
+
+def test_entering_a_mode_starts_its_count_at_zero():
+    s = _state(M.IDLE)
+    est = SimpleNamespace(operator_force_xy_N=(0.0, 0.0), cart_velocity_mps=(0.1, -0.2), mass_valid=True,
+                          cart_position_m=(1.2, 0.7))
+    update_mode(s, _inp(), est, _req(mode=ModeRequest.AUTONOMOUS), CONFIG)
+    assert s.mode == M.AUTONOMOUS and s.cycles_in_mode == 0
+    s.cycles_in_mode = 7
+    update_mode(s, _inp(), est, _req(), CONFIG)
+    assert s.cycles_in_mode == 8
+
+
+@pytest.mark.parametrize("vz, v, done", [(0.0, (0.0, 0.0), True), (None, (0.0, 0.0), True),
+                                         (0.05, (0.0, 0.0), False), (0.0, (0.005, 0.0), False),
+                                         (0.0, (0.0049, 0.0), True)])
+def test_a_controlled_stop_ends_at_rest_of_every_axis_the_winch_included(vz, v, done):
+    s = _state(M.CONTROLLED_STOP)
+    s.stop_target = M.IDLE
+    got = _next_mode(s, _inp(vz=vz), _est(v=v), _req(), CONFIG)
+    assert got == (M.IDLE if done else M.CONTROLLED_STOP)
+
+
+def test_a_controlled_stop_gives_up_one_period_past_its_timeout():
+    s = _state(M.CONTROLLED_STOP)
+    s.stop_target = M.FAULT
+    limit = round(CONFIG.safety.stop_timeout_s / PERIOD_S)
+    s.cycles_in_mode = limit
+    assert _next_mode(s, _inp(vz=0.5), _est(), _req(), CONFIG) == M.CONTROLLED_STOP
+    s.cycles_in_mode = limit + 1
+    assert _next_mode(s, _inp(vz=0.5), _est(), _req(), CONFIG) == M.FAULT
