@@ -178,3 +178,50 @@ def test_a_controlled_stop_gives_up_one_period_past_its_timeout():
     assert _next_mode(s, _inp(vz=0.5), _est(), _req(), CONFIG) == M.CONTROLLED_STOP
     s.cycles_in_mode = limit + 1
     assert _next_mode(s, _inp(vz=0.5), _est(), _req(), CONFIG) == M.FAULT
+
+
+# -- the leaky bucket and the estimates' own faults (firmware/safety.py, supervision.py) -------
+def test_the_error_bucket_forgets_one_error_per_leak_period_of_clean_cycles_counted_afresh():
+    from firmware.safety import LeakyBucket
+    b = LeakyBucket(limit=3, leak_cycles=4)
+    assert b.step(3) is True and b.level == 3
+    for _ in range(3):
+        b.step(0)
+    assert b.level == 3                                      # three clean cycles: not yet
+    assert b.step(0) is False and b.level == 2               # the fourth: one error forgotten
+    for _ in range(3):
+        b.step(0)
+    assert b.level == 2                                      # counted afresh after a leak
+    b.step(0)
+    assert b.level == 1
+    b.step(0)
+    b.step(0)
+    b.step(1)                                                # an error restarts the count
+    assert b.level == 2
+    for _ in range(3):
+        b.step(0)
+    assert b.level == 2
+    b.step(0)
+    assert b.level == 1
+
+
+def _estimates(**kw):
+    base = dict(winch_disagreement=False, length_ok=True, cable_length_m=1.25, angle_disagreement=False,
+                theta_rad=(0.0, 0.0), angle_ready=True, mass_kg=20.0, tension_N=196.0, mass_valid=True,
+                loaded=True, theta_dot_radps=(0.0, 0.0), payload_accel_mps2=0.0, cart_accel_mps2=(0.0, 0.0),
+                winch_accel_mps2=0.0, operator_force_N=0.0)
+    return SimpleNamespace(**{**base, **kw})
+
+
+def test_the_cable_length_range_includes_its_ends_and_each_fault_keeps_the_others():
+    from firmware.inputs import CycleInputs
+    from firmware.supervision import estimator_faults
+    g = CONFIG.geometry
+    s = _state(M.IDLE)
+    inp = CycleInputs(0)
+    for length in (g.cable_length_min_m, g.cable_length_max_m):
+        assert estimator_faults(s, _estimates(cable_length_m=length), inp, CONFIG) == 0
+    assert estimator_faults(s, _estimates(cable_length_m=g.cable_length_max_m + 1e-6), inp, CONFIG) == F.IMPLAUSIBLE_VALUE
+    both = estimator_faults(s, _estimates(winch_disagreement=True, cable_length_m=g.cable_length_max_m + 0.1,
+                                          angle_disagreement=True), inp, CONFIG)
+    assert both == F.WINCH_DISAGREEMENT | F.IMPLAUSIBLE_VALUE | F.ENCODER_HALL_DISAGREEMENT
