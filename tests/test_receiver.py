@@ -345,3 +345,71 @@ def test_the_monitor_rejects_a_timeout_below_one_and_a_window_outside_1_to_15(co
     else:
         with pytest.raises(ValueError, match="LOAD_CELL: (timeout_cycles must be at least 1|max_counter_step must be 1 to 15)"):
             SourceMonitor(spec, timeout, step)
+
+
+# -- the CANopen network's frames (no alive counter): asynchronous monitors, duplicates ------
+def _canopen_rx(codec):
+    return Receiver(codec, {"DRIVE_X_STATUS": TIMEOUT, "HB_DRIVE_X": 100, "LOAD_CELL": TIMEOUT},
+                    asynchronous=frozenset({"HB_DRIVE_X"}), once_per_cycle=frozenset({"DRIVE_X_STATUS"}))
+
+
+def test_a_late_heartbeat_is_used_a_late_drive_frame_is_counted_not_used(codec, packer):
+    from drivers.frames import DrivePdoStatus, Heartbeat
+    rx = _canopen_rx(codec)
+    assert rx.feed(packer.pack("HB_DRIVE_X", Heartbeat(5)), late=True) == "HB_DRIVE_X"
+    assert rx.latest("HB_DRIVE_X").nmt_state == 5 and rx["HB_DRIVE_X"].health.late_frames == 0
+    assert rx.feed(packer.pack("DRIVE_X_STATUS", DrivePdoStatus(0x27, 10)), late=True) is None
+    assert rx["DRIVE_X_STATUS"].health.late_frames == 1 and rx.latest("DRIVE_X_STATUS") is None
+
+
+def test_a_second_drive_frame_in_a_period_is_counted_once_each_and_the_newest_used(codec, packer):
+    from drivers.frames import DrivePdoStatus
+    rx = _canopen_rx(codec)
+    assert rx.feed(packer.pack("DRIVE_X_STATUS", DrivePdoStatus(0x27, 10))) == "DRIVE_X_STATUS"
+    assert rx["DRIVE_X_STATUS"].health.duplicates == 0
+    for n, position in enumerate((11, 12), 1):
+        assert rx.feed(packer.pack("DRIVE_X_STATUS", DrivePdoStatus(0x27, position))) == "DRIVE_X_STATUS"
+        assert rx["DRIVE_X_STATUS"].health.duplicates == n
+    assert rx.latest("DRIVE_X_STATUS").position_actual == 12
+    # a late one is no duplicate (it is counted as late), nor one of the next period
+    rx.feed(packer.pack("DRIVE_X_STATUS", DrivePdoStatus(0x27, 13)), late=True)
+    rx.tick()
+    rx.feed(packer.pack("DRIVE_X_STATUS", DrivePdoStatus(0x27, 14)))
+    assert rx["DRIVE_X_STATUS"].health.duplicates == 2
+    # a source not declared once-per-cycle counts none (its repeats are the alive counter's)
+    rx.feed(packer.pack("LOAD_CELL", load(1)))
+    rx.feed(packer.pack("LOAD_CELL", load(2)))
+    assert rx["LOAD_CELL"].health.duplicates == 0
+
+
+def test_the_frames_timestamp_is_kept_with_its_data(codec, packer):
+    rx = _canopen_rx(codec)
+    msg = packer.pack("LOAD_CELL", load(1))
+    msg.timestamp = 12.5
+    rx.feed(msg, arrival_s=12.6)
+    assert rx["LOAD_CELL"].latest_timestamp_s == 12.5 and rx["LOAD_CELL"].arrival_s == 12.6
+
+
+@pytest.mark.parametrize("kind", ["error", "remote", "extended", "fd"])
+def test_frames_that_are_no_data_frames_are_counted_and_never_used(rx, packer, kind):
+    msg = packer.pack("LOAD_CELL", load(1))
+    setattr(msg, {"error": "is_error_frame", "remote": "is_remote_frame", "extended": "is_extended_id",
+                  "fd": "is_fd"}[kind], True)
+    assert rx.feed(msg) is None and rx.counters.not_data == 1 and rx.latest("LOAD_CELL") is None
+
+
+def test_forged_own_frames_are_counted_per_frame_and_per_cycle(codec, packer):
+    rx = Receiver(codec, {"LOAD_CELL": TIMEOUT}, own_ids=frozenset({0x201}))
+    for _ in range(3):
+        rx.feed(can.Message(arbitration_id=0x201, data=bytes(8), is_extended_id=False))
+    assert rx.counters.foreign_own == 3 and rx.foreign_this_cycle == 3
+    rx.tick()
+    assert rx.foreign_this_cycle == 0 and rx.counters.foreign_own == 3
+
+
+def test_unknown_identifiers_are_kept_up_to_64(codec, packer):
+    rx = Receiver(codec, {"LOAD_CELL": TIMEOUT})
+    unknown = [i for i in range(0x100, 0x7FF) if i not in codec.by_id][:70]
+    for i in unknown:
+        rx.feed(can.Message(arbitration_id=i, data=bytes(8), is_extended_id=False))
+    assert rx.counters.unknown_ids == 70 and len(rx.counters.unknown_id_set) == 64
