@@ -37,6 +37,8 @@ HEARTBEAT_BASE = 0x700
 
 # --- node IDs --------------------------------------------------------------------------
 DRIVE_NODES: dict[str, int] = {"X": 1, "Y": 2, "Z": 3}
+#: the NMT command specifier of "start remote node" (CiA 301)
+NMT_START = 0x01
 SENSOR_NODES: dict[str, int] = {
     "CABLE_ANGLE": 0x10,     # TPDO1 0x190
     "WINCH_SENSOR": 0x11,    # TPDO1 0x191

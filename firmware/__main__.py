@@ -218,7 +218,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGUSR1, lambda *_: log.put(_print_stats, loop_ref[0]) if loop_ref else None)
     hooks, outboxes = _hooks(args, config, blackbox, log, loop_ref, stopping)
     # a drive that resets mid-run is configured again on the operator's reset, by a thread
-    recovery = DriveRecovery(PortSender(port), config) if config.drives.startup else None
+    recovery = DriveRecovery(PortSender(port, hooks.recorder), config) if config.drives.startup else None
     loop = FirmwareLoop(port, config, lockstep=args.lockstep, hooks=hooks, recovery=recovery)
     loop_ref.append(loop)
     _say(f"crane-firmware: running on {bus.describe()}{' (lockstep)' if args.lockstep else ''}, {1 / PERIOD_S:g} Hz")

@@ -42,13 +42,18 @@ def drive_config(config: Config) -> DriveConfig:
 
 class PortSender:
     """What the library sends goes through the service's port (on udp_multicast it tags
-    its frames, so that their echo is not taken for another node's)."""
+    its frames, so that their echo is not taken for another node's); ``recorder``
+    (the black box's, ``recorder(msg, sent)``) keeps them, so that a field trace has the
+    master's SDO and NMT traffic too."""
 
-    def __init__(self, port):
+    def __init__(self, port, recorder=None):
         self.port = port
+        self.recorder = recorder
 
     def send(self, msg: can.Message, timeout=None) -> None:
         self.port.send(msg)
+        if self.recorder is not None:
+            self.recorder(msg, True)
 
 
 def start_drives(port, config: Config, say=print) -> dict[int, Identity]:

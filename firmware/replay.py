@@ -30,6 +30,7 @@ import can
 
 from drivers.bus import BusUnavailable, add_bus_arguments, bus_from_arguments, open_bus
 from drivers.busload import frame_bits_worst
+from drivers.canopen_plan import DRIVE_NODES, NMT_START
 from drivers.cli import ArgumentParser, bitrate, int_in, non_negative_number, output_file, output_trace, positive_number
 from drivers.codec import Codec, FrameError, Packer
 from drivers.dbc import PERIOD_S
@@ -60,6 +61,9 @@ class Cycle:
     late: list = field(default_factory=list)
     #: periods elapsed since the last SYNC (from the SYNC counter)
     periods: int = 1
+    #: drives the firmware's background master sent an NMT start in this period (it
+    #: configured them again, after a reset mid-run): the cycle's input the service gave it
+    configured: frozenset = frozenset()
 
 
 #: a counter step beyond this many periods (240 ms, half the counter's range) is taken as
@@ -99,6 +103,8 @@ def split_cycles(frames: list[can.Message], codec: Codec) -> tuple[list[Cycle], 
     cmd_ids = {codec.specs[n].frame_id: n[6] for n in DRIVE_COMMANDS}
     output_ids = {codec.specs[n].frame_id for n in FIRMWARE_OUTPUTS}
     status_id = codec.specs["FW_STATUS"].frame_id
+    nmt_id = codec.specs["NMT"].frame_id
+    axis_of_node = {node: axis for axis, node in DRIVE_NODES.items()}
     cycles: list[Cycle] = []
     cur: Cycle | None = None
     late: list = []
@@ -131,6 +137,9 @@ def split_cycles(frames: list[can.Message], codec: Codec) -> tuple[list[Cycle], 
                 pass
         elif msg.arbitration_id in output_ids:
             cur.status_sent |= msg.arbitration_id == status_id
+            if msg.arbitration_id == nmt_id and len(msg.data) >= 2 and msg.data[0] == NMT_START \
+                    and msg.data[1] in axis_of_node:
+                cur.configured |= {axis_of_node[msg.data[1]]}
         elif cur.recorded:
             late.append(msg)
         else:
@@ -210,8 +219,11 @@ def offline(trace: str, config: cfgmod.Config, out_trace: str | None, signals_cs
                 rx.feed(msg, late=True)
             for msg in cyc.inputs:
                 rx.feed(msg)
+            # (the service hands the worker's report to the period after it: the NMT start
+            # of the period before)
+            configured = cycles[k - 1].configured if k else frozenset()
             inputs = inputs_from_receiver(rx, k, shutdown=shutdown_from is not None and k >= shutdown_from,
-                                          periods=cyc.periods)
+                                          periods=cyc.periods, configured=(configured, frozenset()))
             rx.tick()
             state, out = step(state, inputs, config)
             # as on the wire (the drives' counts per second), so they compare exactly

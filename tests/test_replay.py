@@ -231,3 +231,25 @@ def test_inspect_decodes_the_canopen_frames_by_name(tmp_path):
     for name, frame in frames:
         assert f"{name} {frame}" in text, (name, text)  # e.g. "HB_DRIVE_Y Heartbeat(nmt_state=0, toggle=0)"
     assert "unknown identifiers: none" in text
+
+
+def test_the_background_masters_nmt_start_is_the_cycles_drives_configured_input():
+    """A field trace of a drive configured again mid-run: the firmware's NMT start to a
+    drive (sent by its background master, recorded by the black box) is what the service
+    told the cycle, in the period after; the start-up's, before the first SYNC, is none."""
+    import can
+
+    from drivers.codec import Codec, Packer
+    from drivers.frames import DrivePdoCommand, Sync
+    from firmware.replay import split_cycles
+    codec = Codec()
+    packer = Packer(codec)
+    nmt_start = lambda node: can.Message(arbitration_id=0, data=bytes([1, node]), is_extended_id=False)
+    frames = [nmt_start(0)]
+    for k in range(3):
+        frames.append(packer.pack("SYNC", Sync(k + 1)))
+        frames += [packer.pack(n, DrivePdoCommand(0x06, 0)) for n in ("DRIVE_X_CMD", "DRIVE_Y_CMD", "DRIVE_Z_CMD")]
+        if k == 1:
+            frames += [nmt_start(2), nmt_start(0x55)]  # drive Y; a node that is no drive
+    cycles, _, _ = split_cycles(frames, codec)
+    assert [c.configured for c in cycles] == [frozenset(), frozenset({"Y"}), frozenset()]
