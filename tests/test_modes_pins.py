@@ -225,3 +225,65 @@ def test_the_cable_length_range_includes_its_ends_and_each_fault_keeps_the_other
     both = estimator_faults(s, _estimates(winch_disagreement=True, cable_length_m=g.cable_length_max_m + 0.1,
                                           angle_disagreement=True), inp, CONFIG)
     assert both == F.WINCH_DISAGREEMENT | F.IMPLAUSIBLE_VALUE | F.ENCODER_HALL_DISAGREEMENT
+
+
+def _faults(s=None, config=CONFIG, lc=None, **est):
+    from firmware.inputs import CycleInputs
+    from firmware.supervision import estimator_faults
+    s = s or _state(M.IDLE, config)
+    return estimator_faults(s, _estimates(**est), CycleInputs(0, load_cell=lc), config)
+
+
+def test_the_cable_angle_limit_is_on_either_axis_past_its_value_and_keeps_the_other_faults():
+    from firmware.units import DEG
+    lim = CONFIG.angle_sensor.angle_limit_deg * DEG
+    assert _faults(theta_rad=(lim, -lim)) == 0
+    assert _faults(theta_rad=(lim + 1e-6, 0.0)) == F.CABLE_ANGLE_LIMIT
+    assert _faults(theta_rad=(0.0, -lim - 1e-6)) == F.CABLE_ANGLE_LIMIT
+    assert _faults(theta_rad=(lim + 1e-6, 0.0), winch_disagreement=True) == F.CABLE_ANGLE_LIMIT | F.WINCH_DISAGREEMENT
+
+
+def test_a_slack_cable_is_a_load_on_the_hook_and_the_tension_below_its_threshold():
+    from drivers.frames import LoadCell
+    s = _state(M.IDLE)
+    s.mass.updates = 1
+    m, slack = CONFIG.mass.unloaded_kg, CONFIG.safety.slack_tension_N
+    lc = LoadCell(slack - 1.0, 0)
+    assert _faults(s, lc=lc, mass_kg=m + 0.1, tension_N=slack - 1e-6) == F.SLACK_CABLE
+    assert _faults(s, lc=lc, mass_kg=m, tension_N=slack - 1e-6) == 0            # nothing on the hook
+    assert _faults(s, lc=lc, mass_kg=m + 0.1, tension_N=slack) == 0             # at the threshold
+    assert _faults(s, lc=lc, mass_kg=m + 0.1, tension_N=slack - 1e-6, winch_disagreement=True) \
+        == F.SLACK_CABLE | F.WINCH_DISAGREEMENT
+
+
+def test_overload_past_the_rated_mass_with_its_margin_the_overrange_bit_and_an_impossible_tension():
+    from drivers.frames import LoadCell
+    from firmware.units import G
+    m = CONFIG.mass
+    limit = m.rating_kg * (1 + m.overload_margin)
+    assert _faults(mass_kg=limit) == 0
+    assert _faults(mass_kg=limit + 1e-6) == F.OVERLOAD
+    assert _faults(mass_kg=limit + 1e-6, mass_valid=False) == 0
+    assert _faults(mass_kg=limit + 1e-6, winch_disagreement=True) == F.OVERLOAD | F.WINCH_DISAGREEMENT
+    assert _faults(lc=LoadCell(100.0, 1), winch_disagreement=True) == F.OVERLOAD | F.WINCH_DISAGREEMENT
+    for a_max in (2.0, 4.0):  # m (g + 2 a_max): the elastic rope's overshoot of the winch's step
+        cfg = from_dict({"limits": {"winch_acceleration_max_mps2": a_max}})
+        top = limit * (G + 2.0 * a_max)
+        assert _faults(config=cfg, lc=LoadCell(top - 0.01, 0)) == 0
+        assert _faults(config=cfg, lc=LoadCell(top + 0.01, 0)) == F.OVERLOAD
+
+
+def test_what_hangs_now_is_judged_against_the_limit_with_a_hands_margin_only_when_a_hand_may_be_on():
+    from firmware.units import G
+    m = CONFIG.mass
+    limit = m.rating_kg * (1 + m.overload_margin)
+    margin = m.payload_change_N / G
+
+    def judged(kg, float_active=False, loaded=True, mode=M.IDLE):
+        s = _state(mode)
+        s.mass_watch.judged_kg, s.float_active = kg, float_active
+        return _faults(s, loaded=loaded)
+    assert judged(limit) == 0 and judged(limit + 1e-6) == F.OVERLOAD
+    assert judged(limit + 1e-6, mode=M.STARTUP) == 0
+    assert judged(limit + margin, float_active=True) == 0 and judged(limit + margin + 1e-6, float_active=True) == F.OVERLOAD
+    assert judged(limit + margin, loaded=False) == 0 and judged(limit + margin + 1e-6, loaded=False) == F.OVERLOAD
