@@ -113,6 +113,8 @@ class DriveCheck:
         """Each step: the periods since the last (more than one after a late wake-up)."""
         self.periods += periods
 
+    MAX_GAP_PERIODS = 25
+
     def step_position(self, position_m: float, velocity_mps: float) -> bool:
         """A fresh status: does the position moved match the velocity reported over the
         periods since the last fresh one (a status lost or late, a late wake-up of the loop:
@@ -120,7 +122,10 @@ class DriveCheck:
         should)?"""
         moving = max(abs(velocity_mps), abs(self.expected_mps)) > self.MOVING_MPS
         frozen = self.frozen.step(moving and position_m == self.last_position)
-        if self.last_position == self.last_position:  # not NaN: there is one before
+        # (not NaN: there is one before; and not after a silence longer than the gap the
+        # trapezoid stands for: the drive timed out then, a fault of its own, and what it did
+        # meanwhile, a reset's stop included, is no velocity to integrate)
+        if self.last_position == self.last_position and self.periods <= self.MAX_GAP_PERIODS:
             travelled = position_m - self.last_position
             integrated = 0.5 * (velocity_mps + self.last_velocity) * PERIOD_S * self.periods
             self.position_sum = self.position_sum * (1.0 - self.leak) + (travelled - integrated)
@@ -218,9 +223,9 @@ class Plausibility:
         fresh = inp.fresh
         for ax, (frame, check) in zip(s.axes, self.drives):
             d = getattr(inp, ax.drive_field)
+            check.elapse(inp.periods)  # (a silent drive's periods count too)
             if d is None:
                 continue
-            check.elapse(inp.periods)
             if frame in fresh and check.step_position(d.position_m, d.velocity_mps):
                 physics.append(f"drive {ax.name} position against its velocity")
             in_operation = enabled and bool(d.status_word & _OPERATION_ENABLED_BIT)

@@ -388,3 +388,23 @@ def test_a_drive_silent_after_its_reset_is_configured_again_and_its_heartbeat_re
     assert _first(rec, "drive Y: heartbeat lost") is not None
     assert _first(rec, "fault reset: drive Y configured again") is not None, rec.events
     assert ls.state.nmt_states[1] == 5 and ls.state.faults == 0, rec.events
+
+
+@pytest.mark.parametrize("speed", [0.3, 0.9])
+def test_a_drive_that_resets_at_speed_is_recovered_by_one_press_where_it_really_is(speed):
+    """The bridge at speed when its drive resets: it stops on its own meanwhile, the travel
+    while its drive was down is counted, and no estimate is left disturbed by the drive's
+    silence (its acceleration, the position-against-velocity check): one press recovers."""
+    scn = common.scenario("canopen", 1.25, 6.0, 5, faults=[{"kind": "drive_reboot", "source": "X", "start_s": 3.0}],
+                          pendant_events=[{"at_s": 0.8, "mode": "cooperation"},
+                                          {"at_s": 5.0, "fault_reset": "on"}, {"at_s": 5.1, "fault_reset": "off"}],
+                          operator=[{"kind": "hold_speed", "start_s": 1.0, "duration_s": 2.2, "speed_x_mps": speed,
+                                     "max_force_N": 120.0, "gain_Nspm": 300.0}], gantry={"x_m": 0.6})
+    ls = Lockstep(scn, common.config(INTENT))
+    rec = ls.run(6.0)
+    assert abs(rec.truth[round(3.0 / PERIOD_S)]["vx_mps"]) > 0.5 * speed  # moving when it reset
+    assert _first(rec, "fault: implausible_physics") is None, rec.events
+    assert _first(rec, "mode: FAULT -> STARTUP") is not None and ls.state.faults == 0, rec.events
+    est, true = ls.outputs.snapshot[0].cart_position_m[0], ls.sim.truth()["x_m"]
+    assert abs(est - true) < 0.005, (est, true)
+    assert max(abs(a) for a in (r["cart_ax_mps2"] for r in rec.signals[round(4.9 / PERIOD_S):])) < 3.0

@@ -287,3 +287,18 @@ def test_what_hangs_now_is_judged_against_the_limit_with_a_hands_margin_only_whe
     assert judged(limit + 1e-6, mode=M.STARTUP) == 0
     assert judged(limit + margin, float_active=True) == 0 and judged(limit + margin + 1e-6, float_active=True) == F.OVERLOAD
     assert judged(limit + margin, loaded=False) == 0 and judged(limit + margin + 1e-6, loaded=False) == F.OVERLOAD
+
+
+def test_the_measured_acceleration_spans_the_periods_a_lost_velocity_missed_and_not_a_silence():
+    from firmware.estimation.motion import AccelerationFusion
+    dt = PERIOD_S
+    f = AccelerationFusion(1e6, dt)  # (a corner far above: the correction is the measurement)
+    f.step(0.0, 0.0)
+    assert f.step(0.002, 0.0) == pytest.approx(1.0)          # 2 mm/s in one period: 1 m/s^2
+    for _ in range(3):
+        assert f.step(None, 0.0) == pytest.approx(1.0)       # nothing new: held
+    assert f.step(0.010, 0.0) == pytest.approx(1.0)          # 8 mm/s over four periods
+    for _ in range(AccelerationFusion.MAX_GAP_PERIODS):
+        f.step(None, 0.0)
+    assert f.step(0.5, 0.0) == pytest.approx(1.0)            # after a silence: not differenced
+    assert f.step(0.5, 0.0) == pytest.approx(0.0)            # and from there on as usual

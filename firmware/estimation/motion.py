@@ -15,19 +15,27 @@ class AccelerationFusion:
     best of both (a complementary filter; ``blend_hz`` is the LPF corner).
     """
 
+    #: a velocity this many periods after the last one is not differenced against it (a
+    #: drive silent that long, its TPDO1 timed out: what it did meanwhile is no acceleration)
+    MAX_GAP_PERIODS = 25
+
     def __init__(self, blend_hz: float, dt_s: float):
         self.alpha = 1.0 - math.exp(-2.0 * math.pi * blend_hz * dt_s)
         self.dt_s = dt_s
         self.correction = 0.0
         self._v_prev: float | None = None
+        self._since = 0  # periods since the last velocity
         self.accel_mps2 = 0.0
 
     def step(self, velocity_mps: float | None, commanded_accel_mps2: float) -> float:
-        if velocity_mps is not None and self._v_prev is not None:
-            measured = (velocity_mps - self._v_prev) / self.dt_s
-            self.correction += self.alpha * ((measured - commanded_accel_mps2) - self.correction)
+        """One period; ``velocity_mps`` None when no new one came (a lost frame): the next
+        is differenced over the periods that passed, not one."""
+        self._since += 1
         if velocity_mps is not None:
-            self._v_prev = velocity_mps
+            if self._v_prev is not None and self._since <= self.MAX_GAP_PERIODS:
+                measured = (velocity_mps - self._v_prev) / (self.dt_s * self._since)
+                self.correction += self.alpha * ((measured - commanded_accel_mps2) - self.correction)
+            self._v_prev, self._since = velocity_mps, 0
         self.accel_mps2 = commanded_accel_mps2 + self.correction
         return self.accel_mps2
 
