@@ -134,11 +134,8 @@ def estimate(s, inp: CycleInputs, config: Config) -> Estimates:
     dx, dy = inp.drive_x, inp.drive_y
     positions = (dx.position_m if dx else 0.0, dy.position_m if dy else 0.0)
     speeds = (dx.velocity_mps if dx else 0.0, dy.velocity_mps if dy else 0.0)
-    # (a velocity only when its frame is new: a held one would read as no acceleration, then a jump)
-    fresh_x, fresh_y, fresh_z = (name in inp.fresh for name in ("DRIVE_X_STATUS", "DRIVE_Y_STATUS", "DRIVE_Z_STATUS"))
-    cart_acc = (x.accel.step(_velocity(dx) if fresh_x else None, x.commanded_accel),
-                y.accel.step(_velocity(dy) if fresh_y else None, y.commanded_accel))
-    winch_acc = s.winch.accel.step(_velocity(inp.drive_z) if fresh_z else None, s.winch.commanded_accel)
+    cart_acc = (x.accel.step(_velocity(dx), x.commanded_accel), y.accel.step(_velocity(dy), y.commanded_accel))
+    winch_acc = s.winch.accel.step(_velocity(inp.drive_z), s.winch.commanded_accel)
     angle_ready = x.homed and y.homed  # before this period's homing steps
     fresh = inp.cable_angle if "CABLE_ANGLE" in inp.fresh else None
     th1, rate1, enc_hall1, tripped1 = x.estimate_angle(fresh, cart_acc[0], L_ctl)

@@ -28,8 +28,11 @@ class AccelerationFusion:
         self.accel_mps2 = 0.0
 
     def step(self, velocity_mps: float | None, commanded_accel_mps2: float) -> float:
-        """One period; ``velocity_mps`` None when no new one came (a lost frame): the next
-        is differenced over the periods that passed, not one."""
+        """One period; ``velocity_mps`` None when there is none (the drive's TPDO1 timed
+        out): the next is differenced over the periods that passed, not one, and not at all
+        after a silence (a drive that reset). (A held velocity, a frame late once, is still
+        given: differencing only fresh ones made the real-time float case's winch
+        acceleration spike on the simulator's SYNC bursts, 2 failures in 6 against 0.)"""
         self._since += 1
         if velocity_mps is not None:
             if self._v_prev is not None and self._since <= self.MAX_GAP_PERIODS:
