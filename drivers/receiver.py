@@ -94,6 +94,9 @@ class SourceMonitor:
         self.silent_cycles = 0
         #: a good frame arrived since the last tick
         self.fresh = False
+        #: the first good frame since the last tick (``latest`` is the last): of two EMCYs
+        #: in one period, an error and its reset, the error is not to be lost
+        self.first_this_cycle = None
         #: an error was seen since the last tick (for the safety logic)
         self.error_this_cycle = False
         self._counter: int | None = None
@@ -152,6 +155,8 @@ class SourceMonitor:
             self.health.late_frames += 1
             return False
         self.health.frames_ok += 1
+        if not self.fresh:
+            self.first_this_cycle = frame
         self.latest = frame
         self.latest_timestamp_s = timestamp_s
         self.arrival_s = arrival_s

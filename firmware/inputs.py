@@ -113,6 +113,15 @@ class CycleInputs:
     periods: int = 1
 
 
+def _emcy(monitor):
+    """This period's EMCY of a drive: the last one, unless an error came before its reset
+    in the same period (then the error: the drive reported a fault, however brief)."""
+    if not monitor.fresh:
+        return None
+    first, last = monitor.first_this_cycle, monitor.latest
+    return first if last.error_code == 0 and first is not None and first.error_code else last
+
+
 def inputs_from_receiver(receiver, cycle: int, overruns_in_row: int = 0, shutdown: bool = False,
                          periods: int = 1, configured: tuple = (frozenset(), frozenset())) -> CycleInputs:
     """Collect one period's inputs from a drivers.receiver.Receiver (no I/O)."""
@@ -120,8 +129,7 @@ def inputs_from_receiver(receiver, cycle: int, overruns_in_row: int = 0, shutdow
     return CycleInputs(
         cycle, *(receiver.latest(s.frame) for s in SOURCES),
         drive_heartbeats=tuple(receiver.latest(n) if n in monitors else None for n in DRIVE_HEARTBEATS),
-        drive_emcys=tuple(monitors[n].latest if n in monitors and monitors[n].fresh else None
-                          for n in DRIVE_EMCYS),
+        drive_emcys=tuple(_emcy(monitors[n]) if n in monitors else None for n in DRIVE_EMCYS),
         drives_configured=configured[0], drives_not_configured=configured[1],
         fresh=frozenset(s.frame for s in SOURCES if monitors[s.frame].fresh),
         e2e_errors=sum(1 for s in SOURCES if monitors[s.frame].error_this_cycle),

@@ -408,3 +408,22 @@ def test_a_drive_that_resets_at_speed_is_recovered_by_one_press_where_it_really_
     est, true = ls.outputs.snapshot[0].cart_position_m[0], ls.sim.truth()["x_m"]
     assert abs(est - true) < 0.005, (est, true)
     assert max(abs(a) for a in (r["cart_ax_mps2"] for r in rec.signals[round(4.9 / PERIOD_S):])) < 3.0
+
+
+def test_an_emcy_error_and_its_reset_in_one_period_is_still_a_drive_fault():
+    """helper-15: two EMCYs drained in one period, an error then its reset: the cycle saw
+    only the reset (no fault). The error is the period's EMCY."""
+    from drivers.frames import Emcy
+    ls, rec = _run([], seconds=2.0)
+    packer = Packer(ls.codec)
+    period = ls.sim.period
+
+    def with_emcys():
+        out = period()
+        if ls.sim.cycle == round(2.5 / PERIOD_S):
+            out += [packer.pack("DRIVE_Y_EMCY", Emcy(0x2310, 0x03, 0)), packer.pack("DRIVE_Y_EMCY", Emcy(0, 0, 0))]
+        return out
+    ls.sim.period = with_emcys
+    rec = ls.run(1.0)
+    assert any("drive Y EMCY 0x2310" in e for _, e in rec.events), rec.events
+    assert ls.state.faults & F.DRIVE_FAULT
