@@ -2,8 +2,10 @@
 the simulator's drives (their SDO server over the shipped EDS, hil_sim/sdo_server.py),
 in one process on python-can's virtual bus: the full start-up with its read-back, and
 each way it can fail with one clear error."""
+import contextlib
 import re
 import threading
+import time
 
 import can
 import pytest
@@ -170,6 +172,42 @@ def test_the_drives_refuse_a_mapping_they_cannot_send(bench_factory):
     assert int.from_bytes(server.request(same)[4:], "little") == 0x06040043
 
 
+@contextlib.contextmanager
+def _recovery_on(bench, config):
+    """DriveRecovery as the service runs it: a reader thread (the loop's part) hands it
+    every frame the port receives; closed on the way out."""
+    recovery = DriveRecovery(PortSender(bench.port), config)
+    stop = threading.Event()
+
+    def loop():
+        while not stop.is_set():
+            msg = bench.port.recv(0.01)
+            if msg is not None:
+                recovery.notify(msg)
+    reader = threading.Thread(target=loop, daemon=True)
+    reader.start()
+    try:
+        yield recovery
+    finally:
+        stop.set()
+        reader.join(1)
+        recovery.close()
+
+
+def _first_reports(recovery):
+    """(reports, configured, failed) polled until the first report, for up to 3 s."""
+    reports, done, failed = [], set(), set()
+    for _ in range(300):
+        texts, ok, bad = recovery.poll()
+        reports += texts
+        done |= ok
+        failed |= bad
+        if reports:
+            break
+        time.sleep(0.01)
+    return reports, done, failed
+
+
 def test_a_drive_that_reset_is_configured_again_by_the_background_worker(bench_factory):
     """DriveRecovery, as the service runs it: its own thread does the SDO transfers and the
     NMT start; the loop's part is to hand it the frames it receives (here a reader thread)
@@ -180,28 +218,11 @@ def test_a_drive_that_reset_is_configured_again_by_the_background_worker(bench_f
     sdo = b.sim.sdo["Y"]
     assert (sdo.value(0x1017), sdo.value(0x1016, 1), sdo.value(plan.MODES_OF_OPERATION)) == (0, 0, 0)
     assert b.sim.nmt["Y"] == PRE_OPERATIONAL
-    recovery = DriveRecovery(PortSender(b.port), Config())
-    stop = threading.Event()
-
-    def loop():
-        while not stop.is_set():
-            msg = b.port.recv(0.01)
-            if msg is not None:
-                recovery.notify(msg)
-    reader = threading.Thread(target=loop, daemon=True)
-    reader.start()
-    try:
+    with _recovery_on(b, Config()) as recovery:
         assert recovery.poll() == ([], frozenset(), frozenset())
         recovery.request(("Y",))
-        reports, done = [], set()
-        for _ in range(300):
-            texts, ok, failed = recovery.poll()
-            reports += texts
-            done |= ok
-            assert not failed
-            if reports:
-                break
-            stop.wait(0.01)
+        reports, done, failed = _first_reports(recovery)
+        assert not failed
         assert done == {"Y"}
         assert len(reports) == 1 and re.fullmatch(r"drive Y \(node 2\): vendor 0x0043524E, product 0x00000402, "
                                                   r"revision 0x00010000, serial \d+; configured again, NMT start sent",
@@ -212,42 +233,17 @@ def test_a_drive_that_reset_is_configured_again_by_the_background_worker(bench_f
         assert sdo.value(plan.MODES_OF_OPERATION) == plan.MODE_CYCLIC_SYNC_VELOCITY
         assert b.sim.nmt["X"] == b.sim.nmt["Z"] == OPERATIONAL
         assert not any(n.startswith(("DRIVE_X_SDO", "DRIVE_Z_SDO")) for n in b.seen)  # only the drive asked for
-    finally:
-        stop.set()
-        reader.join(1)
-        recovery.close()
 
 
 def test_a_drive_that_cannot_be_configured_again_is_reported_in_words(bench_factory):
     b = bench_factory()
     b.sim.sdo["Z"].stored[(0x1018, 2)] = 0x999  # another product than the EDS's, after its reset
     b.sim.reboot("Z")
-    recovery = DriveRecovery(PortSender(b.port), from_dict({"drives": {"sdo_timeout_s": 0.2}}))
-    done = threading.Event()
-
-    def loop():
-        while not done.is_set():
-            msg = b.port.recv(0.01)
-            if msg is not None:
-                recovery.notify(msg)
-    reader = threading.Thread(target=loop, daemon=True)
-    reader.start()
-    try:
+    with _recovery_on(b, from_dict({"drives": {"sdo_timeout_s": 0.2}})) as recovery:
         recovery.request(("Z",))
-        reports, failed = [], set()
-        for _ in range(300):
-            texts, ok, bad = recovery.poll()
-            reports += texts
-            failed |= bad
-            assert not ok
-            if reports:
-                break
-            done.wait(0.01)
+        reports, done, failed = _first_reports(recovery)
+        assert not done
         assert failed == {"Z"}
         assert len(reports) == 1 and reports[0].startswith("drive Z: configuring it again failed: drive Z (node 3): "
                                                            "identity vendor 0x0043524E product 0x00000999"), reports
         assert b.sim.nmt["Z"] != OPERATIONAL
-    finally:
-        done.set()
-        reader.join(1)
-        recovery.close()
