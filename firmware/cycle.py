@@ -88,6 +88,11 @@ class FirmwareState:
     reconfigure_wait: int = 0
     #: of those, the ones the worker reported configured
     reconfigure_done: set = field(default_factory=set)
+    #: the drives in FAULT told to reset it (control word bit 7, ``fault_reset_pulse`` the
+    #: period of the press), and the periods left for them to leave it
+    fault_resetting: tuple = ()
+    fault_reset_wait: int = 0
+    fault_reset_pulse: bool = False
     #: X, Y, Z: the drive may have reset since it was last configured (it needs it again)
     drive_restarted: list = field(default_factory=lambda: [False, False, False])
     #: X, Y, Z: each drive's TPDO1 in SI (its last position, for the velocity)

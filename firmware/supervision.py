@@ -178,8 +178,26 @@ def drive_recovery(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bo
     are cleared by the reset applied again when the worker has reported them configured
     (``inp.drives_configured``) and they are operational with their TPDO1 back (one press
     does it all); it lapses if the worker failed, or after ``[drives] reconfigure_timeout_s``.
+    A drive in FAULT (its status word) leaves it only on the control word's fault reset,
+    which goes out in the press's period and takes effect at the next SYNC: the press is
+    held until every such drive has left FAULT, then applies (one press), or lapses after
+    ``DRIVE_FAULT_RESET_S`` with the drive still in it (its fault is not gone).
     Returns this period's reset and the events."""
     s.reconfigure, events = (), []
+    s.fault_reset_pulse = False
+    if s.fault_resetting:
+        names = ", ".join(s.fault_resetting)
+        still = [a for a in s.fault_resetting if _in_fault(inp, a)]
+        s.fault_reset_wait -= 1
+        if not still:
+            s.fault_resetting, s.fault_reset_wait = (), 0
+            events.append(f"drive {names} left its fault: the fault reset applies")
+            return True, events
+        if s.fault_reset_wait <= 0:
+            s.fault_resetting = ()
+            events.append(f"drive {', '.join(still)} still in fault {DRIVE_FAULT_RESET_S:g} s after the fault "
+                          "reset: the reset lapsed (the drive fault stays)")
+        return reset, events
     if s.reconfiguring:
         s.reconfigure_done |= inp.drives_configured & set(s.reconfiguring)
         names = ", ".join(s.reconfiguring)
@@ -212,7 +230,26 @@ def drive_recovery(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bo
             s.reconfigure_wait = max(1, round(config.drives.reconfigure_timeout_s / PERIOD_S))
             events.append(f"fault reset: drive {', '.join(need)} configured again (identity, SDO configuration, "
                           "NMT start); the reset applies to its faults once it is operational")
+            return reset, events
+        faulted = tuple(a for a in "XYZ" if _in_fault(inp, a))
+        if faulted:
+            s.fault_resetting, s.fault_reset_pulse = faulted, True
+            s.fault_reset_wait = round(DRIVE_FAULT_RESET_S / PERIOD_S)
+            events.append(f"fault reset: drive {', '.join(faulted)} told to reset its fault (control word bit 7); "
+                          "the reset applies once it has left it")
+            return False, events
     return reset, events
+
+
+#: how long a drive in FAULT may take to leave it after the control word's fault reset
+#: (a drive does it at the next SYNC; 0.2 s leaves room for a few lost frames)
+DRIVE_FAULT_RESET_S = 0.2
+
+
+def _in_fault(inp: CycleInputs, axis: str) -> bool:
+    """The drive's status word (this period's TPDO1) says FAULT."""
+    d = getattr(inp, f"drive_{axis.lower()}")
+    return d is not None and bool(d.status_word & _DRIVE_FAULT_BIT)
 
 
 def drives_operational(s) -> bool:

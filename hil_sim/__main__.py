@@ -83,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         port.close()
     print(f"hil_sim: {why} after {sim.t_s:.3f} s, {sim.frames_sent} frames sent "
           f"({sim.frames_dropped} dropped by fault injection), "
-          f"{sum(m.health.errors() for m in sim.receiver.monitors.values())} bad commands rejected",
+          f"{sum(n.length_errors for n in sim.nodes.values())} bad commands rejected",
           flush=True)
     return 0
 

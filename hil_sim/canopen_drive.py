@@ -28,16 +28,22 @@ guards the state between them.
 """
 from __future__ import annotations
 
+import functools
 import struct
 import threading
 import time
 
+import can
 import canopen
 from canopen import objectdictionary as odmod
 from canopen.sdo import SdoAbortedError
 
 from drivers import canopen_plan as plan
 from hil_sim.drives import Drive, DriveState
+
+# CiA 301 SDO abort codes the drive gives beyond the library's
+NOT_MAPPABLE, MAPPING_NOW, MAPPING_LENGTH = 0x06040041, 0x06040043, 0x06040042
+VALUE_RANGE, VALUE_HIGH, VALUE_LOW = 0x06090030, 0x06090031, 0x06090032
 
 # CiA 402 control word bits beyond the five the frames carry
 CW_FAULT_RESET = 0x0080
@@ -51,6 +57,8 @@ STATE_INITIALISING, STATE_STOPPED, STATE_OPERATIONAL, STATE_PRE_OPERATIONAL = 0,
 
 #: EMCY error codes the simulated drive raises (CiA 301 / CiA 402)
 EMCY_GENERIC = 0x1000
+EMCY_PDO_LENGTH = 0x8210  # PDO not processed: length error
+EMCY_PDO_TOO_LONG = 0x8220  # PDO length exceeded
 EMCY_OVERCURRENT = 0x2310
 EMCY_DC_LINK_OVERVOLTAGE = 0x3210
 EMCY_SENSOR = 0x7300
@@ -58,6 +66,89 @@ EMCY_HEARTBEAT = 0x8130
 EMCY_FOLLOWING_ERROR = 0x8611
 
 PDO_NOT_VALID = 1 << 31
+#: NMT state -> the command that reaches it
+_NMT_COMMAND_FOR = {STATE_OPERATIONAL: NMT_START, STATE_STOPPED: NMT_STOP,
+                    STATE_PRE_OPERATIONAL: NMT_PRE_OPERATIONAL}
+
+
+@functools.lru_cache(maxsize=32)
+def _object_dictionary(eds: str, node_id: int):
+    """The EDS parsed once per node ID (a parse is tens of milliseconds; the dictionary
+    is only read, every drive keeps its values in its own ``LocalNode.data_store``)."""
+    return canopen.import_od(eds, node_id)
+
+
+def plan_configuration(node: int, consumer_ms: int = plan.DRIVE_CONSUMER_MS) -> dict[tuple[int, int], int]:
+    """The values the network plan's start-up leaves in a drive (what
+    ``drivers.canopen_master.CanopenMaster.configure`` writes): a drive commissioned once
+    keeps them in its non-volatile memory (0x1010) and comes back from a reset with them."""
+    out = {(0x1400, 1): plan.rpdo1_id(node), (0x1400, 2): plan.TRANSMISSION_SYNC,
+           (0x1401, 1): (plan.RPDO2_BASE + node) | PDO_NOT_VALID,
+           (0x1800, 1): plan.tpdo1_id(node), (0x1800, 2): plan.TRANSMISSION_SYNC,
+           (0x1801, 1): plan.tpdo2_id(node) | (0 if plan.TPDO2_ENABLED else PDO_NOT_VALID),
+           (plan.MODES_OF_OPERATION, 0): plan.MODE_CYCLIC_SYNC_VELOCITY,
+           (plan.QUICK_STOP_OPTION, 0): plan.DRIVE_QUICK_STOP_OPTION,
+           (plan.ABORT_CONNECTION_OPTION, 0): plan.DRIVE_ABORT_OPTION,
+           (0x1017, 0): plan.DRIVE_HEARTBEAT_MS, (0x1016, 1): plan.FIRMWARE_NODE << 16 | consumer_ms}
+    for mapping, entries in ((0x1600, plan.RPDO1_MAP), (0x1A00, plan.TPDO1_MAP)):
+        out[(mapping, 0)] = len(entries)
+        for k, (index, sub, bits) in enumerate(entries, 1):
+            out[(mapping, k)] = index << 16 | sub << 8 | bits
+    return out
+
+
+class SimBus:
+    """A python-can bus stand-in for a ``canopen.Network`` inside the simulator (the
+    library's "custom backend"): what the nodes send is collected in ``sent`` for the
+    simulator to put on the real bus (or hand to the firmware in lockstep), and periodic
+    transmissions (the heartbeat producers) are kept as tasks the simulator's own clock
+    fires, so no library thread runs and a lockstep run stays deterministic."""
+
+    def __init__(self, clock):
+        self.clock = clock
+        self.sent: list[can.Message] = []
+        self.tasks: dict[int, SimPeriodic] = {}
+
+    def send(self, msg: can.Message, timeout=None) -> None:
+        self.sent.append(msg)
+
+    def send_periodic(self, msg: can.Message, period: float, *args, **kwargs) -> SimPeriodic:
+        task = SimPeriodic(self, msg, period, self.clock() + period)
+        self.tasks[msg.arbitration_id] = task
+        return task
+
+    def take(self) -> list[can.Message]:
+        out, self.sent = self.sent, []
+        return out
+
+    def due(self, now_s: float, silent=frozenset()) -> list[can.Message]:
+        """The periodic frames due at ``now_s``, each task on its own period from its start
+        (a heartbeat producer's first heartbeat one producer time after its boot-up);
+        ``silent``: identifiers that are due but not sent (a node gone quiet)."""
+        out = []
+        for can_id, task in self.tasks.items():
+            if now_s + 1e-9 >= task.next_s:
+                task.next_s += task.period
+                if task.next_s < now_s:  # fell far behind: from now on
+                    task.next_s = now_s + task.period
+                if can_id not in silent:
+                    out.append(can.Message(arbitration_id=can_id, data=bytes(task.msg.data), is_extended_id=False))
+        return out
+
+
+class SimPeriodic:
+    """One periodic transmission of ``SimBus`` (python-can's CyclicSendTask's interface)."""
+
+    def __init__(self, bus: SimBus, msg: can.Message, period: float, first_s: float):
+        self.bus, self.msg, self.period = bus, msg, period
+        self.next_s = first_s
+
+    def modify_data(self, msg: can.Message) -> None:
+        self.msg = msg
+
+    def stop(self) -> None:
+        if self.bus.tasks.get(self.msg.arbitration_id) is self:
+            del self.bus.tasks[self.msg.arbitration_id]
 
 
 def error_register_bits(code: int) -> int:
@@ -110,14 +201,21 @@ class CanopenDrive:
     def __init__(self, network: canopen.Network, node_id: int, *, name: str = "", eds=None,
                  serial: int = 0, accel_max_mps2: float = 2.0, quick_stop_mps2: float = 5.0,
                  watchdog_cycles: int = 0, scaling: plan.Scaling | None = None,
-                 clock=time.monotonic):
+                 clock=time.monotonic, stored: dict | None = None):
         self.network = network
         self.scaling = scaling or plan.Scaling()
         self.clock = clock
         self.name = name or f"drive {node_id}"
         self._lock = threading.RLock()
         self._eds = str(eds or plan.drive_eds_path())
-        self.node = canopen.LocalNode(node_id, canopen.import_od(self._eds, node_id))
+        self.node = canopen.LocalNode(node_id, _object_dictionary(self._eds, node_id))
+        #: (index, subindex) -> value its non-volatile memory holds (0x1010, store
+        #: parameters): a drive commissioned once comes back from a reset with them
+        self.stored: dict[tuple[int, int], int] = dict(stored or {})
+        #: called with ``communication_only`` after each reset (the simulator restarts
+        #: the position counter on a reset node)
+        self.on_reset: list = []
+        self.length_errors = 0  # RPDOs shorter than their mapping (EMCY 0x8210, not taken)
         self.node_id = node_id
         self.serial = serial
         network.add_node(self.node)
@@ -178,6 +276,9 @@ class CanopenDrive:
             if not communication_only or 0x1000 <= index < 0x2000:
                 del store[index]
         store.setdefault(0x1018, {})[4] = struct.pack("<L", self.serial)
+        for (index, subindex), value in self.stored.items():
+            if not communication_only or 0x1000 <= index < 0x2000:
+                store.setdefault(index, {})[subindex] = self._od_var(index, subindex).encode_raw(value)
         if not communication_only:
             self.drive.state = DriveState.SWITCH_ON_DISABLED
             self.drive.target_mps = self.drive.velocity_reference = 0.0
@@ -193,6 +294,19 @@ class CanopenDrive:
         nmt = self.node.nmt
         nmt.send_command(NMT_RESET_NODE)       # state INITIALISING: the boot-up message
         nmt.send_command(NMT_PRE_OPERATIONAL)  # heartbeat from 0x1017
+        for callback in self.on_reset:
+            callback(communication_only)
+
+    def set_nmt(self, state: int) -> None:
+        """Go to an NMT state (operational, stopped, pre-operational) as the master's
+        command would take it there: what a commissioned drive that starts itself does."""
+        with self._lock:
+            self._on_nmt(plan.NMT_COB_ID, bytes([_NMT_COMMAND_FOR[state], self.node_id]), 0.0)
+
+    @property
+    def nmt_code(self) -> int:
+        """The NMT state as the heartbeat carries it (0 boot-up, 4, 5, 127)."""
+        return self.node.nmt._state
 
     def _on_nmt(self, can_id, data, timestamp) -> None:
         if not self.powered or len(data) != 2:
@@ -222,11 +336,45 @@ class CanopenDrive:
                 self.node.sdo.on_request(can_id, data, timestamp)
 
     # ---- the object dictionary --------------------------------------------------------
-    def _od_value(self, index: int, subindex: int):
+    def _od_var(self, index: int, subindex: int):
         od = self.node.object_dictionary[index]
-        if not isinstance(od, odmod.ODVariable):
-            od = od[subindex]
-        return od.decode_raw(self.node.get_data(index, subindex))
+        return od if isinstance(od, odmod.ODVariable) else od[subindex]
+
+    def _od_value(self, index: int, subindex: int):
+        return self._od_var(index, subindex).decode_raw(self.node.get_data(index, subindex))
+
+    def value(self, index: int, subindex: int = 0):
+        """An object's value now (the computed ones too: status word, position...)."""
+        with self._lock:
+            return self._od_value(index, subindex)
+
+    def set_value(self, index: int, subindex: int, value: int) -> None:
+        """Write an object as a local write would (no SDO checks: a test's or a
+        commissioning tool's direct change), with its side effects."""
+        with self._lock:
+            data = self._od_var(index, subindex).encode_raw(value)
+            self.node.data_store.setdefault(index, {})[subindex] = data
+            if index == 0x1016 and subindex == 1:
+                self._set_consumer(value)
+            if 0x1400 <= index < 0x1C00:
+                self._pdo_dirty = True
+            if index in (plan.PROFILE_ACCELERATION, plan.QUICK_STOP_DECELERATION, plan.MODES_OF_OPERATION,
+                         plan.QUICK_STOP_OPTION):
+                self._apply_profile()
+
+    def configured(self) -> list[str]:
+        """What keeps this drive's PDOs from being the network plan's (empty: they are)."""
+        problems = []
+        for comm, mapping, cob, entries in ((0x1400, 0x1600, plan.rpdo1_id(self.node_id), plan.RPDO1_MAP),
+                                            (0x1800, 0x1A00, plan.tpdo1_id(self.node_id), plan.TPDO1_MAP)):
+            if self.value(comm, 1) != cob:
+                problems.append(f"0x{comm:04X}:01 = 0x{self.value(comm, 1):X}, not 0x{cob:X} (valid)")
+            mapped = [self.value(mapping, k) for k in range(1, self.value(mapping, 0) + 1)]
+            if mapped != [i << 16 | sub << 8 | bits for i, sub, bits in entries]:
+                problems.append(f"0x{mapping:04X}: " + ", ".join(f"0x{m:08X}" for m in mapped))
+            if self.value(comm, 2) != plan.TRANSMISSION_SYNC:
+                problems.append(f"0x{comm:04X}:02 = {self.value(comm, 2)}, not synchronous")
+        return problems
 
     def _on_read(self, index, subindex, od):
         if index == plan.STATUS_WORD:
@@ -248,13 +396,13 @@ class CanopenDrive:
         if od.data_type in odmod.NUMBER_TYPES:
             value = od.decode_raw(data)
             if od.min is not None and value < od.min:
-                raise SdoAbortedError(0x06090032)
+                raise SdoAbortedError(VALUE_LOW)
             if od.max is not None and value > od.max:
-                raise SdoAbortedError(0x06090031)
+                raise SdoAbortedError(VALUE_HIGH)
         else:
             value = data
         if index == plan.MODES_OF_OPERATION and value not in (plan.MODE_PROFILE_VELOCITY, plan.MODE_CYCLIC_SYNC_VELOCITY):
-            raise SdoAbortedError(0x06090030)
+            raise SdoAbortedError(VALUE_RANGE)
         if 0x1600 <= index < 0x1800 or 0x1A00 <= index < 0x1C00:
             self._check_mapping(index, subindex, value)
         if 0x1400 <= index < 0x1C00:  # a PDO's communication or mapping parameter
@@ -274,25 +422,25 @@ class CanopenDrive:
         comm = index - 0x200
         cob = self._od_value(comm, 1)
         if not cob & PDO_NOT_VALID:
-            raise SdoAbortedError(0x06040043)  # mapping only while the PDO is disabled
+            raise SdoAbortedError(MAPPING_NOW)  # mapping only while the PDO is disabled
         if subindex == 0:
             bits = 0
             for sub in range(1, value + 1):
                 if sub not in self.node.object_dictionary[index]:
-                    raise SdoAbortedError(0x06040042)
+                    raise SdoAbortedError(MAPPING_LENGTH)
                 entry = self._od_value(index, sub)
                 obj_index, obj_sub, size = entry >> 16, (entry >> 8) & 0xFF, entry & 0xFF
                 try:
                     obj = self.node._find_object(obj_index, obj_sub)
                 except SdoAbortedError:
-                    raise SdoAbortedError(0x06040041) from None
+                    raise SdoAbortedError(NOT_MAPPABLE) from None
                 if not obj.pdo_mappable or size != len(obj) or (index < 0x1800 and not obj.writable):
-                    raise SdoAbortedError(0x06040041)  # an RPDO maps only objects it may write
+                    raise SdoAbortedError(NOT_MAPPABLE)  # an RPDO maps only objects it may write
                 bits += size
             if bits > 64:
-                raise SdoAbortedError(0x06040042)
+                raise SdoAbortedError(MAPPING_LENGTH)
         elif self._od_value(index, 0) != 0:
-            raise SdoAbortedError(0x06040043)  # entries only while the count is 0
+            raise SdoAbortedError(MAPPING_NOW)  # entries only while the count is 0
 
     def _apply_profile(self) -> None:
         """The ramps from the profile objects: in profile velocity (3) 0x6083 (the base
@@ -330,6 +478,13 @@ class CanopenDrive:
     def _on_rpdo(self, pdo_map) -> None:
         with self._lock:
             if not self._operational():
+                return
+            if 8 * len(pdo_map.data) != pdo_map.length:
+                # CiA 301: not processed, EMCY "PDO not processed due to length error" or
+                # "PDO length exceeded" (a drive may take the mapped bytes of a longer one:
+                # this one is strict)
+                self.length_errors += 1
+                self._emcy(EMCY_PDO_LENGTH if 8 * len(pdo_map.data) < pdo_map.length else EMCY_PDO_TOO_LONG)
                 return
             values = [(var.index, var.subindex, bytes(var.get_data())) for var in pdo_map.map]
             if pdo_map.trans_type is not None and pdo_map.trans_type <= 240:
@@ -445,6 +600,12 @@ class CanopenDrive:
             self.node.emcy.reset()
 
     # ---- the plant's side ------------------------------------------------------------------
+    def feed_counts(self, position_counts: int, velocity_counts: int) -> None:
+        """The encoder's feedback in the drive's own counts: what 0x6064 and 0x606C report."""
+        with self._lock:
+            self.position_counts = position_counts
+            self.velocity_counts = velocity_counts
+
     def feed(self, position_m: float, velocity_mps: float) -> None:
         """The plant's feedback: what 0x6064 and 0x606C report from now on."""
         with self._lock:

@@ -1,9 +1,14 @@
 """The simulator core: one period (the DBC's SYNC period) at a time, no I/O.
 
-``on_frame`` takes what arrives from the firmware (drive commands, through
-the receive checks); ``period`` advances the physics by one period and returns
-the frames every node answers the SYNC with, after the fault injectors. The
-loop in ``runner`` puts this on a bus, in lockstep or in real time.
+``on_frame`` takes what arrives from the firmware (the drives' RPDOs, NMT, SDO,
+its heartbeat); ``period`` advances the physics by one period and returns the frames
+every node answers the SYNC with, after the fault injectors. The loop in ``runner``
+puts this on a bus, in lockstep or in real time.
+
+The three drives are CiA 402 slaves on the ``canopen`` library (``canopen_drive``:
+a ``LocalNode`` each, from the shipped EDS) on a ``canopen.Network`` of their own
+whose bus is this process's (``SimBus``): what the master writes to their PDO
+objects is what they send and take, their heartbeats run on the simulator's clock.
 """
 from __future__ import annotations
 
@@ -14,55 +19,42 @@ from collections import defaultdict, deque
 from dataclasses import dataclass
 
 import can
+import canopen
 
 from drivers import canopen_plan as plan
 from drivers.codec import Codec, Packer, signal_range
 from drivers.dbc import PERIOD_S
 from drivers.frames import (
     CW_ENABLE_OPERATION,
-    DRIVE_COMMANDS,
     DrivePdoCommand,
-    DrivePdoStatus,
-    Emcy,
     Heartbeat,
     ModeRequest,
     Pendant,
-    StatusWord,
 )
-from drivers.receiver import Receiver
 from firmware.units import G
 
 from .canopen_drive import (
-    EMCY_GENERIC,
-    EMCY_HEARTBEAT,
-    NMT_PRE_OPERATIONAL,
-    NMT_RESET_COMMUNICATION,
-    NMT_RESET_NODE,
-    NMT_START,
-    NMT_STOP,
     STATE_INITIALISING,
     STATE_OPERATIONAL,
     STATE_PRE_OPERATIONAL,
     STATE_STOPPED,
-    error_register_bits,
+    CanopenDrive,
+    SimBus,
+    plan_configuration,
 )
-from .drives import Drive, DriveState, Feedback, VelocityLoop
+from .drives import Feedback, VelocityLoop
 from .operator_model import Operator
 from .plant import Plant
 from .scenario import ANALOGUE, Scenario
-from .sdo_server import PDO_NOT_VALID, SdoServer, plan_configuration
 from .sensors import LOAD_CELL_RATING_N, Sensors
 
-#: a drive that follows the bus's commands says so (CiA 402 status word bit 9)
-_REMOTE = int(StatusWord.REMOTE)
-#: CiA 301 NMT heartbeat states (the command specifiers are canopen_drive's too)
+#: CiA 301 NMT heartbeat states
 BOOT_UP, STOPPED, OPERATIONAL, PRE_OPERATIONAL = STATE_INITIALISING, STATE_STOPPED, STATE_OPERATIONAL, \
     STATE_PRE_OPERATIONAL
 #: the simulated drives' serial numbers (0x1018:04): this plus the node ID
 SERIAL_BASE = 0x51A0_0000
-#: the nodes' heartbeats (the firmware's is its own)
-NODE_HEARTBEATS = ("HB_DRIVE_X", "HB_DRIVE_Y", "HB_DRIVE_Z", "HB_ANGLE_SENSOR", "HB_WINCH_SENSOR", "HB_LOAD_CELL",
-                   "HB_ACCELEROMETER", "HB_PENDANT")
+#: our sensor nodes' heartbeats (the drives' are their own, the firmware's is its own)
+NODE_HEARTBEATS = ("HB_ANGLE_SENSOR", "HB_WINCH_SENSOR", "HB_LOAD_CELL", "HB_ACCELEROMETER", "HB_PENDANT")
 SUBSTEPS = 2  # RK4 at 1 ms: (omega h)^4 is tiny for the pendulum and the 15 Hz drive loops
 #: with the elastic rope, more sub-steps when its axial mode would have omega h above this:
 #: RK4's numerical damping of a mode is about (omega h)^5 / 144 of critical and its frequency
@@ -103,6 +95,28 @@ def rope_parameters(scenario: Scenario) -> dict[str, float]:
             "rope_rigid_m": scenario.payload.cm_offset_m}
 
 
+class _NmtStates:
+    """The drives' NMT states by axis (a mapping; setting one takes the drive there)."""
+
+    def __init__(self, nodes: dict[str, CanopenDrive]):
+        self._nodes = nodes
+
+    def __getitem__(self, axis: str) -> int:
+        return self._nodes[axis].nmt_code
+
+    def __setitem__(self, axis: str, state: int) -> None:
+        self._nodes[axis].set_nmt(state)
+
+    def __eq__(self, other) -> bool:
+        return dict(self.items()) == dict(other)
+
+    def items(self):
+        return ((a, self[a]) for a in self._nodes)
+
+    def __repr__(self) -> str:
+        return repr(dict(self.items()))
+
+
 class Simulator:
     def __init__(self, scenario: Scenario, codec: Codec | None = None):
         self.sc = scenario
@@ -121,9 +135,6 @@ class Simulator:
                                    **rope_parameters(scenario))
         self.substeps = SUBSTEPS  # the last period's
         self.sensors = Sensors(scenario, self.plant, PERIOD_S, self.rng)
-        wd = max(1, round(d.watchdog_s / PERIOD_S))
-        self.drives = {a: Drive(a, d.winch_accel_max_mps2 if a == "Z" else d.accel_max_mps2,
-                                d.quick_stop_mps2, wd) for a in "XYZ"}
         self.loops = {"X": VelocityLoop(g.mass_x_kg + p.mass_kg, d.bandwidth_hz, d.force_max_N),
                       "Y": VelocityLoop(g.mass_y_kg + p.mass_kg, d.bandwidth_hz, d.force_max_N)}
         # the winch's loop is tuned on its drum inertia with the payload, and holds the load
@@ -138,26 +149,39 @@ class Simulator:
         #: metres per count of each drive's position and velocity objects (its encoder)
         self.count_m = {"X": d.cart_count_m, "Y": d.cart_count_m, "Z": d.winch_count_m}
         self.operator = Operator(scenario.operator, PERIOD_S)
-        sdo_rx = tuple(f"DRIVE_{a}_SDO_RX" for a in "XYZ")
-        self.receiver = Receiver(self.codec, {n: 1_000_000 for n in (*DRIVE_COMMANDS, "HB_FIRMWARE", "NMT", *sdo_rx)})
-        # the drives as CANopen nodes: configured and started (what the firmware's NMT
-        # master does at start-up), their NMT states, the heartbeat they consume
-        self.nmt = {a: OPERATIONAL for a in "XYZ"}
-        self._boot_up: set[str] = set()         # a boot-up message due at the next SYNC
+        # the drives as CANopen slaves, commissioned with the network plan's values (stored:
+        # a reset brings them back, as 0x1010 does on a real drive), powered and started
+        # (what the firmware's NMT master does at start-up); position counted from here
+        self.t_s = 0.0  # (the drives' clock)
+        self.bus = SimBus(self._clock)
+        self.network = canopen.Network(self.bus)
         self._count_zero = {a: 0 for a in "XYZ"}  # position counted from here (a reset restarts it)
-        self._emcys: list[tuple[str, int]] = []  # (axis, error code) due at the next SYNC
-        self._was_fault = {a: False for a in "XYZ"}
-        self._master_seen: int | None = None     # the period the firmware's heartbeat last came
-        self._master_lost = False
-        # each drive's object dictionary and SDO server, commissioned with the network plan's
-        # values (stored: a reset brings them back, as 0x1010 does on a real drive)
         consumer_ms = round(d.heartbeat_consumer_s * 1000)
-        # (its quick stop, 0x6085, in its counts/s^2: the scenario's deceleration until written)
-        self.sdo = {a: SdoServer(n, self._live(a), stored={**plan_configuration(n, consumer_ms),
-                                                           (plan.QUICK_STOP_DECELERATION, 0):
-                                                               round(d.quick_stop_mps2 / self.count_m[a]),
-                                                           (0x1018, 4): SERIAL_BASE + n})
-                    for a, n in plan.DRIVE_NODES.items()}
+        wd = max(1, round(d.watchdog_s / PERIOD_S))
+        self.nodes: dict[str, CanopenDrive] = {}
+        for a, n in plan.DRIVE_NODES.items():
+            # (its quick stop, 0x6085, in its counts/s^2: the scenario's deceleration until written)
+            stored = {**plan_configuration(n, consumer_ms),
+                      (plan.QUICK_STOP_DECELERATION, 0): round(d.quick_stop_mps2 / self.count_m[a])}
+            node = CanopenDrive(self.network, n, name=a, serial=SERIAL_BASE + n,
+                                accel_max_mps2=d.winch_accel_max_mps2 if a == "Z" else d.accel_max_mps2,
+                                quick_stop_mps2=d.quick_stop_mps2, watchdog_cycles=wd,
+                                scaling=plan.Scaling(1.0 / self.count_m[a]), clock=self._clock, stored=stored)
+            node.on_reset.append(lambda communication_only, a=a: self._restarted(a, communication_only))
+            node.power_on()
+            node.set_nmt(OPERATIONAL)
+            self.nodes[a] = node
+        self.bus.take()  # (the power-on's boot-ups: before the firmware was there)
+        self._count_zero = {a: 0 for a in "XYZ"}  # (commissioned: its counts are the axis's, from 0)
+        #: the drives' device state machines, ramps and watchdogs (``hil_sim.drives.Drive``)
+        self.drives = {a: node.drive for a, node in self.nodes.items()}
+        #: the drives' object dictionaries (``CanopenDrive.value`` and friends)
+        self.sdo = self.nodes
+        #: the drives' NMT states, as their heartbeats say them (settable, as a drive that
+        #: goes there by itself)
+        self.nmt = _NmtStates(self.nodes)
+        self._drive_heartbeats = {plan.heartbeat_id(n): a for a, n in plan.DRIVE_NODES.items()}
+        self._drive_tpdo1 = {plan.tpdo1_id(n): f"DRIVE_{a}_STATUS" for a, n in plan.DRIVE_NODES.items()}
         self._rebooted: set[int] = set()          # the drive_reboot faults already acted on
         #: (physics time of the first SYNC with a counter, the last counter, periods since)
         self._sync_grid: tuple[float, int, int] | None = None
@@ -172,6 +196,7 @@ class Simulator:
         self.t_s = 0.0
         self.operator_force = (0.0, 0.0, 0.0)
         self._last_sent: dict[str, can.Message] = {}
+        self._sync_data = b""
         self._delayed: deque = deque()
         self._stuck: dict[str, object] = {}
         #: each node's last frames, for the "old" fault (a bounded window)
@@ -182,93 +207,35 @@ class Simulator:
 
     # -- input ------------------------------------------------------------------------------
     def on_frame(self, msg: can.Message) -> list[can.Message]:
-        """A frame from the firmware; returns what the nodes answer at once (SDO
-        responses, boot-ups), which the bus loop sends."""
-        name = self.receiver.feed(msg)
-        if name is None:
+        """A frame from the firmware, to every node that listens to its identifier (the
+        drives' RPDOs, NMT, SDO, the firmware's heartbeat they consume); returns what the
+        nodes answer at once (SDO responses, boot-ups), which the bus loop sends. SYNC is
+        ``answer_sync``'s."""
+        if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
             return []
-        frame = self.receiver[name].latest
-        if name == "HB_FIRMWARE":
-            self._master_seen, self._master_lost = self.cycle, False
-        elif name == "NMT":
-            out = []
-            for axis, node in plan.DRIVE_NODES.items():
-                if frame.node_id in (0, node):
-                    out += self._nmt_command(axis, frame.command)
-            return out
-        elif name.endswith("_SDO_RX"):
-            axis = name[6]
-            if self.nmt[axis] not in (PRE_OPERATIONAL, OPERATIONAL):
-                return []  # no SDO in stopped
-            response = self.sdo[axis].request(msg.data)
-            self.drives[axis].quick_stop_option = self.sdo[axis].value(plan.QUICK_STOP_OPTION)
-            self.drives[axis].quick_stop = self.sdo[axis].value(plan.QUICK_STOP_DECELERATION) * self.count_m[axis]
-            spec = self.codec.specs[f"DRIVE_{axis}_SDO_TX"]
-            return [can.Message(arbitration_id=spec.frame_id, data=response, is_extended_id=False)]
-        elif self._pdo_valid(name[6], 0x1400):  # RPDO1 (counts/s), taken only when operational
-            axis = name[6]
-            self.drives[axis].command(frame.control_word, frame.target_velocity * self.count_m[axis])
-        return []
+        self.network.notify(msg.arbitration_id, bytes(msg.data), self.t_s)
+        return self.bus.take()
 
-    def _live(self, axis: str):
-        """The objects a drive computes, as its SDO server reads them."""
-        def live(index: int, subindex: int):
-            d = self.drives[axis]
-            if index == plan.STATUS_WORD:
-                return d.status_word | _REMOTE
-            if index == plan.POSITION_ACTUAL:
-                return self.feedback[axis].counts() - self._count_zero[axis]
-            if index == plan.MODES_DISPLAY:
-                return self.sdo[axis].value(plan.MODES_OF_OPERATION)
-            if index == 0x603F:
-                return EMCY_GENERIC if d.state == DriveState.FAULT else 0
-            if index == 0x1001:
-                return error_register_bits(EMCY_GENERIC) if d.state == DriveState.FAULT else 0
-            return None
-        return live
+    def _clock(self) -> float:
+        return self.t_s
 
-    def _pdo_valid(self, axis: str, comm: int) -> bool:
-        return self.nmt[axis] == OPERATIONAL and not self.sdo[axis].value(comm, 1) & PDO_NOT_VALID
+    def _restarted(self, axis: str, communication_only: bool) -> None:
+        """A drive's reset: on a reset node its position counter starts again."""
+        if not communication_only:
+            self._count_zero[axis] = self.feedback[axis].counts()
 
     def _consumer_cycles(self, axis: str) -> int | None:
         """The drive's consumer time of the firmware's heartbeat (0x1016:01), in periods."""
-        value = self.sdo[axis].value(0x1016, 1)
+        value = self.nodes[axis].value(0x1016, 1)
         if (value >> 16) & 0x7F != plan.FIRMWARE_NODE or not value & 0xFFFF:
             return None
         return max(1, round((value & 0xFFFF) / 1000 / PERIOD_S))
-
-    def _nmt_command(self, axis: str, command: int) -> list[can.Message]:
-        if command == NMT_RESET_NODE:
-            self.reboot(axis)
-        elif command == NMT_RESET_COMMUNICATION:
-            self.sdo[axis].reset(communication_only=True)
-            self.nmt[axis] = PRE_OPERATIONAL
-            self._boot_up.add(axis)
-        elif command == NMT_START:
-            self.nmt[axis] = OPERATIONAL
-        elif command == NMT_STOP:
-            self.nmt[axis] = STOPPED
-        elif command == NMT_PRE_OPERATIONAL:
-            self.nmt[axis] = PRE_OPERATIONAL
-        return self._boot_ups()
-
-    def _boot_ups(self) -> list[can.Message]:
-        """The boot-up messages due (a node sends its at once, SYNC or not)."""
-        out = [self.packer.pack(f"HB_DRIVE_{a}", Heartbeat(BOOT_UP)) for a in sorted(self._boot_up)]
-        self._boot_up.clear()
-        return out
 
     def reboot(self, axis: str) -> None:
         """A drive resets (a brown-out, its own watchdog): its state machine and position
         counter start again, it sends its boot-up and waits pre-operational (no PDOs)
         for the NMT master's start."""
-        d = self.drives[axis]
-        d.state, d.target_mps, d.velocity_reference = DriveState.SWITCH_ON_DISABLED, 0.0, 0.0
-        self._count_zero[axis] = self.feedback[axis].counts()
-        self.sdo[axis].reset(communication_only=False)
-        d.quick_stop = self.sdo[axis].value(plan.QUICK_STOP_DECELERATION) * self.count_m[axis]  # as stored
-        self.nmt[axis] = PRE_OPERATIONAL
-        self._boot_up.add(axis)
+        self.nodes[axis].reboot()
 
     # -- one period ----------------------------------------------------------------------
     def _apply_pendant_events(self) -> None:
@@ -310,11 +277,10 @@ class Simulator:
             if f.kind == "drive_reboot" and f.active(self.t_s) and k not in self._rebooted:
                 self._rebooted.add(k)
                 self.reboot(f.source)
-        self._consume_master_heartbeat()
         velocities = {"X": s.vcx, "Y": s.vcy, "Z": s.length_rate_mps}
         before = {axis: drive.velocity_reference for axis, drive in self.drives.items()}
-        for axis, drive in self.drives.items():
-            drive.period(PERIOD_S, velocities[axis])
+        for axis, node in self.nodes.items():  # (its consumer of the firmware's heartbeat too)
+            node.period(PERIOD_S, velocities[axis])
         # a drive in cyclic synchronous velocity interpolates its setpoint over the SYNC
         # period (CiA 402's interpolation period, 0x60C2) rather than stepping it
         ramp = {axis: (before[axis], drive.velocity_reference - before[axis])
@@ -339,54 +305,35 @@ class Simulator:
         self.cycle += 1
         self.t_s = self.cycle * PERIOD_S
 
-    def _consume_master_heartbeat(self) -> None:
-        """The drives' consumer heartbeat of the firmware (from the first one heard):
-        lost, each drive does what its 0x6007 says, a quick stop, and sends EMCY 0x8130."""
-        if self._master_seen is None or self._master_lost:
-            return
-        late = [a for a in self.drives if (c := self._consumer_cycles(a)) is not None
-                and self.cycle - self._master_seen > c]
-        if not late:
-            return
-        self._master_lost = True
-        for axis in late:
-            d = self.drives[axis]
-            if self.nmt[axis] != OPERATIONAL:
-                continue
-            option = self.sdo[axis].value(plan.ABORT_CONNECTION_OPTION)  # 0x6007
-            if option == plan.ABORT_FAULT:
-                d.fault()
-            elif option == plan.ABORT_DISABLE_VOLTAGE and d.state != DriveState.FAULT:
-                d.state = DriveState.SWITCH_ON_DISABLED
-            elif option == plan.ABORT_QUICK_STOP and d.state == DriveState.OPERATION_ENABLED:
-                d.state = DriveState.QUICK_STOP_ACTIVE
-            self._emcys.append((axis, EMCY_HEARTBEAT))
-
-    def _canopen_frames(self) -> dict[str, object]:
-        """This SYNC's heartbeats that are due (each node's own timer, here on the SYNCs),
-        boot-ups, and EMCYs (a drive entering or leaving its fault)."""
-        out: dict[str, object] = {}
-        for axis, d in self.drives.items():
-            fault = d.state == DriveState.FAULT
-            if fault != self._was_fault[axis]:
-                self._emcys.append((axis, EMCY_GENERIC if fault else 0))
-                self._was_fault[axis] = fault
+    def _node_heartbeats(self) -> dict[str, object]:
+        """Our sensor nodes' heartbeats due at this SYNC (each node's own timer, here on
+        the SYNCs)."""
         silent = {f.source for f in self._active("heartbeat_loss")}
-        for name, spec in self._hb_specs:
-            axis = name[9] if name.startswith("HB_DRIVE_") else None
-            if axis in self._boot_up:
-                out[name] = Heartbeat(BOOT_UP)
-            elif spec.schedule.due(self.syncs - 1) and axis not in silent \
-                    and (axis is None or self.sdo[axis].value(0x1017)):  # producer time 0: none
-                out[name] = Heartbeat(self.nmt[axis] if axis else OPERATIONAL)
-        self._boot_up.clear()
-        for axis, code in self._emcys:
-            out[f"DRIVE_{axis}_EMCY"] = Emcy(code, error_register_bits(code) if code else 0, 0)
-        self._emcys.clear()
+        return {name: Heartbeat(OPERATIONAL) for name, spec in self._hb_specs
+                if spec.schedule.due(self.syncs - 1) and name not in silent}
+
+    def _drive_frames(self) -> list[tuple[str | None, can.Message]]:
+        """The drives' frames of this SYNC: fed the encoders' counts, the SYNC to their
+        network (the RPDOs since the last one take effect, the synchronous TPDOs go out),
+        whatever else they sent since (EMCY, boot-up), and their heartbeats due. Named
+        where the codec knows the identifier, for the frame faults."""
+        for axis, node in self.nodes.items():
+            fb = self.feedback[axis]
+            node.feed_counts(fb.counts() - self._count_zero[axis],
+                             round((fb._counts[1] - fb._counts[0]) / PERIOD_S))
+        self.network.notify(plan.SYNC_COB_ID, self._sync_data, self.t_s)
+        silent = {plan.heartbeat_id(plan.DRIVE_NODES[f.source]) for f in self._active("heartbeat_loss")
+                  if f.source in plan.DRIVE_NODES}
+        out = []
+        for msg in (*self.bus.take(), *self.bus.due(self.t_s, silent)):
+            spec = self.codec.by_id.get(msg.arbitration_id)
+            out.append((spec.name if spec else None, msg))
         return out
 
-    def _frame_contents(self) -> dict[str, object]:
-        """Every node's frame contents for this SYNC, after the sensor faults."""
+    def _frame_contents(self, drive_frames) -> tuple[dict[str, object], list]:
+        """Every node's frame contents for this SYNC, after the sensor faults: our nodes'
+        as frame contents; the drives' as the frames they sent, except the TPDO1s a
+        content fault (offset, noise, rail, stuck) is on, decoded to be changed."""
         sen = self.sensors
         drift = {f.source: f.drift_per_s * (self.t_s - f.start_s) for f in self._active("drift")}
         frames = {
@@ -394,18 +341,22 @@ class Simulator:
             "WINCH_SENSOR": sen.winch(drift.get("WINCH_SENSOR", 0.0)),
             "LOAD_CELL": sen.load_cell(drift.get("LOAD_CELL", 0.0)),
             "ACCELEROMETER": sen.accelerometer(drift.get("ACCELEROMETER", 0.0), self.t_s),
-            # TPDO1, sent only when operational (NMT)
-            **{f"DRIVE_{a}_STATUS": DrivePdoStatus(self.drives[a].status_word | _REMOTE,
-                                                   self.feedback[a].counts() - self._count_zero[a])
-               for a in "XYZ" if self._pdo_valid(a, 0x1800)},
         }
         spec = self.codec.specs["PENDANT"]
         if spec.schedule.due(self.syncs - 1):
             p = self.pendant
             frames["PENDANT"] = Pendant(int(p.deadman), int(p.mode), int(p.float_on), int(p.fault_reset),
                                         int(p.stop), p.target_x_m, p.target_y_m, p.target_length_m)
+        frames.update(self._node_heartbeats())
+        touched = {f.source for f in self.sc.faults if f.kind in ("offset", "noise", "rail", "stuck")
+                   and f.active(self.t_s)}
+        raw = []
+        for name, msg in drive_frames:
+            if name in touched and name.endswith("_STATUS"):
+                frames[name], _ = self.codec.decode(self.codec.specs[name], msg.data)
+            else:
+                raw.append((name, msg))
         self._analogue_faults(frames)
-        frames.update(self._canopen_frames())
         stuck_now = {f.source for f in self._active("stuck")}
         for name in list(self._stuck):
             if name not in stuck_now:
@@ -413,7 +364,7 @@ class Simulator:
         for name in stuck_now:
             if name in frames:
                 frames[name] = self._stuck.setdefault(name, frames[name])
-        return frames
+        return frames, raw
 
     def _analogue_faults(self, frames: dict[str, object]) -> None:
         """Offset steps, noise bursts and rails on a source's analogue value, kept
@@ -470,10 +421,15 @@ class Simulator:
         self.feedback["Z"].latch(s.length_m - self.sc.payload.cm_offset_m + s.length_rate_mps * ahead)
         self.syncs += 1
         self._apply_pendant_events()
+        self._sync_data = b"" if sync_counter is None else bytes([sync_counter])
+        contents, raw = self._frame_contents(self._drive_frames())
         out = []
-        for name, frame in self._frame_contents().items():
-            msg = self.packer.pack(name, self.saturated(name, frame))
-            msg = self._frame_faults(name, msg)
+        for name, frame in contents.items():
+            msg = self._frame_faults(name, self.packer.pack(name, self.saturated(name, frame)))
+            if msg is not None:
+                out.append(msg)
+        for name, msg in raw:
+            msg = self._frame_faults(name, msg) if name is not None else msg
             if msg is not None:
                 out.append(msg)
         while self._delayed and self._delayed[0][0] <= self.cycle:

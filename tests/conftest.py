@@ -1,4 +1,5 @@
 import os
+import threading
 
 import pytest
 
@@ -19,6 +20,65 @@ def must_run_on_ci(ok: bool, reason: str) -> None:
 @pytest.fixture(scope="session")
 def codec() -> Codec:
     return Codec()
+
+
+#: batches that start in the background as soon as the tests are collected, when a selected
+#: test needs them: name -> (nodeid prefix of the tests that use it, function(out folder))
+EARLY: dict[str, tuple[str, object]] = {}
+_started: dict[str, "_Background"] = {}
+
+
+class _Background:
+    """One early batch on a thread of its own (it waits on its subprocess: the GIL is free)."""
+
+    def __init__(self, fn, out):
+        self.out = out
+        self._value = self._error = None
+        self._thread = threading.Thread(target=self._run, args=(fn, out), daemon=True)
+        self._thread.start()
+
+    def _run(self, fn, out):
+        try:
+            self._value = fn(out)
+        except BaseException as exc:  # handed to the test that waits for it
+            self._error = exc
+
+    def result(self, timeout_s: float):
+        self._thread.join(timeout_s)
+        if self._thread.is_alive():
+            raise TimeoutError(f"the background batch in {self.out} still runs after {timeout_s:g} s")
+        if self._error is not None:
+            raise self._error
+        return self._value
+
+
+def register_early(name: str, nodeid_prefix: str, fn) -> None:
+    """``fn(out)`` runs in the background from the end of collection on when a selected
+    test's node ID starts with ``nodeid_prefix`` (the user-mode Linux lockstep batch: its
+    own kernel on the second core while the rest of the suite runs on the first)."""
+    EARLY[name] = (nodeid_prefix, fn)
+
+
+def early(name: str, timeout_s: float):
+    """(out folder, what ``fn`` returned) of an early batch, waited for; None when it
+    was not started (its tests not selected, or collected too late)."""
+    batch = _started.get(name)
+    return None if batch is None else (batch.out, batch.result(timeout_s))
+
+
+def wait_for_early_batches(timeout_s: float) -> None:
+    """Wait until every early batch has ended (a real-time run wants the cores to itself)."""
+    for batch in list(_started.values()):
+        try:
+            batch.result(timeout_s)
+        except Exception:  # noqa: BLE001  (its own test reports it)
+            pass
+
+
+def pytest_collection_finish(session):
+    for name, (prefix, fn) in EARLY.items():
+        if name not in _started and any(item.nodeid.startswith(prefix) for item in session.items):
+            _started[name] = _Background(fn, session.config._tmp_path_factory.mktemp(name))
 
 
 def pytest_configure(config):

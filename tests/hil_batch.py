@@ -27,6 +27,7 @@ CASES = {
     "overload": ("hil_overload", {}),
     "slack": ("hil_slack", {}),
     "reboot": ("hil_reboot", {}),
+    "drive_faults": ("hil_drive_faults", {}),
     "kill_sim": ("hil_sim_crash", {"sim_dies": True}),
 }
 

@@ -127,6 +127,40 @@ def test_an_emcy_is_a_drive_fault_said_in_words_and_its_reset_is_said_too():
     assert reset is not None and 4.0 <= reset < 4.1  # the firmware's fault reset cleared the drive
 
 
+def test_one_fault_reset_clears_a_drive_in_fault_once_it_has_left_it():
+    """A drive in FAULT leaves it only on the control word's fault reset, sent in the
+    press's period and taken at the next SYNC: the press is held until the drive's status
+    word has left FAULT, then the reset applies (one press), and the crane starts again."""
+    ls, rec = _run([{"kind": "drive_fault", "source": "Y", "start_s": FAULT_AT, "duration_s": 0.5}], 6.0,
+                   events=[{"at_s": 4.0, "fault_reset": "on"}, {"at_s": 4.1, "fault_reset": "off"}])
+    told = _first(rec, "fault reset: drive Y told to reset its fault (control word bit 7)")
+    left = _first(rec, "drive Y left its fault: the fault reset applies")
+    assert told is not None and 4.0 <= told <= 4.0 + 2 * PERIOD_S, rec.events
+    assert left is not None and told < left <= told + 3 * PERIOD_S, rec.events
+    assert _first(rec, "reset: drive_fault") == left == _first(rec, "mode: FAULT -> STARTUP")
+    press = round(told / PERIOD_S)
+    assert ls.sim.drives["Y"].state.value != "fault"
+    assert ls.state.faults == 0 and ls.state.mode != FirmwareMode.FAULT, rec.events
+    assert rec.truth[press - 2]["drive_y"] == "fault"  # (in FAULT until the press)
+
+
+def test_a_fault_reset_lapses_while_the_drive_stays_in_fault():
+    """The drive's fault still there (its cause not gone): the held reset lapses after
+    DRIVE_FAULT_RESET_S, said, and nothing is reset; a later press once the cause is gone
+    clears it."""
+    from firmware.supervision import DRIVE_FAULT_RESET_S
+    ls, rec = _run([{"kind": "drive_fault", "source": "Y", "start_s": FAULT_AT, "duration_s": 1.5}], 6.0,
+                   events=[{"at_s": 4.0, "fault_reset": "on"}, {"at_s": 4.1, "fault_reset": "off"},
+                           {"at_s": 5.0, "fault_reset": "on"}, {"at_s": 5.1, "fault_reset": "off"}])
+    told = _first(rec, "fault reset: drive Y told to reset its fault")
+    lapsed = _first(rec, f"drive Y still in fault {DRIVE_FAULT_RESET_S:g} s after the fault reset")
+    assert told is not None and lapsed is not None, rec.events
+    assert abs(lapsed - told - DRIVE_FAULT_RESET_S) <= 2 * PERIOD_S, (told, lapsed)
+    assert not any(e.startswith("reset: ") and k * PERIOD_S < 5.0 for k, e in rec.events), rec.events
+    assert _first(rec, "drive Y left its fault") is not None and _first(rec, "drive Y left its fault") > 5.0
+    assert ls.state.faults == 0, rec.events
+
+
 def test_a_lost_drive_heartbeat_is_a_drive_fault_after_its_consumer_time():
     ls, rec = _run([{"kind": "heartbeat_loss", "source": "Z", "start_s": FAULT_AT}])
     timeout = ls.config.drives.heartbeat_timeout_s
@@ -361,8 +395,8 @@ def test_a_drive_that_started_itself_after_its_reset_is_configured_again():
     def factory_reboot(axis):
         reboot(axis)
         due[axis] = sim.cycle + 20
-        sim.sdo[axis].values[(0x1016, 1)] = 0
-        sim.sdo[axis].values[(0x6007, 0)] = 1
+        sim.sdo[axis].set_value(0x1016, 1, 0)
+        sim.sdo[axis].set_value(0x6007, 0, 1)
 
     def self_start():
         advance()

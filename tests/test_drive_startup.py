@@ -1,5 +1,6 @@
 """The service's start-up as the drives' NMT master (firmware/drive_startup.py) against
-the simulator's drives (their SDO server over the shipped EDS, hil_sim/sdo_server.py),
+the simulator's drives (CiA 402 slaves on the canopen library from the shipped EDS,
+hil_sim/canopen_drive.py),
 in one process on python-can's virtual bus: the full start-up with its read-back, and
 each way it can fail with one clear error."""
 import contextlib
@@ -9,6 +10,7 @@ import time
 
 import can
 import pytest
+from canopen.sdo import SdoAbortedError
 
 from drivers import canopen_plan as plan
 from drivers.bus import BusConfig, open_bus
@@ -16,7 +18,7 @@ from drivers.canopen_master import BootTimeout, ConfigurationError, IdentityMism
 from firmware.config import Config, ConfigError, from_dict
 from firmware.drive_startup import DriveRecovery, PortSender, start_drives
 from hil_sim import scenario
-from hil_sim.sdo_server import VALUE_RANGE, _Abort
+from hil_sim.canopen_drive import MAPPING_NOW, NOT_MAPPABLE, VALUE_RANGE
 from hil_sim.sim import OPERATIONAL, PRE_OPERATIONAL, Simulator
 
 _channels = iter(range(1000))
@@ -32,6 +34,8 @@ class Bench:
         self.bus = can.Bus(interface="virtual", channel=channel)
         self.sim = Simulator(scenario.from_dict({}))
         self.deaf = set(deaf)
+        for axis in self.deaf:
+            self.sim.nodes[axis].power_off()
         self.seen: list[str] = []
         self._stop = False
         self._thread = threading.Thread(target=self._pump, daemon=True)
@@ -45,15 +49,6 @@ class Bench:
                 continue
             spec = codec.by_id.get(msg.arbitration_id)
             self.seen.append(spec.name if spec else hex(msg.arbitration_id))
-            if spec and any(spec.name.startswith(f"DRIVE_{a}_") for a in self.deaf):
-                continue
-            if spec and spec.name == "NMT" and self.deaf:
-                # a powered-off drive hears no NMT either: the others do
-                for axis, node in plan.DRIVE_NODES.items():
-                    if axis not in self.deaf and msg.data[1] in (0, node):
-                        for answer in self.sim._nmt_command(axis, msg.data[0]):
-                            self.bus.send(answer)
-                continue
             for answer in self.sim.on_frame(msg):
                 self.bus.send(answer)
 
@@ -118,6 +113,7 @@ def test_the_drives_quick_stop_is_the_sites_in_each_drives_counts(bench_factory)
     cfg = from_dict({"drives": {"quick_stop_deceleration_mps2": 3.0, "counts_per_m_z": 40_000.0}})
     start_drives(b.port, cfg, lambda _: None)
     assert [b.sim.sdo[a].value(plan.QUICK_STOP_DECELERATION) for a in "XYZ"] == [300_000, 300_000, 120_000]
+    b.sim.advance()  # (a drive takes its new ramps at its next period)
     assert b.sim.drives["X"].quick_stop == pytest.approx(3.0)
     with pytest.raises(ConfigError, match="drives.quick_stop_deceleration_mps2 = 1.0: must not be below "
                                           "safety.stop_deceleration_mps2 = 1.5"):
@@ -133,7 +129,7 @@ def test_a_drive_that_never_boots_is_named(bench_factory):
 def test_a_drive_that_is_not_the_edss_is_refused_in_one_error(bench_factory):
     b = bench_factory()
     b.sim.sdo["Z"].stored[(0x1018, 2)] = 0x999
-    b.sim.sdo["Z"].reset(communication_only=False)
+    b.sim.reboot("Z")
     with pytest.raises(IdentityMismatch, match=r"drive Z \(node 3\): identity vendor 0x0043524E product "
                                                r"0x00000999, the EDS .* describes .* product 0x00000402"):
         start_drives(b.port, Config(), lambda _: None)
@@ -142,34 +138,54 @@ def test_a_drive_that_is_not_the_edss_is_refused_in_one_error(bench_factory):
 
 def test_an_sdo_abort_is_said_in_words_with_its_object(bench_factory):
     b = bench_factory()
-    server = b.sim.sdo["Y"]
-    write = server._write
 
-    def no_csv(index, subindex, var, raw):  # a drive without cyclic synchronous velocity
-        if index == plan.MODES_OF_OPERATION and raw == plan.MODE_CYCLIC_SYNC_VELOCITY:
-            raise _Abort(VALUE_RANGE)
-        write(index, subindex, var, raw)
-    server._write = no_csv
+    def no_csv(index, subindex, od, data):  # a drive without cyclic synchronous velocity
+        if index == plan.MODES_OF_OPERATION and data[0] == plan.MODE_CYCLIC_SYNC_VELOCITY:
+            raise SdoAbortedError(VALUE_RANGE)
+    b.sim.nodes["Y"].node.add_write_callback(no_csv)
     with pytest.raises(ConfigurationError, match=r"drive Y \(node 2\).*0x6060.*SDO abort 0x06090030: "
                                                  r"Value range of parameter exceeded"):
         start_drives(b.port, Config(), lambda _: None)
 
 
-def test_the_drives_refuse_a_mapping_they_cannot_send(bench_factory):
-    """The simulator's drives have fixed PDO contents: a mapping of another object is
-    refused (SDO abort 0x06040041), as a drive with fixed mappings refuses it."""
-    b = bench_factory()
-    server = b.sim.sdo["X"]
-    disable = bytes([0x23, 0x00, 0x18, 0x01]) + (plan.tpdo1_id(1) | 1 << 31).to_bytes(4, "little")
-    assert server.request(disable)[0] == 0x60
-    other = bytes([0x23, 0x00, 0x1A, 0x01]) + (0x606C0020).to_bytes(4, "little")  # velocity actual
-    answer = server.request(other)
-    assert answer[0] == 0x80 and int.from_bytes(answer[4:], "little") == 0x06040041
-    # and none at all while the PDO is valid
-    enable = bytes([0x23, 0x00, 0x18, 0x01]) + plan.tpdo1_id(1).to_bytes(4, "little")
-    assert server.request(enable)[0] == 0x60
-    same = bytes([0x23, 0x00, 0x1A, 0x01]) + (0x60410010).to_bytes(4, "little")
-    assert int.from_bytes(server.request(same)[4:], "little") == 0x06040043
+def _sdo_write(sim, node, index, subindex, value, size=4):
+    """One expedited SDO download to a simulated drive: (answer's command byte, abort code)."""
+    request = bytes([0x23 | (4 - size) << 2, index & 0xFF, index >> 8, subindex]) + value.to_bytes(4, "little")
+    rx, tx = plan.sdo_ids(node)
+    answers = [m for m in sim.on_frame(can.Message(arbitration_id=rx, data=request, is_extended_id=False))
+               if m.arbitration_id == tx]
+    assert len(answers) == 1
+    return answers[0].data[0], int.from_bytes(answers[0].data[4:8], "little")
+
+
+def test_the_mapping_the_master_writes_is_the_mapping_the_drive_sends():
+    """A drive's TPDO1 remapped by SDO (velocity actual, then the status word) is sent so
+    from the next SYNC on; a mapping while the PDO is valid, or of an object that cannot
+    be mapped, is refused with its CiA 301 abort."""
+    sim = Simulator(scenario.from_dict({}))
+    cob = plan.tpdo1_id(1)
+    assert _sdo_write(sim, 1, 0x1A00, 1, 0x606C0020) == (0x80, MAPPING_NOW)  # the PDO is valid
+    assert _sdo_write(sim, 1, 0x1800, 1, cob | 1 << 31) == (0x60, 0)       # disabled
+    assert _sdo_write(sim, 1, 0x1A00, 0, 0, size=1) == (0x60, 0)
+    assert _sdo_write(sim, 1, 0x1A00, 1, 0x10180120) == (0x60, 0)  # an entry is taken while the count is 0...
+    assert _sdo_write(sim, 1, 0x1A00, 0, 1, size=1) == (0x80, NOT_MAPPABLE)  # ...the identity is not mappable
+    assert _sdo_write(sim, 1, 0x1A00, 1, 0x606C0020) == (0x60, 0)  # velocity actual
+    assert _sdo_write(sim, 1, 0x1A00, 2, 0x60410010) == (0x60, 0)  # status word
+    assert _sdo_write(sim, 1, 0x1A00, 0, 2, size=1) == (0x60, 0)
+    disabled = [m for m in sim.period() if m.arbitration_id == cob]
+    assert disabled == []  # not sent while disabled
+    assert _sdo_write(sim, 1, 0x1800, 1, cob) == (0x60, 0)
+    sim.plant.s.vcx = 0.2  # the cart moving: a velocity the drive reports
+    for _ in range(3):
+        sent = [m for m in sim.period() if m.arbitration_id == cob]
+    node = sim.nodes["X"]
+    assert len(sent) == 1 and len(sent[0].data) == 6
+    assert int.from_bytes(sent[0].data[:4], "little", signed=True) == node.value(plan.VELOCITY_ACTUAL) != 0
+    assert int.from_bytes(sent[0].data[4:6], "little") == node.value(plan.STATUS_WORD)
+    assert node.configured() == ["0x1A00: 0x606C0020, 0x60410010"]  # not the plan's any more
+    others = [m for m in sim.period() if m.arbitration_id == plan.tpdo1_id(2)]
+    assert len(others) == 1 and len(others[0].data) == 6  # drive Y: status word + position, as planned
+    assert int.from_bytes(others[0].data[:2], "little") == sim.nodes["Y"].value(plan.STATUS_WORD)
 
 
 @contextlib.contextmanager

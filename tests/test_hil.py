@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import must_run_on_ci
+from conftest import early, must_run_on_ci, register_early, wait_for_early_batches
 
 from drivers import netns, uml
 from drivers.bus import UDP_MULTICAST_GROUP
@@ -29,14 +29,29 @@ BATCH = HERE / "hil_batch.py"
 CONFIG = load_config(HERE / "data" / "hil_firmware.toml")
 DEG = math.pi / 180
 REALTIME_CASES = ["coop", "float", "kill_firmware", "silent", "crc", "disagree", "overload", "slack",
-                  "reboot", "kill_sim"]
-LOCKSTEP_CASES = ["coop", "float", "silent", "crc", "reboot", "kill_sim"]
+                  "reboot", "drive_faults", "kill_sim"]
+LOCKSTEP_CASES = ["coop", "float", "silent", "crc", "reboot", "drive_faults", "kill_sim"]
+
+
+def _lockstep_batch(out: Path):
+    """The lockstep cases inside user-mode Linux (None when it is not available here)."""
+    if not uml.available()[0]:
+        return None
+    return uml.run([sys.executable, str(BATCH), "--interface", "socketcan", "--channel", "vcan0",
+                    "--clock", "lockstep", "--out", str(out), "--cases", ",".join(LOCKSTEP_CASES)],
+                   timeout_s=900)
+
+
+# lockstep is deterministic, so it needs no quiet machine: its batch (about three minutes)
+# starts at the end of collection and runs on the second core beside the rest of the suite
+register_early("hil-lockstep", "tests/test_hil.py::test_lockstep_over_socketcan_in_uml", _lockstep_batch)
 
 
 @pytest.fixture(scope="module")
 def realtime_runs(tmp_path_factory):
     ok, why = netns.available()
     must_run_on_ci(ok, why)
+    wait_for_early_batches(900)  # the real-time processes get the cores to themselves
     out = tmp_path_factory.mktemp("hil-realtime")
     with netns.namespace("crane-hil") as ns:
         proc = subprocess.run(netns.exec_argv(ns, [sys.executable, str(BATCH), "--interface", "udp_multicast",
@@ -51,10 +66,11 @@ def realtime_runs(tmp_path_factory):
 def lockstep_runs(tmp_path_factory):
     ok, why = uml.available()
     must_run_on_ci(ok, why)
-    out = tmp_path_factory.mktemp("hil-lockstep")
-    result = uml.run([sys.executable, str(BATCH), "--interface", "socketcan", "--channel", "vcan0",
-                      "--clock", "lockstep", "--out", str(out), "--cases", ",".join(LOCKSTEP_CASES)],
-                     timeout_s=900)
+    done = early("hil-lockstep", 900)
+    if done is None:  # (not started at collection: run it now)
+        out = tmp_path_factory.mktemp("hil-lockstep")
+        done = out, _lockstep_batch(out)
+    out, result = done
     assert result.returncode == 0, result.stdout + result.stderr + result.console[-2000:]
     return out
 
@@ -202,6 +218,32 @@ def check_reboot(rec: Record):
     moved = [yy for tt, yy in zip(t, y) if tt > 6.1]
     assert max(moved) - min(moved) > 0.03, (min(moved), max(moved))
     _commands_within_limits(rec)
+
+
+def check_drive_faults(rec: Record):
+    """A standard drive's own reports over the bus (scenario hil_drive_faults): the
+    bridge's drive faults, its EMCY a drive fault and a stop; one fault reset (the control
+    word's bit 7, held until the drive has left FAULT) and the crane moves again; then the
+    winch drive's heartbeat lost, a drive fault and a stop to rest."""
+    out = rec.firmware_out
+    for said in ("drive X EMCY 0x1000 (Generic Error), error register 0x01 (generic)",
+                 "fault reset: drive X told to reset its fault (control word bit 7)",
+                 "drive X left its fault: the fault reset applies", "drive X EMCY error reset (its errors cleared)",
+                 "drive Z: heartbeat lost"):
+        assert said in out, out
+    ev = rec.events()
+    faults = [k for k, e in enumerate(ev) if "fault: drive_fault" in e]
+    assert len(faults) == 2, out
+    for i in faults:
+        assert "-> CONTROLLED_STOP" in ev[i + 1] and "CONTROLLED_STOP -> FAULT" in ev[i + 2], out
+    assert any(ln.split(" s: ", 1)[-1] == "reset: drive_fault" for ln in out.splitlines()), out
+    assert [e.split(": ", 2)[-1] for e in ev if "-> COOPERATION" in e] == ["mode: IDLE -> COOPERATION"] * 2, out
+    t, x = rec.column("t_s"), rec.column("x_m")
+    moved = [xx for tt, xx in zip(t, x) if 5.0 < tt < 5.6]
+    assert max(moved) - min(moved) > 0.02, (min(moved), max(moved))  # pushed again after the reset
+    for axis in "XYZ":
+        assert rec.commands[axis][-1][1].target_velocity_mps == 0.0
+    assert abs(rec.truth[-1]["vx_mps"]) < 0.01 and abs(rec.truth[-1]["vy_mps"]) < 0.01
 
 
 def check_overload(rec: Record):

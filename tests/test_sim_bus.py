@@ -121,9 +121,13 @@ def test_drive_rejects_a_command_of_the_wrong_length(bench_factory):
     for data in (msg.data[:-1], bytes(msg.data) + b"\0"):
         b.fw_port.send(can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False))
     b.cycle()
-    assert b.sim.receiver["DRIVE_X_CMD"].health.length_errors == 2
+    b.cycle()  # (a synchronous RPDO takes effect at the SYNC after it)
+    assert b.sim.nodes["X"].length_errors == 2
+    assert [code for code, _ in b.sim.nodes["X"].emcy_sent] == [0x8210, 0x8220]  # too short, too long
     assert b.sim.drives["X"].target_mps == 0.0
     b.fw_port.send(msg)  # the same command well formed: taken, in m/s from its counts per second
+    b.cycle()
+    assert b.sim.drives["X"].target_mps == 0.0  # received, not yet at a SYNC
     b.cycle()
     assert b.sim.drives["X"].target_mps == pytest.approx(0.5)
 
