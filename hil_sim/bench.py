@@ -113,6 +113,8 @@ def run_pair(scenario: str, workdir: Path, interface: str, channel: str, *, cloc
     try:
         while True:
             if start is None:
+                if fw.poll() is not None:
+                    break  # the firmware ended before its first SYNC: its start-up failed
                 if FIRST_SYNC in (workdir / "sim.out").read_text() or time.monotonic() - launched > 60:
                     start = time.monotonic()
                 else:

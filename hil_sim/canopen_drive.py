@@ -201,7 +201,8 @@ class CanopenDrive:
     def __init__(self, network: canopen.Network, node_id: int, *, name: str = "", eds=None,
                  serial: int = 0, accel_max_mps2: float = 2.0, quick_stop_mps2: float = 5.0,
                  watchdog_cycles: int = 0, scaling: plan.Scaling | None = None,
-                 clock=time.monotonic, stored: dict | None = None):
+                 clock=time.monotonic, stored: dict | None = None,
+                 modes: tuple[int, ...] = (plan.MODE_PROFILE_VELOCITY, plan.MODE_CYCLIC_SYNC_VELOCITY)):
         self.network = network
         self.scaling = scaling or plan.Scaling()
         self.clock = clock
@@ -216,6 +217,7 @@ class CanopenDrive:
         #: the position counter on a reset node)
         self.on_reset: list = []
         self.length_errors = 0  # RPDOs shorter than their mapping (EMCY 0x8210, not taken)
+        self.modes = modes  # the modes of operation 0x6060 it supports
         self.node_id = node_id
         self.serial = serial
         network.add_node(self.node)
@@ -401,7 +403,7 @@ class CanopenDrive:
                 raise SdoAbortedError(VALUE_HIGH)
         else:
             value = data
-        if index == plan.MODES_OF_OPERATION and value not in (plan.MODE_PROFILE_VELOCITY, plan.MODE_CYCLIC_SYNC_VELOCITY):
+        if index == plan.MODES_OF_OPERATION and value not in self.modes:
             raise SdoAbortedError(VALUE_RANGE)
         if 0x1600 <= index < 0x1800 or 0x1A00 <= index < 0x1C00:
             self._check_mapping(index, subindex, value)

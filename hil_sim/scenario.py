@@ -87,6 +87,11 @@ class DrivesSection:
                                "node's own drum encoder is the coarse 50 um one")
     feedback_delay_cycles: int = num(1, 0, 10, doc="transport delay of a drive's reported position and velocity "
                                      "in periods (the drive latches at one SYNC, sends at the next)")
+    product_code: int = num(0x402, 0, 0xFFFF_FFFF, doc="the drives' product code, 0x1018:02 (the shipped EDS's "
+                            "0x402): another is a drive the firmware's start-up refuses, as a wrong drive fitted")
+    cyclic_sync_velocity: bool = flag(True, doc="the drives support cyclic synchronous velocity (0x6060 = 9); "
+                                      "without it a write of 9 is refused (SDO abort 0x06090030), as a drive "
+                                      "with profile velocity only refuses it")
 
 
 @dataclass(frozen=True)

@@ -162,11 +162,17 @@ class Simulator:
         for a, n in plan.DRIVE_NODES.items():
             # (its quick stop, 0x6085, in its counts/s^2: the scenario's deceleration until written)
             stored = {**plan_configuration(n, consumer_ms),
-                      (plan.QUICK_STOP_DECELERATION, 0): round(d.quick_stop_mps2 / self.count_m[a])}
+                      (plan.QUICK_STOP_DECELERATION, 0): round(d.quick_stop_mps2 / self.count_m[a]),
+                      (0x1018, 2): d.product_code}
+            modes = (plan.MODE_PROFILE_VELOCITY, plan.MODE_CYCLIC_SYNC_VELOCITY)
+            if not d.cyclic_sync_velocity:
+                modes = modes[:1]
+                stored[(plan.MODES_OF_OPERATION, 0)] = plan.MODE_PROFILE_VELOCITY
             node = CanopenDrive(self.network, n, name=a, serial=SERIAL_BASE + n,
                                 accel_max_mps2=d.winch_accel_max_mps2 if a == "Z" else d.accel_max_mps2,
                                 quick_stop_mps2=d.quick_stop_mps2, watchdog_cycles=wd,
-                                scaling=plan.Scaling(1.0 / self.count_m[a]), clock=self._clock, stored=stored)
+                                scaling=plan.Scaling(1.0 / self.count_m[a]), clock=self._clock, stored=stored,
+                                modes=modes)
             node.on_reset.append(lambda communication_only, a=a: self._restarted(a, communication_only))
             node.power_on()
             node.set_nmt(OPERATIONAL)

@@ -28,6 +28,8 @@ CASES = {
     "slack": ("hil_slack", {}),
     "reboot": ("hil_reboot", {}),
     "drive_faults": ("hil_drive_faults", {}),
+    "wrong_drive": ("hil_wrong_drive", {}),
+    "no_csv": ("hil_no_csv", {}),
     "kill_sim": ("hil_sim_crash", {"sim_dies": True}),
 }
 

@@ -123,12 +123,17 @@ def _lift_on(rope: dict, cfg: dict, mass_kg=45.0):
 def test_the_ropes_axial_mode_makes_a_first_order_8_hz_force_filter_unstable():
     """The reason for the shipped filter: 45 kg on the elastic rope, the force estimate's
     phantom (m times the payload's acceleration against the drum's through the stretch)
-    through a first-order 8 Hz filter and the 6 kg admittance grows until the crane faults;
-    the same lift on the rigid cable is smooth."""
+    through a first-order 8 Hz filter and the 6 kg admittance grows until the crane faults.
+    With the drives' real timing (a synchronous RPDO takes effect at the next SYNC: one
+    period more than the drives before them, which took a command the moment it came)
+    that filter does not hold the rigid cable either: the lift swings (the force estimate
+    between -9 and +30 N at 4 s) until the crane faults. The shipped filter lifts both
+    smoothly (test_person_sees_a_smooth_speed, and the rigid cable here)."""
     old = {"float": {"force_filter_order": 1, "force_filter_hz": 8.0}}
-    with pytest.raises(RuntimeError, match="implausible_physics|overload"):
-        _lift_on({}, old)
-    tr = _lift_on({"elastic": False}, old)
+    for rope in ({}, {"elastic": False}):
+        with pytest.raises(RuntimeError, match="implausible_physics|overload"):
+            _lift_on(rope, old)
+    tr = _lift_on({"elastic": False}, {})
     assert speed_response(tr.t, tr.truth["vpz_mps"], 0.2, START_S, START_S + 1.7)[0] <= 0.15
 
 

@@ -29,8 +29,8 @@ BATCH = HERE / "hil_batch.py"
 CONFIG = load_config(HERE / "data" / "hil_firmware.toml")
 DEG = math.pi / 180
 REALTIME_CASES = ["coop", "float", "kill_firmware", "silent", "crc", "disagree", "overload", "slack",
-                  "reboot", "drive_faults", "kill_sim"]
-LOCKSTEP_CASES = ["coop", "float", "silent", "crc", "reboot", "drive_faults", "kill_sim"]
+                  "reboot", "drive_faults", "wrong_drive", "no_csv", "kill_sim"]
+LOCKSTEP_CASES = ["coop", "float", "silent", "crc", "reboot", "drive_faults", "wrong_drive", "no_csv", "kill_sim"]
 
 
 def _lockstep_batch(out: Path):
@@ -246,6 +246,22 @@ def check_drive_faults(rec: Record):
     assert abs(rec.truth[-1]["vx_mps"]) < 0.01 and abs(rec.truth[-1]["vy_mps"]) < 0.01
 
 
+def _refused_at_start_up(folder: Path, said: str):
+    """The firmware's start-up failed in one line (``said`` in it) and it never cycled."""
+    out = (folder / "firmware.out").read_text()
+    summary = json.loads((folder.parent / "summary.json").read_text())[folder.name]
+    assert summary["firmware_rc"] == 3, out
+    failed = [ln for ln in out.splitlines() if "drive start-up failed" in ln]
+    assert len(failed) == 1 and said in failed[0], out
+    assert "mode: STARTUP -> IDLE" not in out, out  # the loop never ran
+
+
+STARTUP_REFUSED = {
+    "wrong_drive": r"drive X (node 1): identity vendor 0x0043524E product 0x00000999, the EDS",
+    "no_csv": "drive X (node 1): writing 0x6060:00 = 0x9: SDO abort 0x06090030: Value range of parameter exceeded",
+}
+
+
 def check_overload(rec: Record):
     """Overload inhibits lifting (SPEC 6): it latches, and the winch never lifts."""
     assert any("fault: overload" in e for e in rec.events())
@@ -275,6 +291,8 @@ CHECKS = {name[6:]: fn for name, fn in globals().items() if name.startswith("che
 
 @pytest.mark.parametrize("case", REALTIME_CASES)
 def test_realtime_over_udp_multicast(realtime_runs, case):
+    if case in STARTUP_REFUSED:
+        return _refused_at_start_up(realtime_runs / case, STARTUP_REFUSED[case])
     rec = Record(realtime_runs / case)
     CHECKS[case](rec)
     _commands_within_limits(rec)
@@ -282,6 +300,8 @@ def test_realtime_over_udp_multicast(realtime_runs, case):
 
 @pytest.mark.parametrize("case", LOCKSTEP_CASES)
 def test_lockstep_over_socketcan_in_uml(lockstep_runs, case):
+    if case in STARTUP_REFUSED:
+        return _refused_at_start_up(lockstep_runs / case, STARTUP_REFUSED[case])
     rec = Record(lockstep_runs / case)
     assert rec.summary["bus"] == "socketcan:vcan0" and rec.summary["clock"] == "lockstep"
     CHECKS[case](rec)
