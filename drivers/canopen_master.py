@@ -360,12 +360,18 @@ class CanopenMaster:
         logger.info("drives operational: %s", ", ".join(self.name(n) for n in self.drives.values()))
         return dict(self.identities)
 
-    def recover(self, node: int) -> Identity:
+    def recover(self, node: int, expected: Identity | None = None) -> Identity:
         """A drive that rebooted mid-run: identity, configuration and NMT start again,
         then its ``rebooted`` flag is cleared (blocking SDO: outside the 2 ms period). A
-        stopped node answers no SDO: it is sent to pre-operational first."""
+        stopped node answers no SDO: it is sent to pre-operational first. ``expected``:
+        its identity at start-up; another (its serial, revision or product changed: a
+        drive swapped while the crane was up) is refused, as nothing of the old drive's
+        position carries over to it."""
         self.nodes[node].nmt.send_command(0x80)
         ident = self.check_identity(node)
+        if expected is not None and ident != expected:
+            raise IdentityMismatch(f"{self.name(node)}: {ident} now, {expected} at start-up: another drive; its "
+                                   "position does not carry over (restart the service: start-up homes it)")
         self.configure(node)
         self.nodes[node].nmt.send_command(0x01)
         with self._lock:

@@ -115,8 +115,10 @@ poweroff -f
 
 
 def run(argv: list[str], timeout_s: float = 600, mem: str = "1G",
-        cwd: str | None = None) -> UmlResult:
-    """Run ``argv`` under user-mode Linux with vcan0 up; the host filesystem is shared."""
+        cwd: str | None = None, on_start=None) -> UmlResult:
+    """Run ``argv`` under user-mode Linux with vcan0 up; the host filesystem is shared.
+    ``on_start(pid)``: called with the guest's process group once it runs (to kill it
+    from another thread)."""
     ok, why = available()
     if not ok:
         raise RuntimeError(why)
@@ -135,6 +137,8 @@ def run(argv: list[str], timeout_s: float = 600, mem: str = "1G",
         proc = subprocess.Popen(boot, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT, preexec_fn=_deny_xstate_regset,
                                 start_new_session=True)
+        if on_start is not None:
+            on_start(proc.pid)
         try:
             out, _ = proc.communicate(timeout=timeout_s)
             console = out.decode(errors="replace")

@@ -194,10 +194,11 @@ def main(argv: list[str] | None = None) -> int:
     svc = config.service
     for problem in realtime.apply(svc.realtime_priority, svc.cpu, svc.lock_memory):
         print(f"crane-firmware: {problem}", file=sys.stderr)
+    identities = {}
     if config.drives.startup:
         # the drives' NMT master, before the loop (SDO and NMT never run in the period)
         try:
-            start_drives(port, config, _say)
+            identities = start_drives(port, config, _say)
         except StartupError as exc:
             print(f"crane-firmware: drive start-up failed: {exc}", file=sys.stderr)
             port.close()
@@ -218,7 +219,8 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGUSR1, lambda *_: log.put(_print_stats, loop_ref[0]) if loop_ref else None)
     hooks, outboxes = _hooks(args, config, blackbox, log, loop_ref, stopping)
     # a drive that resets mid-run is configured again on the operator's reset, by a thread
-    recovery = DriveRecovery(PortSender(port, hooks.recorder), config) if config.drives.startup else None
+    recovery = (DriveRecovery(PortSender(port, hooks.recorder), config, identities=identities)
+                if config.drives.startup else None)
     loop = FirmwareLoop(port, config, lockstep=args.lockstep, hooks=hooks, recovery=recovery)
     loop_ref.append(loop)
     _say(f"crane-firmware: running on {bus.describe()}{' (lockstep)' if args.lockstep else ''}, {1 / PERIOD_S:g} Hz")

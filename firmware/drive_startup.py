@@ -90,8 +90,11 @@ class DriveRecovery:
     ``events()``, never blocking. ``sender``: what the library sends (the service's port,
     or the lockstep's simulator)."""
 
-    def __init__(self, sender, config: Config, threaded: bool = True):
+    def __init__(self, sender, config: Config, threaded: bool = True,
+                 identities: dict[int, Identity] | None = None):
         d = config.drives
+        #: each drive's identity at start-up (node -> Identity): another after a reset is refused
+        self.identities = dict(identities or {})
         self.network = canopen.Network(sender)  # no notifier: the loop hands it the answers
         self.master = CanopenMaster(self.network, eds=d.eds or None, config=drive_config(config),
                                     sdo_timeout_s=d.sdo_timeout_s)
@@ -131,7 +134,7 @@ class DriveRecovery:
         for axis in axes:
             node = plan.DRIVE_NODES[axis]
             try:
-                ident = self.master.recover(node)
+                ident = self.master.recover(node, self.identities.get(node))
                 self._reports.put((axis, True, f"{self.master.name(node)}: {ident}; configured again, NMT start sent"))
             except StartupError as exc:
                 self._reports.put((axis, False, f"drive {axis}: configuring it again failed: {exc}"))

@@ -181,7 +181,7 @@ def drive_recovery(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bo
     A drive in FAULT (its status word) leaves it only on the control word's fault reset,
     which goes out in the press's period and takes effect at the next SYNC: the press is
     held until every such drive has left FAULT, then applies (one press), or lapses after
-    ``DRIVE_FAULT_RESET_S`` with the drive still in it (its fault is not gone).
+    ``[drives] fault_reset_timeout_s`` with the drive still in it (its fault is not gone).
     Returns this period's reset and the events."""
     s.reconfigure, events = (), []
     s.fault_reset_pulse = False
@@ -195,8 +195,8 @@ def drive_recovery(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bo
             return True, events
         if s.fault_reset_wait <= 0:
             s.fault_resetting = ()
-            events.append(f"drive {', '.join(still)} still in fault {DRIVE_FAULT_RESET_S:g} s after the fault "
-                          "reset: the reset lapsed (the drive fault stays)")
+            events.append(f"drive {', '.join(still)} still in fault {config.drives.fault_reset_timeout_s:g} s after "
+                          "the fault reset: the reset lapsed (the drive fault stays)")
         return reset, events
     if s.reconfiguring:
         s.reconfigure_done |= inp.drives_configured & set(s.reconfiguring)
@@ -234,16 +234,11 @@ def drive_recovery(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bo
         faulted = tuple(a for a in "XYZ" if _in_fault(inp, a))
         if faulted:
             s.fault_resetting, s.fault_reset_pulse = faulted, True
-            s.fault_reset_wait = round(DRIVE_FAULT_RESET_S / PERIOD_S)
+            s.fault_reset_wait = max(1, round(config.drives.fault_reset_timeout_s / PERIOD_S))
             events.append(f"fault reset: drive {', '.join(faulted)} told to reset its fault (control word bit 7); "
                           "the reset applies once it has left it")
             return False, events
     return reset, events
-
-
-#: how long a drive in FAULT may take to leave it after the control word's fault reset
-#: (a drive does it at the next SYNC; 0.2 s leaves room for a few lost frames)
-DRIVE_FAULT_RESET_S = 0.2
 
 
 def _in_fault(inp: CycleInputs, axis: str) -> bool:

@@ -1,4 +1,5 @@
 import os
+import signal
 import threading
 
 import pytest
@@ -34,14 +35,28 @@ class _Background:
     def __init__(self, fn, out):
         self.out = out
         self._value = self._error = None
+        self._group: int | None = None
         self._thread = threading.Thread(target=self._run, args=(fn, out), daemon=True)
         self._thread.start()
 
     def _run(self, fn, out):
         try:
-            self._value = fn(out)
+            self._value = fn(out, self._started)
         except BaseException as exc:  # handed to the test that waits for it
             self._error = exc
+
+    def _started(self, group: int) -> None:
+        self._group = group
+
+    def cancel(self) -> None:
+        """The session ends with the batch still running (its tests deselected by -x, or
+        interrupted): its process group killed, nothing left behind."""
+        if self._thread.is_alive() and self._group is not None:
+            try:
+                os.killpg(self._group, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            self._thread.join(10)
 
     def result(self, timeout_s: float):
         self._thread.join(timeout_s)
@@ -53,7 +68,8 @@ class _Background:
 
 
 def register_early(name: str, nodeid_prefix: str, fn) -> None:
-    """``fn(out)`` runs in the background from the end of collection on when a selected
+    """``fn(out, on_start)`` (``on_start(pid)`` with its subprocess's process group, so
+    that the session's end can kill it) runs in the background from the end of collection on when a selected
     test's node ID starts with ``nodeid_prefix`` (the user-mode Linux lockstep batch: its
     own kernel on the second core while the rest of the suite runs on the first)."""
     EARLY[name] = (nodeid_prefix, fn)
@@ -79,6 +95,11 @@ def pytest_collection_finish(session):
     for name, (prefix, fn) in EARLY.items():
         if name not in _started and any(item.nodeid.startswith(prefix) for item in session.items):
             _started[name] = _Background(fn, session.config._tmp_path_factory.mktemp(name))
+
+
+def pytest_sessionfinish(session, exitstatus):
+    for batch in _started.values():
+        batch.cancel()
 
 
 def pytest_configure(config):

@@ -13,8 +13,9 @@ from firmware.inputs import SOURCES
 from hil_sim.sim import NODE_HEARTBEATS
 
 CODEC = Codec()
-#: what the nodes answer SYNC k with: every source on its schedule, and the heartbeats
-#: due then (the simulator's nodes keep their heartbeats on the SYNCs)
+#: what the nodes answer SYNC k with: every source on its schedule, and our sensor nodes'
+#: heartbeats due then (they keep them on the SYNCs); the drives' heartbeats come on their
+#: own producer timers (0x1017), which the test checks apart
 SENT = [CODEC.specs[n] for n in (*(s.frame for s in SOURCES), *NODE_HEARTBEATS)]
 
 
@@ -38,6 +39,8 @@ with open_bus(BusConfig("udp_multicast", UDP_MULTICAST_GROUP)) as port:
             msg = port.recv(0.05)
             if msg is not None:
                 got.append(msg.arbitration_id)
+        while (msg := port.recv(0.02)) is not None:  # and whatever else came (a drive's heartbeat)
+            got.append(msg.arbitration_id)
         per_sync.append(sorted(got))
     out, _ = sim.communicate(timeout=20)
 print(json.dumps({"per_sync": per_sync, "due": [due(k) for k in range(syncs)],

@@ -146,16 +146,16 @@ def test_one_fault_reset_clears_a_drive_in_fault_once_it_has_left_it():
 
 def test_a_fault_reset_lapses_while_the_drive_stays_in_fault():
     """The drive's fault still there (its cause not gone): the held reset lapses after
-    DRIVE_FAULT_RESET_S, said, and nothing is reset; a later press once the cause is gone
-    clears it."""
-    from firmware.supervision import DRIVE_FAULT_RESET_S
+    [drives] fault_reset_timeout_s, said, and nothing is reset; a later press once the
+    cause is gone clears it."""
     ls, rec = _run([{"kind": "drive_fault", "source": "Y", "start_s": FAULT_AT, "duration_s": 1.5}], 6.0,
                    events=[{"at_s": 4.0, "fault_reset": "on"}, {"at_s": 4.1, "fault_reset": "off"},
                            {"at_s": 5.0, "fault_reset": "on"}, {"at_s": 5.1, "fault_reset": "off"}])
     told = _first(rec, "fault reset: drive Y told to reset its fault")
-    lapsed = _first(rec, f"drive Y still in fault {DRIVE_FAULT_RESET_S:g} s after the fault reset")
+    timeout = ls.config.drives.fault_reset_timeout_s
+    lapsed = _first(rec, f"drive Y still in fault {timeout:g} s after the fault reset")
     assert told is not None and lapsed is not None, rec.events
-    assert abs(lapsed - told - DRIVE_FAULT_RESET_S) <= 2 * PERIOD_S, (told, lapsed)
+    assert abs(lapsed - told - timeout) <= PERIOD_S, (told, lapsed)
     assert not any(e.startswith("reset: ") and k * PERIOD_S < 5.0 for k, e in rec.events), rec.events
     assert _first(rec, "drive Y left its fault") is not None and _first(rec, "drive Y left its fault") > 5.0
     assert ls.state.faults == 0, rec.events

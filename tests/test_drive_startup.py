@@ -189,10 +189,10 @@ def test_the_mapping_the_master_writes_is_the_mapping_the_drive_sends():
 
 
 @contextlib.contextmanager
-def _recovery_on(bench, config):
+def _recovery_on(bench, config, identities=None):
     """DriveRecovery as the service runs it: a reader thread (the loop's part) hands it
     every frame the port receives; closed on the way out."""
-    recovery = DriveRecovery(PortSender(bench.port), config)
+    recovery = DriveRecovery(PortSender(bench.port), config, identities=identities)
     stop = threading.Event()
 
     def loop():
@@ -263,3 +263,29 @@ def test_a_drive_that_cannot_be_configured_again_is_reported_in_words(bench_fact
         assert len(reports) == 1 and reports[0].startswith("drive Z: configuring it again failed: drive Z (node 3): "
                                                            "identity vendor 0x0043524E product 0x00000999"), reports
         assert b.sim.nmt["Z"] != OPERATIONAL
+
+
+def test_a_drive_swapped_while_the_crane_was_up_is_not_configured_again(bench_factory):
+    """Another serial after the reset than at start-up (a drive replaced, the crane left
+    powered): its position cannot carry over, so the worker refuses it in words and leaves
+    it pre-operational; the same drive is configured again."""
+    b = bench_factory()
+    identities = start_drives(b.port, Config(), lambda _: None)
+    b.sim.nodes["Y"].serial += 1  # the replacement
+    b.sim.reboot("Y")
+    b.sim.reboot("Z")  # the same drive, reset
+    with _recovery_on(b, Config(), identities) as recovery:
+        recovery.request(("Y", "Z"))
+        reports, done, failed = [], set(), set()
+        for _ in range(300):
+            texts, ok, bad = recovery.poll()
+            reports, done, failed = reports + texts, done | ok, failed | bad
+            if len(reports) == 2:
+                break
+            time.sleep(0.01)
+    assert failed == {"Y"} and done == {"Z"}, reports
+    assert re.fullmatch(r"drive Y: configuring it again failed: drive Y \(node 2\): vendor .*serial \d+ now, "
+                        r"vendor .*serial \d+ at start-up: another drive; its position does not carry over "
+                        r"\(restart the service: start-up homes it\)", reports[0]), reports
+    assert b.sim.nmt["Y"] == PRE_OPERATIONAL and b.sim.nmt["Z"] == OPERATIONAL
+

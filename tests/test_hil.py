@@ -33,13 +33,13 @@ REALTIME_CASES = ["coop", "float", "kill_firmware", "silent", "crc", "disagree",
 LOCKSTEP_CASES = ["coop", "float", "silent", "crc", "reboot", "drive_faults", "wrong_drive", "no_csv", "kill_sim"]
 
 
-def _lockstep_batch(out: Path):
+def _lockstep_batch(out: Path, on_start=None):
     """The lockstep cases inside user-mode Linux (None when it is not available here)."""
     if not uml.available()[0]:
         return None
     return uml.run([sys.executable, str(BATCH), "--interface", "socketcan", "--channel", "vcan0",
                     "--clock", "lockstep", "--out", str(out), "--cases", ",".join(LOCKSTEP_CASES)],
-                   timeout_s=900)
+                   timeout_s=900, on_start=on_start)
 
 
 # lockstep is deterministic, so it needs no quiet machine: its batch (about three minutes)

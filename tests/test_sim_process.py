@@ -58,12 +58,19 @@ def test_lockstep_process_over_udp_multicast(tmp_path):
     result = json.loads(proc.stdout.splitlines()[-1])
     full = [0x181, 0x182, 0x183, 0x190, 0x191, 0x192, 0x193]  # the drives' TPDO1, the sensors
     heartbeats = set()
+    drive_heartbeats = {0x701: [], 0x702: [], 0x703: []}
     for k, (ids, due) in enumerate(zip(result["per_sync"], result["due"])):
-        assert ids == due, (k, ids)
+        for hb in drive_heartbeats:
+            if hb in ids:
+                drive_heartbeats[hb].append(k)
+        assert [i for i in ids if i not in drive_heartbeats] == due, (k, ids)
         assert set(full) <= set(ids) and (0x1A0 in ids) == (k % 25 == 0), (k, ids)
         heartbeats |= {i for i in ids if i >= 0x700}
-    # in 100 SYNCs every node's heartbeat came (drives every 25, the others every 50)
+    # in 100 SYNCs every node's heartbeat came (the others every 50 SYNCs); the drives' on
+    # their producer time, 50 ms: every 25th SYNC from one producer time after power-on
     assert heartbeats == {0x701, 0x702, 0x703, 0x710, 0x711, 0x712, 0x713, 0x720}
+    for hb, at in drive_heartbeats.items():
+        assert len(at) == 4 and at[0] < 25 and all(b - a == 25 for a, b in zip(at, at[1:])), (hb, at)
     assert result["rc"] == 0 and "duration reached" in result["last"]
     rows = list(csv.DictReader(truth.open()))
     assert len(rows) == 100 and float(rows[-1]["t_s"]) == 0.2
