@@ -66,6 +66,8 @@ EMCY_HEARTBEAT = 0x8130
 EMCY_FOLLOWING_ERROR = 0x8611
 
 PDO_NOT_VALID = 1 << 31
+#: the objects an RPDO writes that need no check beyond their type (stored directly)
+_PLAIN_COMMAND_OBJECTS = frozenset((plan.CONTROL_WORD, plan.TARGET_VELOCITY))
 #: NMT state -> the command that reaches it
 _NMT_COMMAND_FOR = {STATE_OPERATIONAL: NMT_START, STATE_STOPPED: NMT_STOP,
                     STATE_PRE_OPERATIONAL: NMT_PRE_OPERATIONAL}
@@ -218,6 +220,8 @@ class CanopenDrive:
         self.on_reset: list = []
         self.length_errors = 0  # RPDOs shorter than their mapping (EMCY 0x8210, not taken)
         self.modes = modes  # the modes of operation 0x6060 it supports
+        self._tpdo_plan: list = []
+        self._command_decoders = {i: self._od_var(i, 0).decode_raw for i in _PLAIN_COMMAND_OBJECTS}
         self.node_id = node_id
         self.serial = serial
         network.add_node(self.node)
@@ -475,6 +479,15 @@ class CanopenDrive:
         for pdo_map in self.node.rpdo.map.values():
             pdo_map.add_callback(self._on_rpdo)
         self._tpdo_counters = {}
+        # the synchronous TPDOs as the map says them: (number, cob, every n SYNCs, entries),
+        # built once here, so each SYNC packs the objects' values without the library's
+        # per-variable bit work (whole objects: what _check_mapping lets through)
+        self._tpdo_plan = []
+        for number, pdo_map in self.node.tpdo.map.items():
+            if pdo_map.enabled and pdo_map.trans_type is not None and 1 <= pdo_map.trans_type <= 240:
+                entries = [(var.index, var.subindex, var.od) for var in pdo_map.map]
+                whole = all(len(od) % 8 == 0 for _, _, od in entries)
+                self._tpdo_plan.append((number, pdo_map, pdo_map.trans_type, entries if whole else None))
         self._pdo_dirty = False
 
     def _on_rpdo(self, pdo_map) -> None:
@@ -496,15 +509,32 @@ class CanopenDrive:
                 self._apply_command()
 
     def _store(self, values) -> None:
+        store = self.node.data_store
         for index, subindex, data in values:
-            self.node.set_data(index, subindex, data)
+            if index in _PLAIN_COMMAND_OBJECTS:  # no checks or side effects: stored as a write would
+                store.setdefault(index, {})[subindex] = data
+            else:
+                self.node.set_data(index, subindex, data)
+
+    def _raw(self, index: int, subindex: int, od) -> bytes:
+        """An object's value as its PDO carries it: computed, stored, or the EDS's default."""
+        value = self._on_read(index, subindex, od)
+        if value is not None:
+            return od.encode_raw(value)
+        data = self.node.data_store.get(index, {}).get(subindex)
+        return data if data is not None else self.node.get_data(index, subindex)
+
+    def _command_value(self, index: int) -> int:
+        """The control word or the target velocity as last written."""
+        data = self.node.data_store.get(index, {}).get(0)
+        return self._od_value(index, 0) if data is None else self._command_decoders[index](data)
 
     def _apply_command(self) -> None:
         if self._profile_dirty:
             self._apply_profile()
-        cw = self._od_value(plan.CONTROL_WORD, 0)
+        cw = self._command_value(plan.CONTROL_WORD)
         ours = cw & (0x0F | CW_FAULT_RESET)
-        target = 0.0 if cw & CW_HALT else self.scaling.to_metres(self._od_value(plan.TARGET_VELOCITY, 0))
+        target = 0.0 if cw & CW_HALT else self.scaling.to_metres(self._command_value(plan.TARGET_VELOCITY))
         was_fault = self.drive.state == DriveState.FAULT
         self.drive.command(ours, target)
         self._command_due = False
@@ -531,16 +561,17 @@ class CanopenDrive:
                 self._apply_command()
             elif self._command_due:
                 self._apply_command()
-            for number, pdo_map in self.node.tpdo.map.items():
-                if not pdo_map.enabled or pdo_map.trans_type is None or not 1 <= pdo_map.trans_type <= 240:
-                    continue
+            for number, pdo_map, every, entries in self._tpdo_plan:
                 k = self._tpdo_counters.get(number, 0) + 1
                 self._tpdo_counters[number] = k
-                if k % pdo_map.trans_type:
+                if k % every:
                     continue
-                for var in pdo_map.map:
-                    var.set_data(self.node.get_data(var.index, var.subindex))
-                pdo_map.transmit()
+                if entries is None:  # (a mapping of parts of bytes: the library packs it)
+                    for var in pdo_map.map:
+                        var.set_data(self.node.get_data(var.index, var.subindex))
+                    pdo_map.transmit()
+                else:
+                    self.network.send_message(pdo_map.cob_id, b"".join(self._raw(i, sub, od) for i, sub, od in entries))
 
     # ---- heartbeat consumer and EMCY ---------------------------------------------------------
     def _set_consumer(self, value: int) -> None:
