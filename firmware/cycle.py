@@ -95,6 +95,9 @@ class FirmwareState:
     fault_reset_pulse: bool = False
     #: X, Y, Z: the drive may have reset since it was last configured (it needs it again)
     drive_restarted: list = field(default_factory=lambda: [False, False, False])
+    #: periods the cycle has run (a pause's missed periods among them): the drives'
+    #: velocities are differenced over these
+    periods_run: int = 0
     #: X, Y, Z: each drive's TPDO1 in SI (its last position, for the velocity)
     feedback: tuple[DriveFeedback, DriveFeedback, DriveFeedback] = ()
 
@@ -139,8 +142,12 @@ def step(s: FirmwareState, inp: CycleInputs, config: Config) -> tuple[FirmwareSt
 
 
 def _period(s: FirmwareState, inp: CycleInputs, config: Config) -> CycleOutputs:
+    # each call is one period: after a pause the missed ones ran first as quiet periods, so
+    # what counts time counts these calls (``inp.periods`` is the late wake-up's to judge;
+    # ``inp.cycle`` counts the loop's steps, not the periods that passed)
+    s.periods_run += 1
     drive_restarts(s, inp)  # (before the feedback: a TPDO1 may come with the boot-up)
-    inp = drive_feedback(s.feedback, inp)
+    inp = drive_feedback(s.feedback, inp, s.periods_run)
     inp, insane = sanitise(inp)
     inp = hall_length_calibrated(inp, config.winch.hall_offset_m)
     est = estimate(s, inp, config)

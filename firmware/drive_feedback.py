@@ -63,11 +63,13 @@ class DriveFeedback:
         return self._status
 
 
-def drive_feedback(feedback: tuple[DriveFeedback, ...], inp):
-    """The inputs with each drive's TPDO1 in SI (``inputs.CycleInputs``)."""
+def drive_feedback(feedback: tuple[DriveFeedback, ...], inp, period: int):
+    """The inputs with each drive's TPDO1 in SI (``inputs.CycleInputs``); ``period``: the
+    number of the period now (the cycle's own count: after a pause of the loop its steps
+    are fewer than the periods that passed, and the drive moved on for every one)."""
     changes = {}
     for fb, name, frame in zip(feedback, FIELDS, FRAMES):
         raw = getattr(inp, name)
         if raw is not None and isinstance(raw, DrivePdoStatus):
-            changes[name] = fb.step(raw, frame in inp.fresh, inp.cycle)
+            changes[name] = fb.step(raw, frame in inp.fresh, period)
     return dataclasses.replace(inp, **changes) if changes else inp

@@ -223,13 +223,15 @@ class Plausibility:
         fresh = inp.fresh
         for ax, (frame, check) in zip(s.axes, self.drives):
             d = getattr(inp, ax.drive_field)
-            check.elapse(inp.periods)  # (a silent drive's periods count too)
+            # one period per step (a silent drive's count too): after a pause of the loop the
+            # missed ones were stepped first, quiet, so inp.periods would count them twice
+            check.elapse(1)
             if d is None:
                 continue
             if frame in fresh and check.step_position(d.position_m, d.velocity_mps):
                 physics.append(f"drive {ax.name} position against its velocity")
             in_operation = enabled and bool(d.status_word & _OPERATION_ENABLED_BIT)
-            if check.step_follow(ax.commanded, d.velocity_mps, in_operation, inp.periods):
+            if check.step_follow(ax.commanded, d.velocity_mps, in_operation):
                 following.append(f"drive {ax.name} velocity {d.velocity_mps:+.3f} m/s against "
                                  f"{check.expected_mps:+.3f} m/s commanded")
         return physics, following

@@ -95,6 +95,10 @@ def rope_parameters(scenario: Scenario) -> dict[str, float]:
             "rope_rigid_m": scenario.payload.cm_offset_m}
 
 
+def _arbitration(msg: can.Message) -> int:
+    return msg.arbitration_id
+
+
 class _NmtStates:
     """The drives' NMT states by axis (a mapping; setting one takes the drive there)."""
 
@@ -446,6 +450,11 @@ class Simulator:
                 int(CW_ENABLE_OPERATION), round(f.offset / self.count_m[f.source])))
             self.on_frame(msg)
             out.append(msg)
+        # in the order a CAN bus puts them on the wire: its arbitration, lowest identifier
+        # first (EMCY, the drives' TPDO1, the sensors, the pendant, heartbeats last); sent
+        # one by one over a software bus, the last comes a few hundred microseconds after
+        # the first, so the drives' feedback must not be the last
+        out.sort(key=_arbitration)
         self.frames_sent += len(out)
         return out
 

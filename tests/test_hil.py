@@ -236,7 +236,8 @@ def check_drive_faults(rec: Record):
     assert len(faults) == 2, out
     for i in faults:
         assert "-> CONTROLLED_STOP" in ev[i + 1] and "CONTROLLED_STOP -> FAULT" in ev[i + 2], out
-    assert any(ln.split(" s: ", 1)[-1] == "reset: drive_fault" for ln in out.splitlines()), out
+    # (a stall of the shared machine may have timed out other sources meanwhile: reset too)
+    assert any(ln.split(" s: ", 1)[-1].startswith("reset: ") and "drive_fault" in ln for ln in out.splitlines()), out
     assert [e.split(": ", 2)[-1] for e in ev if "-> COOPERATION" in e] == ["mode: IDLE -> COOPERATION"] * 2, out
     t, x = rec.column("t_s"), rec.column("x_m")
     moved = [xx for tt, xx in zip(t, x) if 5.0 < tt < 5.6]

@@ -331,3 +331,50 @@ def test_an_outbox_job_failing_in_any_way_turns_it_off_with_one_line_and_closes(
     box.close()
     assert len(lines) == 1 and "KeyError" in lines[0] and not box.enabled
     assert closed == [True]  # the closers still ran; the job after the failure did not
+
+
+@pytest.mark.parametrize("periods", [5, 12, 20, 45])
+@pytest.mark.parametrize("push_N", [12.0, 30.0])
+def test_pauses_while_the_cart_moves_are_judged_once_not_a_position_fault(periods, push_N):
+    """A late wake-up the loop bridges (below the late wake-up limit: a stall of the shared
+    machine) while the operator pushes the cart along, as the service steps the cycle: its
+    step count (``cycle``) one more, ``periods`` the periods that passed, the drives' TPDO1
+    in counts; the drives moved on meanwhile. The drive's velocity is differenced over the
+    periods that passed (over the one step, a 40 ms stall read as 20 times the speed: the
+    implausible_physics that a 40 ms SIGSTOP of the firmware gave on the HIL bench, 3 runs
+    of 4), and its position judged against it over them once (the missed periods run quiet
+    first; counted again, 12 periods at 0.67 m/s read as 15 mm the drive never moved)."""
+    import dataclasses
+
+    from drivers.frames import DrivePdoStatus, ModeRequest
+    from firmware.config import from_dict
+    from firmware.cycle import step
+    from firmware.safety import Fault
+
+    sys.path.insert(0, str(ROOT / "tests"))
+    from simplant import Harness
+
+    # a site that bridges pauses up to 0.1 s (as the HIL bench does, 0.15 s)
+    cfg = from_dict({"safety": {"late_wakeup_limit_s": 0.1}})
+    h = Harness(cfg, length_m=1.25, mass_kg=45.0)
+    steps = 0
+
+    def as_the_service(inputs, periods=1):
+        nonlocal steps
+        steps += 1
+        pdos = {f: DrivePdoStatus(d.status_word, round(d.position_m * cfg.drives.counts_per_m(f[-1].upper())))
+                for f in ("drive_x", "drive_y", "drive_z") if (d := getattr(inputs, f)) is not None}
+        return dataclasses.replace(inputs, cycle=steps, periods=periods, **pdos)
+    h.tamper = as_the_service
+    h.start(ModeRequest.COOPERATION)
+    h.plant.force_N = [push_N, -0.6 * push_N]  # he pushes it along
+    h.run(1000)
+    assert abs(h.plant.v[0]) > 0.1 and abs(h.plant.v[1]) > 0.05, h.plant.v  # really moving
+    for _ in range(3):
+        cmd = h.history[-1][2]
+        for _ in range(periods - 1):  # the loop stalls; the crane goes on at its last command
+            h.plant.step(cmd, PERIOD_S)
+        h.state, h.outputs = step(h.state, as_the_service(h.plant.inputs(), periods), cfg)
+        h.plant.step(tuple(c.target_velocity_mps for c in h.outputs.commands), PERIOD_S)
+        h.run(150)
+    assert h.state.faults == 0, (Fault(h.state.faults), h.plant.v)
