@@ -70,6 +70,11 @@ class Frozen:
         return self.count >= self.cycles
 
 
+#: periods without the accelerometer's or the winch drive's frame that count as a gap
+#: (a stall), after which the accelerometer check waits for the winch acceleration to settle
+ACCEL_GAP_PERIODS = 3
+
+
 class LeakyMean:
     """A first-order running mean over about ``window`` periods; None resets it."""
 
@@ -165,8 +170,14 @@ class Plausibility:
                             for axis in "XYZ")
         # residuals as leaky mean squares: a step, a drift and a noise burst all raise them
         residual = p.residual_time_s / PERIOD_S
+        #: two time constants of the winch acceleration's blend (5 Hz: 64 ms)
+        self.accel_settle_periods = math.ceil(2 / (2 * math.pi * config.winch.accel_blend_hz) / PERIOD_S)
         self.tension_ms, self.accelerometer_ms, self.hall_length_ms = (LeakyMean(residual) for _ in range(3))
         self._last_tension = math.nan
+        #: periods in a row without the accelerometer's or the winch drive's frame new, and
+        #: the periods left to let the winch acceleration settle after such a gap
+        self._accel_gap = 0
+        self._accel_settle = 0
         self.winch = Persist(_cycles(p.residual_time_s))
         self.winch_reference_m = math.nan
         #: what tripped last (for the event that names the fault)
@@ -263,9 +274,29 @@ class Plausibility:
         if f > p.tension_noise_N ** 2:
             out.append(f"tension noisy: {math.sqrt(f):.0f} N rms from one period to the next")
         by = est.payload_accel_by_method
+        # judged on data of this period from both, and not while the winch's acceleration
+        # settles after a gap of ACCEL_GAP_PERIODS or more in its drive's or the
+        # accelerometer's frames (a stall of the loop or of the bench: a held velocity
+        # differenced, then the gap's change in one period, which its complementary filter
+        # takes a few time constants to let go of); a single late frame (several a second
+        # on a loaded machine) is no gap: skipped alone
+        aligned = "ACCELEROMETER" in inp.fresh and "DRIVE_Z_STATUS" in inp.fresh
+        if aligned:
+            if self._accel_gap >= ACCEL_GAP_PERIODS:
+                self._accel_settle = self.accel_settle_periods
+            elif self._accel_settle:
+                self._accel_settle -= 1
+            self._accel_gap = 0
+        else:
+            self._accel_gap += 1
         acc = inp.accelerometer is not None and est.angle_ready and est.length_ok
-        r = by["accelerometer"] - by["individual"] if acc else None
-        a = self.accelerometer_ms.step(None if r is None else r * r)
+        if not acc:
+            a = self.accelerometer_ms.step(None)  # nothing to judge: the mean starts again
+        elif aligned and not self._accel_settle:
+            r = by["accelerometer"] - by["individual"]
+            a = self.accelerometer_ms.step(r * r)
+        else:  # held, neither judged nor forgotten (frequent late frames must not hide a bad one)
+            a = self.accelerometer_ms.value
         if a > p.accel_residual_mps2 ** 2:
             out.append(f"accelerometer against the model's payload acceleration: {math.sqrt(a):.2f} m/s^2 rms off")
         hall = inp.winch.cable_hall_m - est.cable_length_m if inp.winch is not None and est.length_ok else None
