@@ -231,7 +231,9 @@ def drive_recovery(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bo
             events.append(f"fault reset: drive {', '.join(need)} configured again (identity, SDO configuration, "
                           "NMT start); the reset applies to its faults once it is operational")
             return reset, events
-        faulted = tuple(a for a in "XYZ" if _in_fault(inp, a))
+        # (the control word carries bit 7 only while the drives are not enabled: in a
+        # controlled stop the press acts as before, on what is gone)
+        faulted = () if drives_enabled(s.mode) else tuple(a for a in "XYZ" if _in_fault(inp, a))
         if faulted:
             s.fault_resetting, s.fault_reset_pulse = faulted, True
             s.fault_reset_wait = max(1, round(config.drives.fault_reset_timeout_s / PERIOD_S))

@@ -414,21 +414,30 @@ class Simulator:
         then answers SYNCs in bursts: the position is carried to the grid with the
         axis's speed (sampled at the physics' last period instead, two SYNCs answered
         back to back read as a velocity of zero, then twice the real one)."""
+        gap = 1  # periods since the last SYNC (its counter's step)
         if sync_counter is None or self._sync_grid is None:
             ahead = 0.0
             if sync_counter is not None:
                 self._sync_grid = (self.t_s, sync_counter, 0)
         else:
             t0, last, periods = self._sync_grid
-            periods += (sync_counter - last) % 240 or 1
+            gap = (sync_counter - last) % 240 or 1
+            periods += gap
             ahead = t0 + periods * PERIOD_S - self.t_s
             if abs(ahead) > 10 * PERIOD_S:  # the physics gave up catching up: the grid anew
                 t0, periods, ahead = self.t_s, 0, 0.0
             self._sync_grid = (t0, sync_counter, periods)
-        s = self.plant.s
-        self.feedback["X"].latch(s.cx + s.vcx * ahead)
-        self.feedback["Y"].latch(s.cy + s.vcy * ahead)
-        self.feedback["Z"].latch(s.length_m - self.sc.payload.cm_offset_m + s.length_rate_mps * ahead)
+        # the drive latches on its own clock, every period, SYNC or not (a drive in a cyclic
+        # synchronous mode free-runs when SYNC pauses): after SYNCs the master skipped, what
+        # it sends is the latch of one period ago, not the one before the pause (with the
+        # latch on SYNC alone, a 30-period stall of the firmware read as 1 mm, then 29 mm in
+        # one period: 14 m/s)
+        s, latches = self.plant.s, min(gap, len(self.feedback["X"]._counts) - 1)
+        for back in range(latches - 1, -1, -1):
+            dt = ahead - back * PERIOD_S
+            self.feedback["X"].latch(s.cx + s.vcx * dt)
+            self.feedback["Y"].latch(s.cy + s.vcy * dt)
+            self.feedback["Z"].latch(s.length_m - self.sc.payload.cm_offset_m + s.length_rate_mps * dt)
         self.syncs += 1
         self._apply_pendant_events()
         self._sync_data = b"" if sync_counter is None else bytes([sync_counter])

@@ -144,6 +144,19 @@ def test_one_fault_reset_clears_a_drive_in_fault_once_it_has_left_it():
     assert rec.truth[press - 2]["drive_y"] == "fault"  # (in FAULT until the press)
 
 
+def test_a_fault_reset_during_the_controlled_stop_is_not_held_and_a_later_one_clears():
+    """During the controlled stop the drives are enabled (the stop's ramp): the control
+    word carries no fault-reset bit, so the press is not held for the drive (nor said to
+    be sent); once the crane is at rest in FAULT, a press clears the drive's fault."""
+    ls, rec = _run([{"kind": "drive_fault", "source": "X", "start_s": FAULT_AT, "duration_s": 0.01}], 5.0,
+                   events=[{"at_s": FAULT_AT + 0.05, "fault_reset": "on"}, {"at_s": FAULT_AT + 0.1, "fault_reset": "off"},
+                           {"at_s": 4.0, "fault_reset": "on"}, {"at_s": 4.1, "fault_reset": "off"}])
+    told = [k * PERIOD_S for k, e in rec.events if e.startswith("fault reset: drive X told to reset its fault")]
+    assert len(told) == 1 and 4.0 <= told[0] <= 4.0 + 2 * PERIOD_S, rec.events
+    assert _first(rec, "still in fault") is None, rec.events
+    assert _first(rec, "drive X left its fault") is not None and ls.state.faults == 0, rec.events
+
+
 def test_a_fault_reset_lapses_while_the_drive_stays_in_fault():
     """The drive's fault still there (its cause not gone): the held reset lapses after
     [drives] fault_reset_timeout_s, said, and nothing is reset; a later press once the

@@ -378,3 +378,28 @@ def test_syncs_answered_in_a_burst_still_sample_on_the_sync_grid():
     steady = reported[2:]
     assert np.mean(steady) == pytest.approx(0.2, abs=0.003)
     assert max(steady) < 0.2 + 0.006 and min(steady) > 0.2 - 0.006
+
+
+@pytest.mark.parametrize("skip", [2, 5, 30])
+def test_after_syncs_the_master_skipped_the_drive_reports_the_latch_of_one_period_ago(skip):
+    """A stall of the firmware: no SYNC for ``skip`` periods, then one whose counter says
+    so. The drive latched on its own clock meanwhile, so its TPDO1 carries the position of
+    one period ago, and the velocity differenced over the periods that passed is the
+    axis's at once (latched on SYNC alone, the first TPDO1 after a 30-period stall carried
+    the position from before it: 1 mm, then 29 mm in one period, 14 m/s)."""
+    sim = Simulator(scenario.from_dict({}))
+    d = _enabled(sim, "X")
+    d.command(CW, 0.2)
+    for _ in range(400):
+        sim.period()
+    fb, period, counter, reported = DriveFeedback(1 / sim.count_m["X"]), 0, 1, []
+    for k in range(12):
+        gap = skip if k in (4, 8) else 1
+        for _ in range(gap):
+            sim.advance()
+        period, counter = period + gap, (counter + gap - 1) % 240 + 1
+        frame = _status(sim, sim.answer_sync(counter), "DRIVE_X_STATUS")
+        reported.append(fb.step(frame, True, period).velocity_mps)
+        d.command(CW, 0.2)  # (the firmware's command after each step: the watchdog stays fed)
+    steady = reported[2:]
+    assert max(steady) < 0.2 + 0.006 and min(steady) > 0.2 - 0.006, reported
