@@ -411,6 +411,8 @@ class CanopenDrive:
             raise SdoAbortedError(VALUE_RANGE)
         if 0x1600 <= index < 0x1800 or 0x1A00 <= index < 0x1C00:
             self._check_mapping(index, subindex, value)
+        if 0x1400 <= index < 0x1600 or 0x1800 <= index < 0x1A00:
+            self._check_communication(index, subindex, value)
         if 0x1400 <= index < 0x1C00:  # a PDO's communication or mapping parameter
             self._pdo_dirty = True
         if index == 0x1016 and subindex == 1:
@@ -423,6 +425,17 @@ class CanopenDrive:
             self.drive.quick_stop_option = value
         if index in (plan.PROFILE_ACCELERATION, plan.QUICK_STOP_DECELERATION, plan.MODES_OF_OPERATION):
             self._profile_dirty = True
+
+    def _check_communication(self, index: int, subindex: int, value: int) -> None:
+        """CiA 301 on a PDO's communication parameter: its COB-ID changes only while the PDO
+        is disabled (bit 31 set, before or in the write), and the transmission types 241 to
+        251 are reserved."""
+        if subindex == 1:
+            now = self._od_value(index, 1)
+            if not now & PDO_NOT_VALID and not value & PDO_NOT_VALID and (now & 0x7FF) != (value & 0x7FF):
+                raise SdoAbortedError(VALUE_RANGE)
+        elif subindex == 2 and 241 <= value <= 251:
+            raise SdoAbortedError(VALUE_RANGE)
 
     def _check_mapping(self, index: int, subindex: int, value: int) -> None:
         comm = index - 0x200

@@ -183,6 +183,10 @@ def test_the_mapping_the_master_writes_is_the_mapping_the_drive_sends():
     assert int.from_bytes(sent[0].data[:4], "little", signed=True) == node.value(plan.VELOCITY_ACTUAL) != 0
     assert int.from_bytes(sent[0].data[4:6], "little") == node.value(plan.STATUS_WORD)
     assert node.configured() == ["0x1A00: 0x606C0020, 0x60410010"]  # not the plan's any more
+    # CiA 301: a valid PDO's COB-ID is not changed (disable it first), types 241-251 are reserved
+    assert _sdo_write(sim, 1, 0x1800, 1, plan.tpdo1_id(1) + 4) == (0x80, VALUE_RANGE)
+    assert _sdo_write(sim, 1, 0x1800, 2, 245, size=1) == (0x80, VALUE_RANGE)
+    assert _sdo_write(sim, 1, 0x1800, 1, plan.tpdo1_id(1)) == (0x60, 0)  # the same COB-ID again: fine
     others = [m for m in sim.period() if m.arbitration_id == plan.tpdo1_id(2)]
     assert len(others) == 1 and len(others[0].data) == 6  # drive Y: status word + position, as planned
     assert int.from_bytes(others[0].data[:2], "little") == sim.nodes["Y"].value(plan.STATUS_WORD)
