@@ -312,17 +312,23 @@ def test_cable_vibration_rate(name, lo, hi):
     assert lo < rate < hi
 
 
+def _bridge_at_speed():
+    """A simulator with the bridge's drive enabled and run up to 0.2 m/s (and its drive)."""
+    sim = Simulator(scenario.from_dict({}))
+    d = _enabled(sim, "X")
+    d.command(CW, 0.2)
+    for _ in range(400):
+        sim.period()
+    return sim, d
+
+
 @pytest.mark.parametrize("every", [1, 2, 3])
 def test_the_velocity_is_over_the_drives_clock_whenever_the_sync_comes(every):
     """In real time the firmware's SYNCs come late, or skip periods: the drive latches its
     position on its own servo clock and the firmware differences over the periods that
     really passed, so the velocity is right still (taken over the time between SYNCs as
     if one period, it was doubled, or zero, after a late one)."""
-    sim = Simulator(scenario.from_dict({}))
-    d = _enabled(sim, "X")
-    d.command(CW, 0.2)
-    for _ in range(400):  # up to speed
-        sim.period()
+    sim, d = _bridge_at_speed()
     fb, cycle = DriveFeedback(1 / sim.count_m["X"]), 0
     reported = []
     for _ in range(60):
@@ -362,11 +368,7 @@ def test_syncs_answered_in_a_burst_still_sample_on_the_sync_grid():
     back to back: the drives sample on the SYNCs' grid (their counter), carried there with
     the axis's speed, so the firmware's differenced velocity stays the axis's (sampled at
     the physics' last period, a burst read as zero, then twice the speed)."""
-    sim = Simulator(scenario.from_dict({}))
-    d = _enabled(sim, "X")
-    d.command(CW, 0.2)
-    for _ in range(400):
-        sim.period()
+    sim, d = _bridge_at_speed()
     fb, cycle, counter, reported = DriveFeedback(1 / sim.count_m["X"]), 0, 1, []
     plan = [1, 1, 0, 2, 1, 0, 0, 3, 1, 1] * 4  # physics periods run before each SYNC is answered
     for ticks in plan:
@@ -387,11 +389,7 @@ def test_after_syncs_the_master_skipped_the_drive_reports_the_latch_of_one_perio
     one period ago, and the velocity differenced over the periods that passed is the
     axis's at once (latched on SYNC alone, the first TPDO1 after a 30-period stall carried
     the position from before it: 1 mm, then 29 mm in one period, 14 m/s)."""
-    sim = Simulator(scenario.from_dict({}))
-    d = _enabled(sim, "X")
-    d.command(CW, 0.2)
-    for _ in range(400):
-        sim.period()
+    sim, d = _bridge_at_speed()
     fb, period, counter, reported = DriveFeedback(1 / sim.count_m["X"]), 0, 1, []
     for k in range(12):
         gap = skip if k in (4, 8) else 1
