@@ -6,6 +6,18 @@ would need a second PDO, which the bus budget has no room for (README, the netwo
 plan), so the velocity is differenced here from consecutive positions, over the
 periods that really passed between the two frames (a lost frame makes the difference
 span two periods, not a jump), as the drives of the earlier network did themselves.
+
+Which SYNC a TPDO1 answered, the frame does not say (a standard drive's carries no
+counter). A frame in the window after SYNC k answered SYNC k, unless the drive is late: a
+drive whose answer to SYNC k-1 missed its window, answering it in SYNC k's (seen on the
+simulator's stalls, several a second on a loaded machine), would read as two periods'
+travel done in three, a third too slow, and the winch acceleration differenced from it as
+a spike of 6 m/s^2 (a false implausible accelerometer in the real-time float case). So the
+drive's answers are counted too (every TPDO1 received, late or not): between two frames
+used, a drive that is late has sent more answers than the periods say, one whose frame was
+lost fewer. When the two counts differ (by a few: a long silence is what the periods say),
+the span between them that keeps the velocity nearest the last one is taken; when they
+agree, as always on a healthy bus, that is the span.
 """
 from __future__ import annotations
 
@@ -21,7 +33,12 @@ FRAMES = ("DRIVE_X_STATUS", "DRIVE_Y_STATUS", "DRIVE_Z_STATUS")
 class DriveFeedback:
     """One drive's TPDO1 (counts) as ``DriveStatus`` (m, m/s)."""
 
-    __slots__ = ("counts_per_m", "_counts", "_cycle", "_status", "_offset_counts", "_rereference")
+    __slots__ = ("counts_per_m", "_counts", "_cycle", "_status", "_offset_counts", "_rereference", "_answers",
+                 "_step_counts")
+
+    #: the answer count and the periods may disagree by this much and be reconciled; beyond
+    #: it (a drive silent for a while, a pause of the loop) the periods are the span
+    MAX_AMBIGUITY = 3
 
     def __init__(self, counts_per_m: float):
         self.counts_per_m = counts_per_m
@@ -31,6 +48,10 @@ class DriveFeedback:
         #: added to the drive's counts: where its counter started again after a reset
         self._offset_counts = 0
         self._rereference = False
+        #: the drive's answers received when the last frame was used (None: not counted)
+        self._answers: int | None = None
+        #: the last velocity in counts a period (what the span's choice keeps nearest)
+        self._step_counts: float | None = None
 
     def rereference(self) -> None:
         """The drive may have reset (its boot-up, or it left operational): its position
@@ -40,7 +61,20 @@ class DriveFeedback:
         the counts since it are the travel while the drive was down), or as it was."""
         self._rereference = True
 
-    def step(self, frame, fresh: bool, cycle: int) -> DriveStatus | None:
+    def _span(self, delta: int, periods: int, answers: int | None) -> int:
+        """The periods between the last frame used and this one (at least 1)."""
+        if answers is None or self._answers is None or self._step_counts is None:
+            return periods
+        lo, hi = sorted((answers - self._answers, periods))
+        lo = max(lo, 1)
+        if lo >= hi or hi - lo > self.MAX_AMBIGUITY:
+            return periods
+        return min(range(lo, hi + 1), key=lambda n: abs(delta / n - self._step_counts))
+
+    def step(self, frame, fresh: bool, cycle: int, answers: int | None = None) -> DriveStatus | None:
+        """This period's status in SI. ``cycle``: the period's number; ``answers``: the
+        drive's TPDO1s received so far, late ones included (None: not counted, the periods
+        alone are the span)."""
         if frame is None:
             return None
         if not isinstance(frame, DrivePdoStatus):
@@ -56,9 +90,14 @@ class DriveFeedback:
             counts, elapsed = frame.position_actual + self._offset_counts, cycle - self._cycle
             if self._counts is None or elapsed <= 0:
                 velocity = self._status.velocity_mps if self._status is not None else 0.0
+                self._cycle = cycle
             else:
-                velocity = (counts - self._counts) / (self.counts_per_m * elapsed * PERIOD_S)
-            self._counts, self._cycle = counts, cycle
+                span = self._span(counts - self._counts, elapsed, answers)
+                self._step_counts = (counts - self._counts) / span
+                velocity = self._step_counts / (self.counts_per_m * PERIOD_S)
+                # the period it answered (a late answer: before this one); the next span counts from it
+                self._cycle = min(self._cycle + span, cycle)
+            self._counts, self._answers = counts, answers
             self._status = DriveStatus(frame.status_word, counts / self.counts_per_m, velocity)
         return self._status
 
@@ -68,8 +107,8 @@ def drive_feedback(feedback: tuple[DriveFeedback, ...], inp, period: int):
     number of the period now (the cycle's own count: after a pause of the loop its steps
     are fewer than the periods that passed, and the drive moved on for every one)."""
     changes = {}
-    for fb, name, frame in zip(feedback, FIELDS, FRAMES):
+    for fb, name, frame, answers in zip(feedback, FIELDS, FRAMES, inp.drive_answers):
         raw = getattr(inp, name)
         if raw is not None and isinstance(raw, DrivePdoStatus):
-            changes[name] = fb.step(raw, frame in inp.fresh, period)
+            changes[name] = fb.step(raw, frame in inp.fresh, period, answers)
     return dataclasses.replace(inp, **changes) if changes else inp

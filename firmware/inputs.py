@@ -48,6 +48,7 @@ SOURCE_NAMES = tuple(s.frame for s in SOURCES)
 #: the drives' CANopen consumer side, X, Y, Z: their heartbeats (NMT state) and EMCYs
 DRIVE_HEARTBEATS = ("HB_DRIVE_X", "HB_DRIVE_Y", "HB_DRIVE_Z")
 DRIVE_EMCYS = ("DRIVE_X_EMCY", "DRIVE_Y_EMCY", "DRIVE_Z_EMCY")
+DRIVE_STATUSES = ("DRIVE_X_STATUS", "DRIVE_Y_STATUS", "DRIVE_Z_STATUS")
 
 #: the frames the firmware sends itself: received, they come from another node
 OWN_FRAMES = ("SYNC", "NMT", "DRIVE_X_CMD", "DRIVE_Y_CMD", "DRIVE_Z_CMD", "FW_STATUS", "FW_LOOP_STATS",
@@ -67,13 +68,17 @@ def receiver(codec: Codec, config: Config) -> Receiver:
     """The firmware's receiver: its sources with their timeouts, the E2E counter
     rules of the configuration, and its own identifiers watched for. The drives'
     heartbeats and EMCYs come on their own timers: one drained before SYNC is used,
-    not late (half of a 50 ms heartbeat's frames come outside the SYNC window). The
+    not late (half of a 50 ms heartbeat's frames come outside the SYNC window). So is
+    the pendant's, late or not: the operator's latest word, a period old at most (its
+    fault reset or mode press, its dead-man's release, must not be lost because the
+    pendant answered after the window: on a loaded bench a quarter of its frames did,
+    and a fault reset held for 100 ms, two frames, went unseen). The
     drives' TPDO1s carry no alive counter: a second one in a period (a replay, a
     duplicate) is rejected and counted as an E2E error, as a repeated counter is."""
     saf = config.safety
     return Receiver(codec, source_timeouts(config), saf.max_counter_step, saf.resync_frames,
                     frozenset(codec.specs[name].frame_id for name in OWN_FRAMES),
-                    asynchronous=frozenset((*DRIVE_HEARTBEATS, *DRIVE_EMCYS)),
+                    asynchronous=frozenset((*DRIVE_HEARTBEATS, *DRIVE_EMCYS, "PENDANT")),
                     once_per_cycle=frozenset(s.frame for s in SOURCES if not codec.specs[s.frame].protected))
 
 
@@ -98,6 +103,9 @@ class CycleInputs:
     #: since the last period (``DriveRecovery``), and those it failed to
     drives_configured: frozenset[str] = frozenset()
     drives_not_configured: frozenset[str] = frozenset()
+    #: X, Y, Z: each drive's TPDO1s received so far, in their windows or late (None: not
+    #: counted); which SYNC a late drive's answer was to (``drive_feedback``)
+    drive_answers: tuple[int | None, int | None, int | None] = (None, None, None)
     #: names of the sources that sent a new good frame this period
     fresh: frozenset[str] = frozenset()
     #: sources with a counter or CRC error this period
@@ -122,6 +130,11 @@ def _emcy(monitor):
     return first if last.error_code == 0 and first is not None and first.error_code else last
 
 
+def _answers(monitor) -> int:
+    h = monitor.health
+    return h.frames_ok + h.late_frames
+
+
 def inputs_from_receiver(receiver, cycle: int, overruns_in_row: int = 0, shutdown: bool = False,
                          periods: int = 1, configured: tuple = (frozenset(), frozenset())) -> CycleInputs:
     """Collect one period's inputs from a drivers.receiver.Receiver (no I/O)."""
@@ -131,6 +144,7 @@ def inputs_from_receiver(receiver, cycle: int, overruns_in_row: int = 0, shutdow
         drive_heartbeats=tuple(receiver.latest(n) if n in monitors else None for n in DRIVE_HEARTBEATS),
         drive_emcys=tuple(_emcy(monitors[n]) if n in monitors else None for n in DRIVE_EMCYS),
         drives_configured=configured[0], drives_not_configured=configured[1],
+        drive_answers=tuple(_answers(monitors[n]) for n in DRIVE_STATUSES),
         fresh=frozenset(s.frame for s in SOURCES if monitors[s.frame].fresh),
         e2e_errors=sum(1 for s in SOURCES if monitors[s.frame].error_this_cycle),
         foreign_frames=receiver.foreign_this_cycle, overruns_in_row=overruns_in_row, shutdown=shutdown, periods=periods)

@@ -276,6 +276,76 @@ def test_the_velocity_is_differenced_over_the_periods_a_lost_frame_spans():
     assert fb.step(None, False, 4) is None
 
 
+def _late_drive(fb, frames):
+    """``frames``: per period (fresh counts or None, answers so far); the velocities seen."""
+    out = []
+    for period, (counts, answers) in enumerate(frames):
+        st = fb.step(DrivePdoStatus(0x27, counts if counts is not None else 0), counts is not None, period, answers)
+        out.append(st.velocity_mps)
+    return out
+
+
+def test_a_late_drive_answer_spans_the_periods_its_answers_count_not_the_windows():
+    """A drive 0.5 m/s steady (100 counts a period), late once: no answer in period 2's
+    window, its answer to SYNC 2 drained late in period 3 (counted, not used), its answer
+    to SYNC 3 in period 4's window. Two periods' travel: read as 0.5 m/s, not a third slower
+    over the three periods since the last frame used (a spike of the winch acceleration);
+    then in step again."""
+    fb = DriveFeedback(100_000.0)
+    v = _late_drive(fb, [(0, 1), (100, 2), (None, 2), (None, 3), (300, 4), (500, 6), (600, 7)])
+    assert v[1:] == pytest.approx([0.5] * 6)
+    # without the answers counted (None): the old reading, a third slow then fast
+    fb = DriveFeedback(100_000.0)
+    v = [fb.step(DrivePdoStatus(0x27, c or 0), c is not None, k).velocity_mps
+         for k, c in enumerate([0, 100, None, None, 300, 500, 600])]
+    assert v[4] == pytest.approx(0.5 * 2 / 3) and v[5] == pytest.approx(1.0)
+
+
+def test_a_lost_drive_answer_still_spans_the_periods_that_passed():
+    """No answer to SYNC 2 at all (lost): period 3's frame is two periods' travel, and
+    fewer answers than periods must not make it one (1 m/s)."""
+    fb = DriveFeedback(100_000.0)
+    v = _late_drive(fb, [(0, 1), (100, 2), (None, 2), (300, 3), (400, 4)])
+    assert v[1:] == pytest.approx([0.5] * 4)
+
+
+def test_answers_and_periods_far_apart_leave_the_periods_to_say():
+    """A drive silent for ten periods (its answers never came): its next frame is the
+    average over the ten, whatever the last velocity was (MAX_AMBIGUITY)."""
+    fb = DriveFeedback(100_000.0)
+    v = _late_drive(fb, [(0, 1), (100, 2)] + [(None, 2)] * 9 + [(200, 3)])
+    assert v[-1] == pytest.approx(0.5 / 10)
+    # within the ambiguity: the span nearest the last velocity (one period's travel after
+    # three windows without its answer: a drive that slowed from 0.5 to 0.125 m/s in 8 ms
+    # would be a crane's drive braking at 47 m/s^2)
+    fb = DriveFeedback(100_000.0)
+    v = _late_drive(fb, [(0, 1), (100, 2), (None, 2), (None, 2), (None, 2), (200, 3)])
+    assert v[-1] == pytest.approx(0.5)
+    # a standing drive is the same whatever the span
+    fb = DriveFeedback(100_000.0)
+    v = _late_drive(fb, [(0, 1), (0, 2), (None, 2), (None, 3), (0, 4)])
+    assert v == pytest.approx([0.0] * 5)
+
+
+def test_the_drives_answers_are_counted_late_ones_included():
+    """What the cycle's inputs carry for ``drive_feedback``: every TPDO1 of each drive so
+    far, those drained late too, a bad one not."""
+    from drivers.codec import Codec, Packer
+    from firmware.config import Config
+    from firmware.inputs import inputs_from_receiver, receiver
+    codec = Codec()
+    rx = receiver(codec, Config())
+    packer = Packer(codec)
+    msg = packer.pack("DRIVE_Y_STATUS", DrivePdoStatus(0x27, 5))
+    rx.feed(msg, late=True)
+    rx.feed(msg)
+    bad = msg.__class__(arbitration_id=msg.arbitration_id, data=msg.data[:3], is_extended_id=False)
+    rx.feed(bad)
+    inp = inputs_from_receiver(rx, 0)
+    assert inp.drive_answers == (0, 2, 0)
+    assert inp.fresh == {"DRIVE_Y_STATUS"}
+
+
 def test_counts_per_metre_come_from_the_site_configuration():
     """The same motion with the drives' counts per metre doubled (a site whose encoders
     count twice as fine): the firmware sees the same metres."""
@@ -310,6 +380,27 @@ def test_a_heartbeat_drained_before_sync_is_used_not_late():
     assert inp.drive_heartbeats[0] == Heartbeat(5)
     assert inp.load_cell is None and rx["LOAD_CELL"].health.late_frames == 1  # a SYNC answer late: not used
     assert rx["HB_DRIVE_X"].health.late_frames == 0
+
+
+def test_a_late_pendant_frame_is_the_operators_word_used_not_late():
+    """The pendant answers every 25th SYNC; after its window (a loaded bench: a quarter of
+    its frames) it is still the operator's latest word: a fault reset held for two frames,
+    both late, is seen, and so is a dead-man's release (thrown as late, a press went
+    unseen and a pendant that kept sending timed out)."""
+    from drivers.frames import Pendant
+    from firmware.config import Config
+    from firmware.inputs import inputs_from_receiver
+    from firmware.inputs import receiver as make_receiver
+
+    codec = Codec()
+    rx = make_receiver(codec, Config())
+    packer = Packer(codec)
+    for k, (reset, deadman) in enumerate([(0, 1), (1, 1), (0, 0)]):
+        rx.feed(packer.pack("PENDANT", Pendant(deadman, 2, 0, reset, 0, 1.0, 1.0, 1.0)), late=True)
+        inp = inputs_from_receiver(rx, k)
+        assert "PENDANT" in inp.fresh and inp.pendant.fault_reset == reset and inp.pendant.deadman == deadman
+        rx.tick()
+    assert rx["PENDANT"].health.late_frames == 0 and rx["PENDANT"].health.frames_ok == 3
 
 
 def test_a_second_tpdo1_in_a_period_is_counted_and_the_newest_used():
