@@ -62,6 +62,7 @@ class Lockstep:
         self.packer = Packer(self.codec)
         self.cycle = 0
         self._heartbeat_spec = self.codec.specs["HB_FIRMWARE"]
+        self._status_spec = self.codec.specs["FW_STATUS"]
         self._heartbeat = self.packer.pack("HB_FIRMWARE", Heartbeat(NMT_OPERATIONAL))
         self.outputs: CycleOutputs | None = None
         #: the safety invariants, checked on every period (SPEC 14)
@@ -96,6 +97,8 @@ class Lockstep:
             self.sim.on_frame(self.packer.pack(name, pdo))
         if self._heartbeat_spec.schedule.due(self.cycle):  # as the service sends it
             self.sim.on_frame(self._heartbeat)
+        if self._status_spec.schedule.due(self.cycle):  # (the pendant's lamps: ``when_ready``)
+            self.sim.on_frame(self.packer.pack("FW_STATUS", out.status))
         if out.reconfigure:  # (what the service's worker reports, as its events)
             out = dataclasses.replace(out, events=(*out.events, *self._recover(out.reconfigure)))
         self.cycle += 1

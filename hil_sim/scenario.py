@@ -214,6 +214,9 @@ class PendantEvent:
     target_x_m: float = num(math.nan, 0.0, 6.5)
     target_y_m: float = num(math.nan, 0.0, 6.5)
     target_length_m: float = num(math.nan, 0.0, 4.0, doc="autonomous target cable length (0: none)")
+    when_ready: bool = flag(False, doc="not before the firmware reports IDLE (its FW_STATUS): an operator who "
+                                       "waits for the ready lamp (a start-up slowed by a loaded machine); the "
+                                       "events after it wait with it")
 
 
 @dataclass(frozen=True)

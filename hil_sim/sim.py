@@ -22,11 +22,12 @@ import can
 import canopen
 
 from drivers import canopen_plan as plan
-from drivers.codec import Codec, Packer, signal_range
+from drivers.codec import Codec, FrameError, Packer, signal_range
 from drivers.dbc import PERIOD_S
 from drivers.frames import (
     CW_ENABLE_OPERATION,
     DrivePdoCommand,
+    FirmwareMode,
     Heartbeat,
     ModeRequest,
     Pendant,
@@ -200,6 +201,9 @@ class Simulator:
         self.pendant = PendantState(pd.deadman, _MODES[pd.mode], pd.float_on,
                                     target_x_m=g.x_m, target_y_m=g.y_m)
         self._events = sorted(scenario.pendant_events, key=lambda e: e.at_s)
+        #: the firmware's mode from its FW_STATUS (None: none seen), for ``when_ready`` events
+        self.firmware_mode: int | None = None
+        self._status_spec = self.codec.specs["FW_STATUS"]
         self._next_event = 0
         self.cycle = 0  # physics periods
         self.syncs = 0  # SYNCs answered (the slow frames are scheduled on these)
@@ -222,6 +226,13 @@ class Simulator:
         nodes answer at once (SDO responses, boot-ups), which the bus loop sends. SYNC is
         ``answer_sync``'s."""
         if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
+            return []
+        if msg.arbitration_id == self._status_spec.frame_id:
+            # the pendant's lamps: the firmware's mode, as its FW_STATUS says (a bad frame: unchanged)
+            try:
+                self.firmware_mode = self.codec.decode(self._status_spec, msg.data)[0].mode
+            except FrameError:
+                pass
             return []
         self.network.notify(msg.arbitration_id, bytes(msg.data), self.t_s)
         return self.bus.take()
@@ -252,6 +263,8 @@ class Simulator:
         on = {"on": True, "off": False}
         while self._next_event < len(self._events) and self._events[self._next_event].at_s <= self.t_s + 1e-9:
             e = self._events[self._next_event]
+            if e.when_ready and self.firmware_mode != FirmwareMode.IDLE:
+                break  # the operator waits for the ready lamp
             p = self.pendant
             if e.deadman != "keep":
                 p.deadman = on[e.deadman]

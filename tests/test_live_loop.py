@@ -98,7 +98,8 @@ def test_each_step_uses_its_own_periods_data_and_late_frames_are_drained_not_use
             assert a == pytest.approx(-9.81 + 0.01 * k, abs=3e-3)  # this period's, within an LSB
     health = loop.receiver["ACCELEROMETER"].health
     assert health.late_frames == len(late)
-    assert loop.stats.late_frames == sum(7 + (k % 25 == 0) for k in late)  # the pendant every 25th
+    # the seven SYNC answers of each late period (the pendant's, every 25th, is used late)
+    assert loop.stats.late_frames == 7 * len(late)
     assert health.counter_jumps == 0 and health.repeats == 0  # the late frames kept the counters in step
     assert result.cycles >= round(1.0 / PERIOD_S)  # ran to the end (and its shutdown period)
     assert nodes.longest_queue <= 2 * 8  # never more than one period's answers plus the late ones
@@ -318,7 +319,9 @@ def test_a_pendant_answering_late_costs_the_window_only_when_its_frame_is_due():
     # from period 100 on its frames come after the window: waited for once a pendant
     # period (when due), not every period
     assert nodes.windows_waited_out <= 30  # (every period from 100 on would be 400)
-    assert loop.receiver["PENDANT"].health.late_frames >= (500 - 100) // 25 - 1
+    # and used, late: the operator's latest word (firmware/inputs.py receiver), never a timeout
+    health = loop.receiver["PENDANT"].health
+    assert health.late_frames == 0 and health.frames_ok >= 500 // 25 - 1 and health.timeouts == 0
 
 
 def test_an_outbox_job_failing_in_any_way_turns_it_off_with_one_line_and_closes():

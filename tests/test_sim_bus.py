@@ -250,3 +250,29 @@ def test_lockstep_runs_are_bit_for_bit_repeatable():
     assert a == b
     assert a != c  # the seed matters: the noise is really there
     assert max(t["vx_mps"] for t in run.truth) > 0.1  # and something happened
+
+
+@pytest.mark.parametrize("when_ready", [False, True])
+def test_an_operator_who_waits_for_the_ready_lamp_presses_once_the_firmware_is_idle(when_ready):
+    """A cooperation press at 0.1 s, while the firmware is still starting up (its homing
+    takes 0.5 s): ignored, as a press in STARTUP is; with ``when_ready`` the simulated
+    operator waits for the firmware's FW_STATUS to say IDLE, and the press takes. (The HIL
+    scenarios press so: a start-up slowed by a loaded machine must not lose the press.)"""
+    from drivers.frames import FirmwareMode
+    from hil_sim.experiments import common
+    scn = common.scenario("ready", 1.25, 1.2, 3,
+                          pendant_events=[{"at_s": 0.1, "mode": "cooperation", "when_ready": when_ready},
+                                          {"at_s": 0.2, "fault_reset": "on"}])
+    ls = Lockstep(scn, common.config())
+    modes = []
+    for _ in range(int(1.2 / 0.002)):
+        modes.append(ls.step().status.mode)
+    assert modes[int(0.3 / 0.002)] == FirmwareMode.STARTUP
+    if when_ready:
+        assert modes[-1] == FirmwareMode.COOPERATION
+        entered = modes.index(FirmwareMode.COOPERATION) * 0.002
+        idle = modes.index(FirmwareMode.IDLE) * 0.002
+        assert 0.0 < entered - idle <= 0.12  # the next FW_STATUS (10 Hz) after IDLE
+        assert ls.sim.pendant.fault_reset  # the events after it waited with it, then came
+    else:
+        assert modes[-1] == FirmwareMode.IDLE and ls.sim.pendant.fault_reset
