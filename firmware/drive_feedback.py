@@ -15,9 +15,11 @@ travel done in three, a third too slow, and the winch acceleration differenced f
 a spike of 6 m/s^2 (a false implausible accelerometer in the real-time float case). So the
 drive's answers are counted too (every TPDO1 received, late or not): between two frames
 used, a drive that is late has sent more answers than the periods say, one whose frame was
-lost fewer. When the two counts differ (by a few: a long silence is what the periods say),
-the span between them that keeps the velocity nearest the last one is taken; when they
-agree, as always on a healthy bus, that is the span.
+lost fewer. When the two counts differ (by five or less: a drive silent longer has timed
+out), the span between them that keeps the velocity nearest the last one is taken, and the
+frame after such a choice may span one period more or less than its counts say (a late
+answer followed by a lost one agree, and are not right); when they agree after a frame
+whose period was not in doubt, as always on a healthy bus, that is the span.
 """
 from __future__ import annotations
 
@@ -34,11 +36,12 @@ class DriveFeedback:
     """One drive's TPDO1 (counts) as ``DriveStatus`` (m, m/s)."""
 
     __slots__ = ("counts_per_m", "_counts", "_cycle", "_status", "_offset_counts", "_rereference", "_answers",
-                 "_step_counts")
+                 "_step_counts", "_uncertain")
 
-    #: the answer count and the periods may disagree by this much and be reconciled; beyond
-    #: it (a drive silent for a while, a pause of the loop) the periods are the span
-    MAX_AMBIGUITY = 3
+    #: the answer count and the periods may disagree by this much and be reconciled (five
+    #: periods: a drive silent longer has timed out, [safety] sensor_timeout_cycles); beyond
+    #: it the periods are the span
+    MAX_AMBIGUITY = 5
 
     def __init__(self, counts_per_m: float):
         self.counts_per_m = counts_per_m
@@ -52,6 +55,9 @@ class DriveFeedback:
         self._answers: int | None = None
         #: the last velocity in counts a period (what the span's choice keeps nearest)
         self._step_counts: float | None = None
+        #: the last frame's period was a choice, not two counts agreeing: the next span may
+        #: be one more or one less than its counts say
+        self._uncertain = False
 
     def rereference(self) -> None:
         """The drive may have reset (its boot-up, or it left operational): its position
@@ -62,14 +68,32 @@ class DriveFeedback:
         self._rereference = True
 
     def _span(self, delta: int, periods: int, answers: int | None) -> int:
-        """The periods between the last frame used and this one (at least 1)."""
+        """The periods between the last frame used and this one (at least 1).
+
+        Among the spans the two counts allow (one wider either way when the last frame's
+        period was itself a choice, and that one was not), the one whose velocity is nearest the last; of equals
+        (a drive standing still), the one nearest the periods, so that nothing lags the clock."""
         if answers is None or self._answers is None or self._step_counts is None:
+            self._uncertain = False
             return periods
-        lo, hi = sorted((answers - self._answers, periods))
+        since = answers - self._answers
+        lo, hi = sorted((since, periods))
+        if hi - lo > self.MAX_AMBIGUITY:
+            self._uncertain = True
+            return periods
+        widened = self._uncertain
+        if widened:
+            lo, hi = lo - 1, hi + 1
         lo = max(lo, 1)
-        if lo >= hi or hi - lo > self.MAX_AMBIGUITY:
-            return periods
-        return min(range(lo, hi + 1), key=lambda n: abs(delta / n - self._step_counts))
+        if lo >= hi:
+            span = lo
+        else:
+            last = self._step_counts
+            span = min(range(lo, hi + 1), key=lambda n: (abs(delta / n - last), abs(n - periods)))
+        # (never widened twice in a row: a choice made on a wrong last velocity would keep
+        # itself going, each frame read over one period too many)
+        self._uncertain = not widened and not span == since == periods
+        return span
 
     def step(self, frame, fresh: bool, cycle: int, answers: int | None = None) -> DriveStatus | None:
         """This period's status in SI. ``cycle``: the period's number; ``answers``: the

@@ -204,6 +204,7 @@ class Simulator:
         #: the firmware's mode from its FW_STATUS (None: none seen), for ``when_ready`` events
         self.firmware_mode: int | None = None
         self._status_spec = self.codec.specs["FW_STATUS"]
+        self._event_delay_s = 0.0  # how late a when_ready event came: the later events with it
         self._next_event = 0
         self.cycle = 0  # physics periods
         self.syncs = 0  # SYNCs answered (the slow frames are scheduled on these)
@@ -261,10 +262,14 @@ class Simulator:
     # -- one period ----------------------------------------------------------------------
     def _apply_pendant_events(self) -> None:
         on = {"on": True, "off": False}
-        while self._next_event < len(self._events) and self._events[self._next_event].at_s <= self.t_s + 1e-9:
+        while (self._next_event < len(self._events)
+               and self._events[self._next_event].at_s + self._event_delay_s <= self.t_s + 1e-9):
             e = self._events[self._next_event]
-            if e.when_ready and self.firmware_mode != FirmwareMode.IDLE:
-                break  # the operator waits for the ready lamp
+            if e.when_ready:
+                if self.firmware_mode != FirmwareMode.IDLE:
+                    break  # the operator waits for the ready lamp
+                # what follows comes as late as this did: a press held for 0.1 s is still one
+                self._event_delay_s = max(self._event_delay_s, self.t_s - e.at_s)
             p = self.pendant
             if e.deadman != "keep":
                 p.deadman = on[e.deadman]

@@ -327,6 +327,93 @@ def test_answers_and_periods_far_apart_leave_the_periods_to_say():
     assert v == pytest.approx([0.0] * 5)
 
 
+def test_a_late_answer_then_a_lost_one_is_still_read_right():
+    """(helper-17's) 0.5 m/s steady; SYNCs 6-8 unanswered, SYNC 9's answer in period 10's
+    window, SYNC 10's lost, SYNC 11's on time: the first spans four periods, not five; the
+    next, whose two counts agree on one, spans two (the period before it was a choice)."""
+    fb = DriveFeedback(100_000.0)
+    frames = [(100 * k, k) for k in range(6)] + [(None, 5)] * 4 + [(900, 6), (1100, 7), (1200, 8), (1300, 9)]
+    assert _late_drive(fb, frames)[1:] == pytest.approx([0.5] * 13)
+
+
+def test_a_standing_drive_keeps_its_periods_on_the_clock():
+    """(helper-17's) standing still every span reads zero: the one the periods say is taken,
+    so answers lost meanwhile leave nothing behind: its first move reads at its speed, not
+    over the lost periods too."""
+    fb = DriveFeedback(100_000.0)
+    frames = [(0, 1), (0, 2), (None, 2), (None, 2), (None, 2), (0, 3), (0, 4), (5, 5), (15, 6)]
+    v = _late_drive(fb, frames)
+    assert v[-2:] == pytest.approx([0.025, 0.05])
+
+
+def test_a_wrong_choice_does_not_keep_itself_going():
+    """A span chosen on a wrong last velocity (here a duplicate answer and a late one made
+    0.5 m/s read as 0.25) is not widened again on the next frame: the counts, agreeing, say."""
+    fb = DriveFeedback(100_000.0)
+    frames = [(0, 1), (100, 2), (200, 3), (None, 4), (400, 5)] + [(400 + 100 * k, 5 + k) for k in range(1, 6)]
+    v = _late_drive(fb, frames)
+    assert v[-4:] == pytest.approx([0.5] * 4)
+
+
+def _bus_fuzz(seed: int, n: int = 3000, pause_p: float = 0.03) -> float:
+    """A drive's motion within crane accelerations (2 m/s^2) answered over a bus whose
+    answers come late (drained), in the next window, lost or twice, and a loop that misses
+    up to 3 periods at times; the worst velocity error of the frames used, m/s."""
+    import random
+
+    from drivers.codec import Codec, Packer
+    from firmware.config import Config
+    from firmware.inputs import inputs_from_receiver, receiver
+    rng, cpm, dt = random.Random(seed), 100_000.0, PERIOD_S
+    v = pos = target = 0.0
+    p = []
+    for k in range(n):
+        if k % 300 == 0:
+            target = rng.choice([0.0, 0.5, -0.5, 0.2, -0.05, 0.02])
+        v += max(-2.0, min(2.0, (target - v) / 0.2)) * dt
+        pos += v * dt * cpm
+        p.append(round(pos))
+    codec = Codec()
+    rx, packer, fb = receiver(codec, Config()), Packer(codec), DriveFeedback(cpm)
+    drain, following, worst, period, k = [], [], 0.0, 0, 0
+    while k < n - 5:
+        skip = rng.randint(1, 3) if rng.random() < pause_p else 0
+        k, period = k + skip, period + 1 + skip
+        for c in drain:
+            rx.feed(packer.pack("DRIVE_X_STATUS", DrivePdoStatus(0x27, c)), late=True)
+        window, drain, following = following, [], []
+        r = rng.random()
+        if r < 0.06:
+            drain.append(p[k])
+        elif r < 0.12:
+            following.append(p[k])
+        elif r < 0.14:
+            pass  # lost
+        else:
+            window = window + ([p[k]] * (2 if r < 0.16 else 1))
+        last_k = k if window and window[-1] == p[k] else k - 1
+        for c in window:
+            rx.feed(packer.pack("DRIVE_X_STATUS", DrivePdoStatus(0x27, c)))
+        inp = inputs_from_receiver(rx, period)
+        if inp.drive_x is not None:
+            st = fb.step(inp.drive_x, "DRIVE_X_STATUS" in inp.fresh, period, inp.drive_answers[0])
+            if "DRIVE_X_STATUS" in inp.fresh and last_k > 0:
+                worst = max(worst, abs(st.velocity_mps - (p[last_k] - p[last_k - 1]) / cpm / dt))
+        rx.tick()
+        k += 1
+    return worst
+
+
+def test_over_a_bus_late_lost_and_doubled_at_random_the_velocity_stays_near_the_truth():
+    """(helper-17's search, as a test) 20 seeds: the worst error 0.05 m/s (a quantum of the
+    counts is 0.005); by the periods alone it was 0.8 m/s, and a choice widened on every
+    frame held some at half their speed for periods on end."""
+    assert max(_bus_fuzz(seed) for seed in range(20)) < 0.05
+    # a loop that misses periods one step in ten (far past the late wake-up fault's rate):
+    # 0.14 m/s at worst over 30 seeds; without the frame after a choice widened, 0.36
+    assert max(_bus_fuzz(seed, pause_p=0.1) for seed in range(30)) < 0.2
+
+
 def test_the_drives_answers_are_counted_late_ones_included():
     """What the cycle's inputs carry for ``drive_feedback``: every TPDO1 of each drive so
     far, those drained late too, a bad one not."""

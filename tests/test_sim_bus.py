@@ -276,3 +276,27 @@ def test_an_operator_who_waits_for_the_ready_lamp_presses_once_the_firmware_is_i
         assert ls.sim.pendant.fault_reset  # the events after it waited with it, then came
     else:
         assert modes[-1] == FirmwareMode.IDLE and ls.sim.pendant.fault_reset
+
+
+def test_the_events_after_a_press_that_waited_for_the_ready_lamp_keep_their_spacing():
+    """(helper-17's) a dead-man released 0.1 s after a press that waited for IDLE, and
+    taken again 0.1 s later: the release still happens, 0.1 s after the press (squashed
+    into one period with it, the firmware never saw it and cooperation went on)."""
+    from drivers.frames import FirmwareMode
+    from hil_sim.experiments import common
+    scn = common.scenario("ready", 1.25, 1.2, 3,
+                          pendant_events=[{"at_s": 0.1, "mode": "cooperation", "when_ready": True},
+                                          {"at_s": 0.2, "deadman": "off"}, {"at_s": 0.3, "deadman": "on"}])
+    ls = Lockstep(scn, common.config())
+    from drivers.frames import ModeRequest
+    deadman, modes, asked = [], [], []
+    for _ in range(int(1.2 / 0.002)):
+        modes.append(ls.step().status.mode)
+        deadman.append(ls.sim.pendant.deadman)
+        asked.append(ls.sim.pendant.mode == ModeRequest.COOPERATION)
+    pressed = asked.index(True)
+    assert FirmwareMode.COOPERATION in modes[pressed:pressed + 60]  # (the next pendant frame's)
+    released = deadman.index(False)
+    assert 0.08 <= (released - pressed) * 0.002 <= 0.12
+    assert 0.09 <= deadman.count(False) * 0.002 <= 0.11
+    assert FirmwareMode.COOPERATION not in modes[released + 30:]  # released: it left cooperation
