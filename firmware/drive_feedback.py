@@ -28,8 +28,9 @@ import dataclasses
 from drivers.dbc import PERIOD_S
 from drivers.frames import DrivePdoStatus, DriveStatus
 
+from .inputs import DRIVE_STATUSES
+
 FIELDS = ("drive_x", "drive_y", "drive_z")
-FRAMES = ("DRIVE_X_STATUS", "DRIVE_Y_STATUS", "DRIVE_Z_STATUS")
 
 
 class DriveFeedback:
@@ -131,7 +132,7 @@ def drive_feedback(feedback: tuple[DriveFeedback, ...], inp, period: int):
     number of the period now (the cycle's own count: after a pause of the loop its steps
     are fewer than the periods that passed, and the drive moved on for every one)."""
     changes = {}
-    for fb, name, frame, answers in zip(feedback, FIELDS, FRAMES, inp.drive_answers):
+    for fb, name, frame, answers in zip(feedback, FIELDS, DRIVE_STATUSES, inp.drive_answers):
         raw = getattr(inp, name)
         if raw is not None and isinstance(raw, DrivePdoStatus):
             changes[name] = fb.step(raw, frame in inp.fresh, period, answers)

@@ -10,7 +10,10 @@ import pytest
 from drivers.codec import Codec, Packer
 from drivers.dbc import PERIOD_S
 from drivers.frames import DrivePdoStatus, FirmwareMode, Heartbeat, LoadCell
+from firmware.config import Config
 from firmware.drive_feedback import DriveFeedback
+from firmware.inputs import inputs_from_receiver
+from firmware.inputs import receiver as make_receiver
 from firmware.safety import F
 from hil_sim import scenario as sc
 from hil_sim.drives import DriveState
@@ -276,6 +279,12 @@ def test_the_velocity_is_differenced_over_the_periods_a_lost_frame_spans():
     assert fb.step(None, False, 4) is None
 
 
+def _firmware_receiver():
+    """The firmware's receiver (default configuration) and a packer for the nodes' frames."""
+    codec = Codec()
+    return make_receiver(codec, Config()), Packer(codec)
+
+
 def _late_drive(fb, frames):
     """``frames``: per period (fresh counts or None, answers so far); the velocities seen."""
     out = []
@@ -361,9 +370,6 @@ def _bus_fuzz(seed: int, n: int = 3000, pause_p: float = 0.03) -> float:
     up to 3 periods at times; the worst velocity error of the frames used, m/s."""
     import random
 
-    from drivers.codec import Codec, Packer
-    from firmware.config import Config
-    from firmware.inputs import inputs_from_receiver, receiver
     rng, cpm, dt = random.Random(seed), 100_000.0, PERIOD_S
     v = pos = target = 0.0
     p = []
@@ -373,8 +379,7 @@ def _bus_fuzz(seed: int, n: int = 3000, pause_p: float = 0.03) -> float:
         v += max(-2.0, min(2.0, (target - v) / 0.2)) * dt
         pos += v * dt * cpm
         p.append(round(pos))
-    codec = Codec()
-    rx, packer, fb = receiver(codec, Config()), Packer(codec), DriveFeedback(cpm)
+    (rx, packer), fb = _firmware_receiver(), DriveFeedback(cpm)
     drain, following, worst, period, k = [], [], 0.0, 0, 0
     while k < n - 5:
         skip = rng.randint(1, 3) if rng.random() < pause_p else 0
@@ -417,12 +422,7 @@ def test_over_a_bus_late_lost_and_doubled_at_random_the_velocity_stays_near_the_
 def test_the_drives_answers_are_counted_late_ones_included():
     """What the cycle's inputs carry for ``drive_feedback``: every TPDO1 of each drive so
     far, those drained late too, a bad one not."""
-    from drivers.codec import Codec, Packer
-    from firmware.config import Config
-    from firmware.inputs import inputs_from_receiver, receiver
-    codec = Codec()
-    rx = receiver(codec, Config())
-    packer = Packer(codec)
+    rx, packer = _firmware_receiver()
     msg = packer.pack("DRIVE_Y_STATUS", DrivePdoStatus(0x27, 5))
     rx.feed(msg, late=True)
     rx.feed(msg)
@@ -454,13 +454,7 @@ def test_a_heartbeat_drained_before_sync_is_used_not_late():
     """Heartbeats and EMCYs come on the nodes' own timers, often outside the SYNC window:
     drained before the next SYNC they are still used (as late frames they would never be,
     and a drive would seem lost while it beats on)."""
-    from firmware.config import Config
-    from firmware.inputs import inputs_from_receiver
-    from firmware.inputs import receiver as make_receiver
-
-    codec = Codec()
-    rx = make_receiver(codec, Config())
-    packer = Packer(codec)
+    rx, packer = _firmware_receiver()
     rx.feed(packer.pack("HB_DRIVE_X", Heartbeat(5)), late=True)
     rx.feed(packer.pack("LOAD_CELL", LoadCell(400.0, 0)), late=True)
     inp = inputs_from_receiver(rx, 0)
@@ -475,13 +469,7 @@ def test_a_late_pendant_frame_is_the_operators_word_used_not_late():
     both late, is seen, and so is a dead-man's release (thrown as late, a press went
     unseen and a pendant that kept sending timed out)."""
     from drivers.frames import Pendant
-    from firmware.config import Config
-    from firmware.inputs import inputs_from_receiver
-    from firmware.inputs import receiver as make_receiver
-
-    codec = Codec()
-    rx = make_receiver(codec, Config())
-    packer = Packer(codec)
+    rx, packer = _firmware_receiver()
     for k, (reset, deadman) in enumerate([(0, 1), (1, 1), (0, 0)]):
         rx.feed(packer.pack("PENDANT", Pendant(deadman, 2, 0, reset, 0, 1.0, 1.0, 1.0)), late=True)
         inp = inputs_from_receiver(rx, k)
@@ -496,13 +484,7 @@ def test_a_second_tpdo1_in_a_period_is_counted_and_the_newest_used():
     answer come late, followed by this one's, as an alive counter would have allowed);
     the newest is used. Rejected as a repeat, a bench whose simulator answers late at
     times faulted implausible_physics in make run (the stale one used, this one thrown)."""
-    from firmware.config import Config
-    from firmware.inputs import inputs_from_receiver
-    from firmware.inputs import receiver as make_receiver
-
-    codec = Codec()
-    rx = make_receiver(codec, Config())
-    packer = Packer(codec)
+    rx, packer = _firmware_receiver()
     assert rx.feed(packer.pack("DRIVE_X_STATUS", DrivePdoStatus(0x27, 990))) == "DRIVE_X_STATUS"  # late
     assert rx.feed(packer.pack("DRIVE_X_STATUS", DrivePdoStatus(0x27, 1000))) == "DRIVE_X_STATUS"
     inp = inputs_from_receiver(rx, 0)

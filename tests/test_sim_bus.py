@@ -1,5 +1,6 @@
 """The simulator's drives and fault injectors, checked on a bus (python-can's
 virtual bus: what the firmware would receive), and lockstep repeatability."""
+import dataclasses
 import hashlib
 
 import can
@@ -8,6 +9,7 @@ import pytest
 
 from drivers.bus import BusConfig, open_bus
 from drivers.codec import Codec, Packer
+from drivers.dbc import PERIOD_S
 from drivers.frames import CW_ENABLE_OPERATION, CW_FAULT_RESET, CW_SHUTDOWN, CW_SWITCH_ON, DriveCommand, StatusWord
 from drivers.receiver import Receiver
 from firmware.outputs import drive_pdo
@@ -252,6 +254,18 @@ def test_lockstep_runs_are_bit_for_bit_repeatable():
     assert max(t["vx_mps"] for t in run.truth) > 0.1  # and something happened
 
 
+def _pendant_run(events, seconds=1.2):
+    """A lockstep run with these pendant events: per period the firmware's mode and the
+    simulated pendant's state (a copy), and the simulator."""
+    from hil_sim.experiments import common
+    ls = Lockstep(common.scenario("ready", 1.25, seconds, 3, pendant_events=events), common.config())
+    modes, pendant = [], []
+    for _ in range(round(seconds / PERIOD_S)):
+        modes.append(ls.step().status.mode)
+        pendant.append(dataclasses.replace(ls.sim.pendant))
+    return modes, pendant, ls.sim
+
+
 @pytest.mark.parametrize("when_ready", [False, True])
 def test_an_operator_who_waits_for_the_ready_lamp_presses_once_the_firmware_is_idle(when_ready):
     """A cooperation press at 0.1 s, while the firmware is still starting up (its homing
@@ -259,42 +273,28 @@ def test_an_operator_who_waits_for_the_ready_lamp_presses_once_the_firmware_is_i
     operator waits for the firmware's FW_STATUS to say IDLE, and the press takes. (The HIL
     scenarios press so: a start-up slowed by a loaded machine must not lose the press.)"""
     from drivers.frames import FirmwareMode
-    from hil_sim.experiments import common
-    scn = common.scenario("ready", 1.25, 1.2, 3,
-                          pendant_events=[{"at_s": 0.1, "mode": "cooperation", "when_ready": when_ready},
-                                          {"at_s": 0.2, "fault_reset": "on"}])
-    ls = Lockstep(scn, common.config())
-    modes = []
-    for _ in range(int(1.2 / 0.002)):
-        modes.append(ls.step().status.mode)
+    modes, _, sim = _pendant_run([{"at_s": 0.1, "mode": "cooperation", "when_ready": when_ready},
+                                  {"at_s": 0.2, "fault_reset": "on"}])
     assert modes[int(0.3 / 0.002)] == FirmwareMode.STARTUP
     if when_ready:
         assert modes[-1] == FirmwareMode.COOPERATION
         entered = modes.index(FirmwareMode.COOPERATION) * 0.002
         idle = modes.index(FirmwareMode.IDLE) * 0.002
         assert 0.0 < entered - idle <= 0.12  # the next FW_STATUS (10 Hz) after IDLE
-        assert ls.sim.pendant.fault_reset  # the events after it waited with it, then came
+        assert sim.pendant.fault_reset  # the events after it waited with it, then came
     else:
-        assert modes[-1] == FirmwareMode.IDLE and ls.sim.pendant.fault_reset
+        assert modes[-1] == FirmwareMode.IDLE and sim.pendant.fault_reset
 
 
 def test_the_events_after_a_press_that_waited_for_the_ready_lamp_keep_their_spacing():
     """(helper-17's) a dead-man released 0.1 s after a press that waited for IDLE, and
     taken again 0.1 s later: the release still happens, 0.1 s after the press (squashed
     into one period with it, the firmware never saw it and cooperation went on)."""
-    from drivers.frames import FirmwareMode
-    from hil_sim.experiments import common
-    scn = common.scenario("ready", 1.25, 1.2, 3,
-                          pendant_events=[{"at_s": 0.1, "mode": "cooperation", "when_ready": True},
-                                          {"at_s": 0.2, "deadman": "off"}, {"at_s": 0.3, "deadman": "on"}])
-    ls = Lockstep(scn, common.config())
-    from drivers.frames import ModeRequest
-    deadman, modes, asked = [], [], []
-    for _ in range(int(1.2 / 0.002)):
-        modes.append(ls.step().status.mode)
-        deadman.append(ls.sim.pendant.deadman)
-        asked.append(ls.sim.pendant.mode == ModeRequest.COOPERATION)
-    pressed = asked.index(True)
+    from drivers.frames import FirmwareMode, ModeRequest
+    modes, pendant, _ = _pendant_run([{"at_s": 0.1, "mode": "cooperation", "when_ready": True},
+                                      {"at_s": 0.2, "deadman": "off"}, {"at_s": 0.3, "deadman": "on"}])
+    deadman = [p.deadman for p in pendant]
+    pressed = [p.mode == ModeRequest.COOPERATION for p in pendant].index(True)
     assert FirmwareMode.COOPERATION in modes[pressed:pressed + 60]  # (the next pendant frame's)
     released = deadman.index(False)
     assert 0.08 <= (released - pressed) * 0.002 <= 0.12
