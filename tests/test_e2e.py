@@ -1,3 +1,5 @@
+import pytest
+
 from drivers.e2e import counter_delta, crc8_j1850, frame_crc
 
 
@@ -41,3 +43,12 @@ def test_the_table_and_the_identifier_prefix_are_the_bitwise_crc():
     for ident in (0, 1, 0x80, 0x180, 0x2FF, 0x7FF, 0x800, 0x1FFF):
         assert e2e._id_prefix(ident) == _crc8_bitwise(bytes([ident & 0xFF, (ident >> 8) & 0xFF]))
     assert frame_crc(0x900, b"\x00\x01") == _crc8_bitwise(bytes([0x00, 0x09, 0x01])) ^ 0xFF
+
+
+@pytest.mark.parametrize("arbitration_id", [0, 1, 0x7FE, 0x7FF, 0x800, 0x801, 0xFFFF])
+def test_frame_crc_is_the_plain_crc_of_the_identifier_bytes_and_the_data_for_any_identifier(arbitration_id):
+    """The precomputed prefixes cover the 11-bit identifiers; one beyond them (a
+    caller's extended or forged identifier) is computed, not looked up past the table."""
+    data = bytes([0x00, 0x12, 0x34, 0x56, 0x78, 0x9A, 0xBC, 0xDE])
+    plain = crc8_j1850(bytes([arbitration_id & 0xFF, (arbitration_id >> 8) & 0xFF]) + data[1:])
+    assert frame_crc(arbitration_id, data) == plain

@@ -413,3 +413,47 @@ def test_unknown_identifiers_are_kept_up_to_64(codec, packer):
     for i in unknown:
         rx.feed(can.Message(arbitration_id=i, data=bytes(8), is_extended_id=False))
     assert rx.counters.unknown_ids == 70 and len(rx.counters.unknown_id_set) == 64
+
+
+def test_frames_seen_is_the_sum_of_the_nine_partition_counters_and_errors_the_bad_ones():
+    """Each counter of the partition given its own power of two: frames_seen is their sum
+    exactly (a counter left out or subtracted shows); errors() leaves out the good, late
+    and resynchronising frames and adds the counter jumps."""
+    from dataclasses import fields
+
+    from drivers.receiver import SourceHealth
+
+    names = [f.name for f in fields(SourceHealth)]
+    partition = names[:names.index("resync_frames") + 1]
+    assert len(partition) == 9
+    h = SourceHealth(**{n: 1 << i for i, n in enumerate(partition)}, counter_jumps=1 << 12,
+                     lost_frames=1 << 13, timeouts=1 << 14, duplicates=1 << 15)
+    assert h.frames_seen() == (1 << 9) - 1
+    good = h.frames_ok + h.late_frames + h.resync_frames
+    assert h.errors() == (1 << 9) - 1 - good + (1 << 12)
+
+
+def test_a_monitor_is_by_default_synchronous_and_counts_no_duplicates(codec, packer):
+    """SourceMonitor's defaults: a late frame is counted late and not used (only an
+    asynchronous source takes late frames), and a second good frame in a period is no
+    duplicate (only a once-per-cycle source counts them)."""
+    from drivers.receiver import SourceMonitor
+
+    m = SourceMonitor(codec.specs["LOAD_CELL"], TIMEOUT)
+    f = _frames(packer, 4)
+    assert not m.accept(codec, f[0].data, None, late=True)
+    assert m.health.late_frames == 1 and m.latest is None
+    assert m.accept(codec, f[1].data, None) and m.accept(codec, f[2].data, None)
+    assert m.health.duplicates == 0 and m.latest.tension_N == pytest.approx(102.0, abs=0.015)
+
+
+def test_silent_cycles_count_the_ticks_since_any_frame_from_power_up_on(rx, packer):
+    """The service waits for a node while it has been silent no longer than its timeout:
+    silent_cycles counts ticks from power-up, and any frame, even a bad one, restarts it."""
+    m = rx["LOAD_CELL"]
+    assert m.silent_cycles == 0
+    for k in range(1, TIMEOUT + 2):
+        rx.tick()
+        assert m.silent_cycles == k
+    rx.feed(_bad_crc(_frames(packer, 1)[0]))
+    assert m.silent_cycles == 0
