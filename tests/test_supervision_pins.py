@@ -1,0 +1,90 @@
+"""The supervision phase's decisions one at a time (firmware/supervision.py), pure: the
+state from ``initial_state``, the inputs as a ``CycleInputs`` with every source present
+unless a test takes one away. Each test pins a decision that ``make mutants`` found
+unpinned by the fast tests: a fault that wipes out the others of its period, the slow
+E2E bucket, a foreign sender, a drive behind a silent one."""
+import dataclasses
+
+import pytest
+
+from drivers.frames import DriveStatus, FirmwareMode, StatusWord
+from firmware.config import Config
+from firmware.cycle import initial_state
+from firmware.inputs import SOURCES, CycleInputs
+from firmware.safety import F
+from firmware.supervision import drive_faults, source_faults
+
+CONFIG = Config()
+RUNNING = int(StatusWord.OPERATION_ENABLED | StatusWord.SWITCHED_ON | StatusWord.READY_TO_SWITCH_ON
+              | StatusWord.VOLTAGE_ENABLED | StatusWord.QUICK_STOP_N)
+
+
+def _state(mode=FirmwareMode.COOPERATION):
+    s = initial_state(CONFIG)
+    s.mode = mode
+    return s
+
+
+def _present(**changes) -> CycleInputs:
+    """Every source heard this period (source_faults asks only whether each is there)."""
+    drive = DriveStatus(RUNNING, 1.0, 0.0)
+    values = {src.field: object() for src in SOURCES}
+    values.update(drive_x=drive, drive_y=drive, drive_z=drive)
+    values.update(changes)
+    return CycleInputs(0, **values)
+
+
+# -- source_faults ---------------------------------------------------------------------------
+def test_every_source_present_is_no_fault_and_each_one_missing_is_its_own():
+    s = _state()
+    assert source_faults(s, _present()) == 0
+    for src in SOURCES:
+        assert source_faults(_state(), _present(**{src.field: None})) == src.fault, src.frame
+
+
+def test_two_sources_missing_in_one_period_are_both_faults():
+    a, b = SOURCES[0], SOURCES[-1]
+    assert source_faults(_state(), _present(**{a.field: None, b.field: None})) == a.fault | b.fault
+
+
+def test_e2e_errors_and_a_foreign_sender_keep_the_timeouts_of_their_period():
+    limit = CONFIG.safety.e2e_error_limit
+    a = SOURCES[1]
+    assert source_faults(_state(), _present(**{a.field: None}, e2e_errors=limit)) == a.fault | F.E2E_ERRORS
+    assert source_faults(_state(), _present(**{a.field: None}, foreign_frames=1)) == a.fault | F.FOREIGN_SENDER
+    assert source_faults(_state(), _present(e2e_errors=limit, foreign_frames=1)) == F.E2E_ERRORS | F.FOREIGN_SENDER
+
+
+def test_a_frame_with_the_firmwares_own_identifier_from_another_sender_is_a_fault():
+    assert source_faults(_state(), _present(foreign_frames=1)) == F.FOREIGN_SENDER
+    assert source_faults(_state(), _present(foreign_frames=0)) == 0
+
+
+def test_a_persistent_low_error_rate_trips_the_slow_bucket_at_its_limit():
+    """One error every e2e_leak_cycles + 50 periods: the fast bucket forgets each before
+    the next, the slow one keeps them (it forgets one per e2e_slow_leak_cycles clean
+    periods) and trips at its e2e_slow_error_limit-th error, not one before."""
+    saf = CONFIG.safety
+    gap = saf.e2e_leak_cycles + 50
+    assert gap < saf.e2e_slow_leak_cycles
+    s = _state()
+    errors = 0
+    tripped_at = None
+    for k in range(gap * (saf.e2e_slow_error_limit + 2)):
+        e = 1 if k % gap == 0 else 0
+        errors += e
+        if source_faults(s, _present(e2e_errors=e)) & F.E2E_ERRORS and tripped_at is None:
+            tripped_at = errors
+        assert s.e2e_bucket.level <= 1  # the fast bucket alone never would
+    assert tripped_at == saf.e2e_slow_error_limit
+
+
+# -- drive_faults ----------------------------------------------------------------------------
+@pytest.mark.parametrize("silent", ["drive_x", "drive_y"])
+def test_a_drive_in_fault_behind_a_silent_drive_is_still_a_drive_fault(silent):
+    """The drive before it has sent nothing this period (its timeout is another fault):
+    the drives after it are still looked at."""
+    faulted = DriveStatus(RUNNING | int(StatusWord.FAULT), 1.0, 0.0)
+    inp = _present(**{silent: None, "drive_z": faulted})
+    assert drive_faults(_state(), inp, CONFIG) == F.DRIVE_FAULT
+    assert drive_faults(_state(), dataclasses.replace(inp, drive_z=DriveStatus(RUNNING, 1.0, 0.0)), CONFIG) == 0
