@@ -23,14 +23,30 @@ from mutmut.stats import status_by_exit_code
 DETECTED = ("killed", "timeout")
 
 
-def collect() -> list[dict]:
+def _other_results(roots: list[Path], path: Path) -> dict[str, int]:
+    """Results of the same mutants from other passes (each a project directory whose
+    mutants/ ran a subset of them with its own test selection)."""
+    found = {}
+    for root in roots:
+        meta = root / "mutants" / (str(path) + ".meta")
+        if meta.exists():
+            for name, code in json.loads(meta.read_text()).get("exit_code_by_key", {}).items():
+                if code is not None:
+                    found[name] = code
+    return found
+
+
+def collect(also: list[Path] = ()) -> list[dict]:
     modules = []
     for pattern in config().only_mutate:
         path = Path(pattern)
         data = SourceFileMutationData(path=path)
         data.load()
+        other = _other_results(list(also), path)
         mutants = []
         for name, code in sorted(data.exit_code_by_key.items()):
+            if code is None and name in other:
+                code = other[name]
             status = status_by_exit_code[code]
             entry = {"name": name, "status": status, "exit_code": code}
             if status not in DETECTED:
@@ -53,6 +69,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("build/mutants"))
     ap.add_argument("--equivalent", type=Path, default=Path("tests/mutants_equivalent.txt"))
+    ap.add_argument("--also", type=Path, action="append", default=[],
+                    help="another pass's project directory: its results fill the mutants this one did not run")
     args = ap.parse_args(argv)
     if not Path("mutants").is_dir():
         print("no mutants/ here: run `mutmut run` first (make mutants)", file=sys.stderr)
@@ -63,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
             if line.strip() and not line.startswith("#"):
                 name, _, reason = line.partition(":")
                 why[name.strip()] = reason.strip()
-    modules = collect()
+    modules = collect(args.also)
     for m in modules:
         for mu in m["mutants"]:
             if mu["status"] == "survived" and mu["name"] in why:
