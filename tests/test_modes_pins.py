@@ -160,10 +160,15 @@ def test_entering_a_mode_starts_its_count_at_zero():
     assert s.cycles_in_mode == 8
 
 
+STILL = CONFIG.safety.standstill_mps
+
+
 @pytest.mark.parametrize("vz, v, done", [(0.0, (0.0, 0.0), True), (None, (0.0, 0.0), True),
-                                         (0.05, (0.0, 0.0), False), (0.0, (0.005, 0.0), False),
-                                         (0.0, (0.0049, 0.0), True)])
+                                         (STILL, (0.0, 0.0), False), (-0.99 * STILL, (0.0, 0.0), True),
+                                         (0.0, (STILL, 0.0), False), (0.0, (0.0, -STILL), False),
+                                         (0.0, (0.99 * STILL, -0.99 * STILL), True)])
 def test_a_controlled_stop_ends_at_rest_of_every_axis_the_winch_included(vz, v, done):
+    """At rest is every axis below [safety] standstill_mps, either way; at it is not."""
     s = _state(M.CONTROLLED_STOP)
     s.stop_target = M.IDLE
     got = _next_mode(s, _inp(vz=vz), _est(v=v), _req(), CONFIG)

@@ -88,3 +88,32 @@ def test_a_drive_in_fault_behind_a_silent_drive_is_still_a_drive_fault(silent):
     inp = _present(**{silent: None, "drive_z": faulted})
     assert drive_faults(_state(), inp, CONFIG) == F.DRIVE_FAULT
     assert drive_faults(_state(), dataclasses.replace(inp, drive_z=DriveStatus(RUNNING, 1.0, 0.0)), CONFIG) == 0
+
+
+# -- motion_faults ---------------------------------------------------------------------------
+def _motion(s, **changes):
+    from types import SimpleNamespace
+
+    from firmware.supervision import motion_faults
+    return motion_faults(s, _present(**changes), SimpleNamespace(angle_ready=True), CONFIG)
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_a_cart_past_its_workspace_by_more_than_wall_breach_m_is_a_fault_at_it_not(axis):
+    """[safety] wall_breach_m beyond either end of the workspace is tolerated (the drive's
+    own overshoot); a micrometre more is WALL_BREACH, on either axis and either end."""
+    s = _state()
+    ax = s.carts[axis]
+    b = CONFIG.safety.wall_breach_m
+    for position, fault in ((-b, 0), (-b - 1e-6, F.WALL_BREACH), (ax.workspace_m + b, 0),
+                            (ax.workspace_m + b + 1e-6, F.WALL_BREACH)):
+        drive = DriveStatus(RUNNING, position, 0.0)
+        assert _motion(s, **{ax.drive_field: drive}) == fault, (ax.drive_field, position)
+
+
+def test_overruns_in_a_row_are_a_fault_at_the_configured_limit_not_one_before():
+    n = CONFIG.safety.overrun_limit
+    assert _motion(_state(), overruns_in_row=n - 1) == 0
+    assert _motion(_state(), overruns_in_row=n) == F.LOOP_OVERRUNS
+    assert _motion(_state(), overruns_in_row=n, drive_x=DriveStatus(RUNNING, -1.0, 0.0)) \
+        == F.LOOP_OVERRUNS | F.WALL_BREACH
