@@ -457,3 +457,18 @@ def test_silent_cycles_count_the_ticks_since_any_frame_from_power_up_on(rx, pack
         assert m.silent_cycles == k
     rx.feed(_bad_crc(_frames(packer, 1)[0]))
     assert m.silent_cycles == 0
+
+
+def test_the_first_good_frame_of_a_period_is_kept_beside_the_latest(rx, packer):
+    """Of several good frames in one period, first_this_cycle is the first and latest the
+    last (an EMCY error and its reset in one period: the error is not lost); a period of
+    one frame has the two the same."""
+    m = rx["LOAD_CELL"]
+    f = _frames(packer, 5)
+    for msg in f[:3]:
+        rx.feed(msg)
+    assert m.first_this_cycle.tension_N == pytest.approx(100.0, abs=0.015)
+    assert m.latest.tension_N == pytest.approx(102.0, abs=0.015)
+    rx.tick()
+    rx.feed(f[3])
+    assert m.first_this_cycle is m.latest and m.latest.tension_N == pytest.approx(103.0, abs=0.015)

@@ -117,3 +117,26 @@ def test_overruns_in_a_row_are_a_fault_at_the_configured_limit_not_one_before():
     assert _motion(_state(), overruns_in_row=n) == F.LOOP_OVERRUNS
     assert _motion(_state(), overruns_in_row=n, drive_x=DriveStatus(RUNNING, -1.0, 0.0)) \
         == F.LOOP_OVERRUNS | F.WALL_BREACH
+
+
+@pytest.mark.parametrize("angle_ready, winch_homed", [(True, True), (False, True), (True, False)])
+def test_homing_that_never_succeeds_is_a_fault_one_period_past_its_time_and_a_homed_crane_never(
+        angle_ready, winch_homed):
+    """Start-up may home for [angle_sensor] homing_time_s x HOMING_ATTEMPTS after the
+    grace; one period more without the angle and the cable length both homed is
+    HOMING_FAILED, which lasts until homing succeeds. Homed, start-up is never it."""
+    from types import SimpleNamespace
+
+    from drivers.dbc import PERIOD_S
+    from firmware.supervision import HOMING_ATTEMPTS, STARTUP_GRACE_S, motion_faults
+    limit = round((CONFIG.angle_sensor.homing_time_s * HOMING_ATTEMPTS + STARTUP_GRACE_S) / PERIOD_S)
+    homed = angle_ready and winch_homed
+    s = _state(FirmwareMode.STARTUP)
+    s.winch.length.offset_m = 0.0 if winch_homed else None  # the cable length homed or not
+    est = SimpleNamespace(angle_ready=angle_ready)
+    s.cycles_in_mode = limit
+    assert motion_faults(s, _present(), est, CONFIG) == 0
+    s.cycles_in_mode = limit + 1
+    assert motion_faults(s, _present(), est, CONFIG) == (0 if homed else F.HOMING_FAILED)
+    s.mode, s.faults = FirmwareMode.FAULT, F.HOMING_FAILED  # latched: its cause lasts until homed
+    assert motion_faults(s, _present(), est, CONFIG) == (0 if homed else F.HOMING_FAILED)
