@@ -140,3 +140,96 @@ def test_homing_that_never_succeeds_is_a_fault_one_period_past_its_time_and_a_ho
     assert motion_faults(s, _present(), est, CONFIG) == (0 if homed else F.HOMING_FAILED)
     s.mode, s.faults = FirmwareMode.FAULT, F.HOMING_FAILED  # latched: its cause lasts until homed
     assert motion_faults(s, _present(), est, CONFIG) == (0 if homed else F.HOMING_FAILED)
+
+
+def test_homing_failed_keeps_the_other_faults_of_its_period():
+    from types import SimpleNamespace
+
+    from drivers.dbc import PERIOD_S
+    from firmware.supervision import HOMING_ATTEMPTS, STARTUP_GRACE_S, motion_faults
+    limit = round((CONFIG.angle_sensor.homing_time_s * HOMING_ATTEMPTS + STARTUP_GRACE_S) / PERIOD_S)
+    n = CONFIG.safety.overrun_limit
+    s = _state(FirmwareMode.STARTUP)
+    s.cycles_in_mode = limit + 1
+    unhomed = SimpleNamespace(angle_ready=False)
+    assert motion_faults(s, _present(overruns_in_row=n), unhomed, CONFIG) == F.HOMING_FAILED | F.LOOP_OVERRUNS
+    s.mode, s.faults = FirmwareMode.FAULT, F.HOMING_FAILED
+    assert motion_faults(s, _present(overruns_in_row=n), unhomed, CONFIG) == F.HOMING_FAILED | F.LOOP_OVERRUNS
+
+
+# -- payload_faults --------------------------------------------------------------------------
+FL = CONFIG.float
+MID = 0.5 * (FL.min_length_m + FL.max_length_m)
+CHANGE_N = CONFIG.mass.payload_change_N
+
+
+def _float_state():
+    s = _state(FirmwareMode.FLOAT_ONLY)
+    s.float_active = True
+    s.mass.updates, s.mass.mass_kg = 500, 30.0
+    return s
+
+
+def _payload(s, force_N, length_m=1.25, at_wall=False, relearned=False):
+    from types import SimpleNamespace
+
+    from firmware.supervision import payload_faults
+    s.winch.float_ctl.at_wall = at_wall
+    est = SimpleNamespace(cable_length_m=length_m, operator_force_N=force_N, mass_relearned=relearned,
+                          mass_instant_kg=31.5)
+    return payload_faults(s, est, CONFIG)
+
+
+@pytest.mark.parametrize("sign", [1, -1])
+def test_in_float_a_force_past_payload_change_n_for_its_time_is_a_payload_change(sign):
+    """[mass] payload_change_N exceeded for payload_change_time_s in float: PAYLOAD_CHANGE
+    (lifting held) in that period, not one before, the mass estimated again, said; the
+    hold lasts after the force has gone."""
+    n = round(CONFIG.mass.payload_change_time_s / 0.002)
+    s = _float_state()
+    for _ in range(n - 1):
+        assert _payload(s, sign * (CHANGE_N + 0.5)) == (0, [])
+    fault, events = _payload(s, sign * (CHANGE_N + 0.5))
+    assert fault == F.PAYLOAD_CHANGE and s.mass_watch.hold and s.mass.updates == 0
+    assert events == [f"payload change in float ({sign * (CHANGE_N + 0.5):+.0f} N): lifting held, "
+                      "the mass is estimated again"]
+    assert _payload(s, 0.0) == (F.PAYLOAD_CHANGE, [])
+
+
+def test_at_payload_change_n_or_out_of_float_the_force_is_a_person():
+    n = round(CONFIG.mass.payload_change_time_s / 0.002)
+    s = _float_state()
+    for _ in range(3 * n):
+        assert _payload(s, CHANGE_N) == (0, [])
+    s = _float_state()
+    s.float_active = False
+    for _ in range(3 * n):
+        assert _payload(s, 3 * CHANGE_N) == (0, [])
+    assert s.mass.updates == 500
+
+
+@pytest.mark.parametrize("length_m, changes", [(FL.max_length_m, True), (MID + 1e-6, True), (MID, False),
+                                               (FL.min_length_m, False)])
+def test_at_an_end_of_the_range_only_a_downward_force_at_the_bottom_is_a_change_after_the_wall_time(
+        length_m, changes):
+    """At an end of the vertical range (the admittance at its wall) a person may press on:
+    at the bottom half (the cable longer than mid-range) a downward force past
+    payload_change_N for payload_change_wall_time_s is a part added; at the top none is,
+    nor an upward force anywhere."""
+    n = round(CONFIG.mass.payload_change_wall_time_s / 0.002)
+    s = _float_state()
+    for _ in range(n + 5):
+        assert _payload(s, CHANGE_N + 5.0, length_m, at_wall=True)[0] == 0  # upward: never
+    results = [_payload(s, -(CHANGE_N + 5.0), length_m, at_wall=True)[0] for _ in range(n)]
+    assert results[:-1] == [0] * (n - 1)
+    assert results[-1] == (F.PAYLOAD_CHANGE if changes else 0)
+
+
+def test_a_change_found_before_float_and_a_relearned_mass_are_said_once():
+    s = _float_state()
+    s.mass_watch.changed_at_start = True
+    assert _payload(s, 0.0) == (0, ["payload change before float: float refused, lifting held, the mass is "
+                                    "estimated again"])
+    assert _payload(s, 0.0) == (0, [])
+    assert _payload(s, 0.0, relearned=True) == (0, ["payload changed (31.5 kg hang now): the mass is estimated "
+                                                    "again"])
