@@ -120,11 +120,11 @@ install-service:
 	if [ -d /run/systemd/system ]; then systemctl daemon-reload; echo "now: systemctl enable --now crane-firmware@$$channel"; fi
 
 # Mutation testing of the safety code (mutmut, [tool.mutmut] in pyproject.toml; not in make test or CI):
-# one worker, niced; build/mutants/REPORT.md and mutants.json (survivors with their diffs)
+# two workers, niced; build/mutants/REPORT.md and mutants.json (survivors with their diffs)
 mutants: setup
 	$(BIN)/python -c "import mutmut" 2>/dev/null || $(BIN)/pip install --quiet --disable-pip-version-check -e '.[test,plot,dev]'
 	rm -rf mutants
-	-nice -n 19 $(BIN)/mutmut run --max-children 1
+	-nice -n 19 $(BIN)/mutmut run --max-children 2
 	$(BIN)/python tests/mutants_report.py --out build/mutants
 
 # The paper's experiments E1-E7 and ours beyond them: build/experiments/{results.json,REPORT.md,*.png}

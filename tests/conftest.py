@@ -1,6 +1,8 @@
+import json
 import os
 import signal
 import threading
+from pathlib import Path
 
 import pytest
 
@@ -100,6 +102,19 @@ def pytest_collection_finish(session):
 def pytest_sessionfinish(session, exitstatus):
     for batch in _started.values():
         batch.cancel()
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under ``make mutants`` only (mutmut names the mutant in MUTANT_UNDER_TEST and runs
+    in mutants/, beside its stats): the mutant's tests fastest first, so a killed mutant
+    ends at its cheapest failing test rather than wherever the set's order put it (the
+    verdicts are the same; the run over the six modules takes a fraction of the time)."""
+    mutant = os.environ.get("MUTANT_UNDER_TEST", "")
+    stats = Path("mutmut-stats.json")
+    if "__mutmut_" not in mutant or not stats.exists():
+        return
+    durations = json.loads(stats.read_text()).get("duration_by_test", {})
+    items.sort(key=lambda item: (durations.get(item.nodeid, 0.0), item.nodeid))
 
 
 def pytest_configure(config):
