@@ -233,3 +233,53 @@ def test_a_change_found_before_float_and_a_relearned_mass_are_said_once():
     assert _payload(s, 0.0) == (0, [])
     assert _payload(s, 0.0, relearned=True) == (0, ["payload changed (31.5 kg hang now): the mass is estimated "
                                                     "again"])
+
+
+# -- supervise: its own decisions, the checks it calls given ------------------------------------
+@pytest.fixture
+def alone(monkeypatch):
+    """supervise with every check it calls answering what the test says (0 unless told)."""
+    from firmware import supervision as sup
+    said = {"estimator": 0, "plausibility": 0}
+    monkeypatch.setattr(sup, "estimator_faults", lambda *a: said["estimator"])
+    monkeypatch.setattr(sup, "source_faults", lambda *a: 0)
+    monkeypatch.setattr(sup, "drive_faults", lambda *a: 0)
+    monkeypatch.setattr(sup, "motion_faults", lambda *a: 0)
+    monkeypatch.setattr(sup, "canopen_faults", lambda *a: (0, []))
+    monkeypatch.setattr(sup, "payload_faults", lambda *a: (0, []))
+    s = _state()
+    monkeypatch.setattr(s.plausibility, "check", lambda *a: said["plausibility"])
+
+    def run(periods=1, reset=False):
+        return sup.supervise(s, CycleInputs(0, periods=periods), None, False, reset, CONFIG)
+    return s, said, run
+
+
+def test_a_quiet_period_says_nothing_and_latches_nothing(alone):
+    s, _, run = alone
+    assert run() == [] and s.faults == 0
+
+
+def test_a_wake_up_later_than_its_limit_is_a_loop_overrun_and_said_with_its_figures(alone):
+    """[safety] late_wakeup_limit_s (30 ms): 15 periods since the last is at the limit
+    and nothing; 16 is LOOP_OVERRUNS, said with the periods missed, the gap and the limit."""
+    from firmware.safety import describe
+    s, _, run = alone
+    limit = CONFIG.safety.late_wakeup_limit_s
+    at = round(limit / 0.002)
+    assert run(periods=at) == [] and s.faults == 0
+    events = run(periods=at + 1)
+    assert s.faults == F.LOOP_OVERRUNS
+    assert events == [f"late wake-up: {at} periods missed ({(at + 1) * 2:g} ms since the last; "
+                      f"limit {limit * 1e3:g} ms)", f"fault: {describe(F.LOOP_OVERRUNS)}"]
+
+
+def test_a_new_fault_is_said_with_the_plausibility_reasons_only_when_it_is_one_of_theirs(alone):
+    from firmware.safety import describe
+    s, said, run = alone
+    s.plausibility.reasons = ["tension against m (g - a): 40 N off"]
+    said["estimator"] = F.ANGLE_SENSOR_TIMEOUT
+    assert run() == [f"fault: {describe(F.ANGLE_SENSOR_TIMEOUT)}"]
+    assert run() == []  # latched: said once
+    said["plausibility"] = F.IMPLAUSIBLE_PHYSICS
+    assert run() == [f"fault: {describe(F.IMPLAUSIBLE_PHYSICS)} (tension against m (g - a): 40 N off)"]
