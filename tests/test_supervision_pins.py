@@ -283,3 +283,32 @@ def test_a_new_fault_is_said_with_the_plausibility_reasons_only_when_it_is_one_o
     assert run() == []  # latched: said once
     said["plausibility"] = F.IMPLAUSIBLE_PHYSICS
     assert run() == [f"fault: {describe(F.IMPLAUSIBLE_PHYSICS)} (tension against m (g - a): 40 N off)"]
+
+
+# -- canopen_faults: what is said of a drive's heartbeat ----------------------------------------
+def _heartbeats(s, *states):
+    from drivers.frames import Heartbeat
+    from firmware.supervision import canopen_faults
+    hb = tuple(None if st is None else Heartbeat(st) for st in states) + (None,) * (3 - len(states))
+    return canopen_faults(s, CycleInputs(0, drive_heartbeats=hb))
+
+
+def test_a_drive_first_heard_operational_is_not_said_any_other_first_state_is():
+    from drivers.canopen_master import nmt_state_text
+    from firmware.supervision import NMT_OPERATIONAL
+    s = _state()
+    assert _heartbeats(s, NMT_OPERATIONAL) == (0, [])
+    assert _heartbeats(s, NMT_OPERATIONAL) == (0, [])
+    s = _state()
+    assert _heartbeats(s, 127) == (F.DRIVE_FAULT, [f"drive X is in NMT state {nmt_state_text(127)}"])
+
+
+def test_a_drive_that_leaves_operational_or_boots_is_said_and_a_fault():
+    from drivers.canopen_master import nmt_state_text
+    from firmware.supervision import NMT_BOOT_UP, NMT_OPERATIONAL
+    s = _state()
+    _heartbeats(s, NMT_OPERATIONAL, NMT_OPERATIONAL)
+    assert _heartbeats(s, NMT_OPERATIONAL, 127) == (F.DRIVE_FAULT, [f"drive Y is in NMT state {nmt_state_text(127)}"])
+    assert _heartbeats(s, NMT_BOOT_UP, 127) == (F.DRIVE_FAULT, [
+        "drive X booted (it reset): it needs its configuration again (the fault reset gives it); its position "
+        "continues from the last one known"])
