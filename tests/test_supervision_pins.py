@@ -312,3 +312,22 @@ def test_a_drive_that_leaves_operational_or_boots_is_said_and_a_fault():
     assert _heartbeats(s, NMT_BOOT_UP, 127) == (F.DRIVE_FAULT, [
         "drive X booted (it reset): it needs its configuration again (the fault reset gives it); its position "
         "continues from the last one known"])
+
+
+def test_a_foreign_sender_is_said_once_when_its_fault_is_new(alone, monkeypatch):
+    """Frames with the firmware's own identifiers from another node: FOREIGN_SENDER, and
+    the words for it once, in the period the fault is new; not again while it is latched,
+    and not for another fault while such frames come."""
+    from firmware import supervision as sup
+    from firmware.safety import describe
+    s, said, _ = alone
+    monkeypatch.setattr(sup, "source_faults", lambda s_, inp: F.FOREIGN_SENDER if inp.foreign_frames else 0)
+
+    def run(foreign):
+        return sup.supervise(s, CycleInputs(0, foreign_frames=foreign), None, False, False, CONFIG)
+    words = "another node sends frames with the firmware's own identifiers: a forger or a second firmware on the bus"
+    assert run(1) == [f"fault: {describe(F.FOREIGN_SENDER)}", words]
+    assert run(1) == []
+    said["estimator"] = F.LOAD_CELL_TIMEOUT
+    assert run(2) == [f"fault: {describe(F.LOAD_CELL_TIMEOUT)}"]
+    assert s.faults == F.FOREIGN_SENDER | F.LOAD_CELL_TIMEOUT
