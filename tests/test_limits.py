@@ -145,3 +145,48 @@ def test_a_stop_near_a_wall_ends_before_it(axis, v0):
         # (creeping up to the wall, a lagging drive overshoots the curve's last
         # millimetre by microns: the curve is a position loop there)
         assert pos <= lim.upper_m + 1e-4, (release_at, pos)
+
+
+# -- limit_commands: the last line of defence, on its own -----------------------------------
+class _Axis:
+    def __init__(self, commanded=0.0, v_max=1.0, a_max=2.0):
+        self.velocity_max_mps, self.acceleration_max_mps2 = v_max, a_max
+        self.commanded, self.commanded_accel = commanded, 0.0
+        self.followed = []
+
+    def follow(self, v):
+        self.followed.append(v)
+
+
+def _limited(previous, request, enabled=True, dt=0.002):
+    from firmware.control.limits import limit_commands
+    ax = _Axis(previous)
+    cmds = [request]
+    flag = limit_commands([ax], cmds, dt, enabled)
+    return ax, flag
+
+
+@pytest.mark.parametrize("previous, asked, sent", [
+    (0.999, 1.5, 1.0), (-0.999, -1.5, -1.0),          # the speed limit, either way
+    (0.2, 0.9, 0.2 + 2.0 * 0.002), (0.2, -0.9, 0.2 - 2.0 * 0.002),  # the acceleration limit, either way
+    (0.2, 0.2 + 2.0 * 0.002, 0.2 + 2.0 * 0.002), (0.5, 0.5, 0.5)])  # within both: as asked
+def test_limit_commands_holds_speed_and_acceleration_and_the_controller_follows_what_was_sent(previous, asked, sent):
+    ax, flag = _limited(previous, asked)
+    assert flag is False
+    assert ax.commanded == pytest.approx(sent, abs=1e-12)
+    assert ax.commanded_accel == pytest.approx((sent - previous) / 0.002, rel=1e-9)
+    assert ax.followed == ([] if sent == asked else [pytest.approx(sent, abs=1e-12)])
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_limit_commands_takes_a_non_finite_command_for_zero_and_says_so(bad):
+    ax, flag = _limited(0.3, bad)
+    assert flag is True
+    assert ax.commanded == pytest.approx(0.3 - 2.0 * 0.002, abs=1e-12)  # toward 0, at the acceleration limit
+    ax, flag = _limited(0.0, bad)
+    assert flag is True and ax.commanded == 0.0
+
+
+def test_limit_commands_sends_zero_to_disabled_drives_and_records_the_change():
+    ax, flag = _limited(0.4, 0.4, enabled=False)
+    assert flag is False and ax.commanded == 0.0 and ax.commanded_accel == pytest.approx(-0.4 / 0.002)

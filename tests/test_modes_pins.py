@@ -307,3 +307,27 @@ def test_the_measured_acceleration_spans_the_periods_a_lost_velocity_missed_and_
         f.step(None, 0.0)
     assert f.step(0.5, 0.0) == pytest.approx(1.0)            # after a silence: not differenced
     assert f.step(0.5, 0.0) == pytest.approx(0.0)            # and from there on as usual
+
+
+def test_the_carts_controllers_take_over_from_the_carts_only_on_entering_an_active_mode(monkeypatch):
+    """Bumpless: entering cooperation or autonomous from a mode that is not active resets
+    each cart's controller to the cart's estimated position and speed; a change between
+    the active modes (blended instead), a stop, idle or start-up resets none."""
+    est = SimpleNamespace(operator_force_xy_N=(0.0, 0.0), cart_velocity_mps=(0.1, -0.2), mass_valid=True,
+                          cart_position_m=(1.2, 0.7))
+
+    def resets(mode, req, **state):
+        s = _state(mode)
+        for k, v in state.items():
+            setattr(s, k, v)
+        calls = []
+        for ax in s.carts:
+            monkeypatch.setattr(ax.controller, "reset", lambda x, v, calls=calls: calls.append((x, v)))
+        update_mode(s, _inp(), est, req, CONFIG)
+        return s.mode, calls
+
+    assert resets(M.IDLE, _req(mode=ModeRequest.AUTONOMOUS)) == (M.AUTONOMOUS, [(1.2, 0.1), (0.7, -0.2)])
+    assert resets(M.IDLE, _req(mode=ModeRequest.COOPERATION)) == (M.COOPERATION, [(1.2, 0.1), (0.7, -0.2)])
+    assert resets(M.COOPERATION, _req(mode=ModeRequest.AUTONOMOUS)) == (M.AUTONOMOUS, [])
+    assert resets(M.AUTONOMOUS, _req(deadman=False)) == (M.CONTROLLED_STOP, [])
+    assert resets(M.CONTROLLED_STOP, _req(), stop_target=M.IDLE, cycles_in_mode=10 ** 6) == (M.IDLE, [])  # timed out
