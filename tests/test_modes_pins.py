@@ -3,6 +3,7 @@ the pendant asks (edges, the dead-man, the stop button, a shutdown), what IDLE l
 through, and when a controlled stop is over. Pure: the state from ``initial_state``, the
 estimates as the few numbers the machine reads. Each test pins a decision that
 ``make mutants`` found unpinned by the fast tests."""
+import math
 from types import SimpleNamespace
 
 import pytest
@@ -331,3 +332,44 @@ def test_the_carts_controllers_take_over_from_the_carts_only_on_entering_an_acti
     assert resets(M.COOPERATION, _req(mode=ModeRequest.AUTONOMOUS)) == (M.AUTONOMOUS, [])
     assert resets(M.AUTONOMOUS, _req(deadman=False)) == (M.CONTROLLED_STOP, [])
     assert resets(M.CONTROLLED_STOP, _req(), stop_target=M.IDLE, cycles_in_mode=10 ** 6) == (M.IDLE, [])  # timed out
+
+
+def test_the_impossible_tension_is_an_overload_past_it_not_at_it_and_what_hangs_keeps_the_other_faults():
+    from drivers.frames import LoadCell
+    from firmware.units import G
+    m = CONFIG.mass
+    limit = m.rating_kg * (1 + m.overload_margin)
+    top = limit * (G + 2.0 * CONFIG.limits.winch_acceleration_max_mps2)
+    assert _faults(lc=LoadCell(top, 0)) == 0
+    s = _state(M.IDLE)
+    s.mass_watch.judged_kg = limit + 1.0
+    assert _faults(s, winch_disagreement=True) == F.OVERLOAD | F.WINCH_DISAGREEMENT
+
+
+NON_FINITE_ESTIMATES = {"theta_rad": (0.0, math.nan), "theta_dot_radps": (math.inf, 0.0),
+                        "payload_accel_mps2": math.nan, "cart_accel_mps2": (0.0, -math.inf),
+                        "winch_accel_mps2": math.nan}
+
+
+@pytest.mark.parametrize("field", NON_FINITE_ESTIMATES)
+def test_each_non_finite_estimate_alone_is_an_implausible_value_and_keeps_the_other_faults(field):
+    value = NON_FINITE_ESTIMATES[field]
+    extra = {"angle_ready": False} if field == "theta_rad" else {}  # (the angle limit reads theta too)
+    assert _faults(**{field: value}, **extra) == F.IMPLAUSIBLE_VALUE
+    assert _faults(**{field: value}, winch_disagreement=True, **extra) == F.IMPLAUSIBLE_VALUE | F.WINCH_DISAGREEMENT
+
+
+def test_a_non_finite_operator_force_is_an_implausible_value_only_with_the_load_cell_heard():
+    from drivers.frames import LoadCell
+    assert _faults(lc=LoadCell(196.0, 0), operator_force_N=math.nan) == F.IMPLAUSIBLE_VALUE
+    assert _faults(operator_force_N=math.nan) == 0
+
+
+@pytest.mark.parametrize("cycles", [1, 3])
+def test_persist_is_true_once_its_condition_held_its_cycles_in_a_row(cycles):
+    from firmware.safety import Persist
+    p = Persist(cycles)
+    assert [p.step(True) for _ in range(cycles - 1)] == [False] * (cycles - 1)
+    assert p.step(True) and p.step(True) and p.count == cycles + 1
+    assert not p.step(False) and p.count == 0
+    assert [p.step(True) for _ in range(cycles)] == [False] * (cycles - 1) + [True]

@@ -331,3 +331,13 @@ def test_a_foreign_sender_is_said_once_when_its_fault_is_new(alone, monkeypatch)
     said["estimator"] = F.LOAD_CELL_TIMEOUT
     assert run(2) == [f"fault: {describe(F.LOAD_CELL_TIMEOUT)}"]
     assert s.faults == F.FOREIGN_SENDER | F.LOAD_CELL_TIMEOUT
+
+
+def test_a_reset_that_clears_a_fault_says_which(alone):
+    from firmware.safety import describe
+    s, said, run = alone
+    said["estimator"] = F.ANGLE_SENSOR_TIMEOUT | F.LOAD_CELL_TIMEOUT
+    run()
+    said["estimator"] = F.LOAD_CELL_TIMEOUT  # the angle sensor is back, the load cell not
+    assert run(reset=True) == [f"reset: {describe(F.ANGLE_SENSOR_TIMEOUT)}"]
+    assert s.faults == F.LOAD_CELL_TIMEOUT
