@@ -190,3 +190,17 @@ def test_limit_commands_takes_a_non_finite_command_for_zero_and_says_so(bad):
 def test_limit_commands_sends_zero_to_disabled_drives_and_records_the_change():
     ax, flag = _limited(0.4, 0.4, enabled=False)
     assert flag is False and ax.commanded == 0.0 and ax.commanded_accel == pytest.approx(-0.4 / 0.002)
+
+
+def test_the_wall_curve_brakes_at_the_stops_deceleration_never_above_the_acceleration_limit():
+    """AxisLimits' braking deceleration: the one given (the controlled stop's); none given,
+    the acceleration limit; more than the acceleration limit, the limit. The wall curve's
+    speed at a distance is the ramp's at that deceleration."""
+    from firmware.control.limits import AxisLimits
+    assert AxisLimits(1.0, 2.0, 0.05, 3.25, 1.5).brake_mps2 == 1.5
+    assert AxisLimits(1.0, 2.0, 0.05, 3.25).brake_mps2 == 2.0
+    assert AxisLimits(1.0, 2.0, 0.05, 3.25, 3.0).brake_mps2 == 2.0
+    lim = AxisLimits(1.0, 2.0, 0.05, 3.25, 1.5, reaction_s=0.01)
+    d, dt = 0.2, 0.002
+    c = 0.01 + 0.5 * dt
+    assert lim.stopping_speed(d, dt) == pytest.approx(1.5 * (math.sqrt(c * c + 2 * d / 1.5) - c), rel=1e-12)
