@@ -373,3 +373,15 @@ def test_persist_is_true_once_its_condition_held_its_cycles_in_a_row(cycles):
     assert p.step(True) and p.step(True) and p.count == cycles + 1
     assert not p.step(False) and p.count == 0
     assert [p.step(True) for _ in range(cycles)] == [False] * (cycles - 1) + [True]
+
+
+def test_the_error_bucket_is_capped_at_twice_its_limit_so_a_burst_is_forgotten_in_bounded_time():
+    """A burst far past the limit fills the bucket to 2 x limit only: it stops tripping
+    after limit + 1 leaks of leak_cycles clean periods, not after the burst's size."""
+    from firmware.safety import LeakyBucket
+    limit, leak = 5, 10
+    b = LeakyBucket(limit, leak)
+    assert b.step(100) and b.level == 2 * limit
+    clean = [b.step(0) for _ in range((limit + 1) * leak)]
+    assert clean[-2] and not clean[-1] and b.level == limit - 1
+    assert LeakyBucket(limit, leak, cap=7).step(100) and LeakyBucket(limit, leak, cap=7).cap == 7
