@@ -204,3 +204,15 @@ def test_the_wall_curve_brakes_at_the_stops_deceleration_never_above_the_acceler
     d, dt = 0.2, 0.002
     c = 0.01 + 0.5 * dt
     assert lim.stopping_speed(d, dt) == pytest.approx(1.5 * (math.sqrt(c * c + 2 * d / 1.5) - c), rel=1e-12)
+
+
+def test_a_stop_past_its_wall_curve_brakes_at_the_acceleration_limit_not_harder():
+    """A stop begun late (or on a position that jumped) is above the wall curve: it brakes
+    harder than its ramp, at the acceleration limit exactly, never more (the drive could
+    not, and the command would step)."""
+    from firmware.control.limits import AxisLimits
+    lim = AxisLimits(1.0, 2.0, 0.05, 3.25, 1.5)
+    dt = 0.002
+    assert stop_step(0.8, 1.5, 3.30, lim, dt) == pytest.approx(0.8 - 2.0 * dt, abs=1e-12)   # past the wall
+    assert stop_step(-0.8, 1.5, 0.0, lim, dt) == pytest.approx(-0.8 + 2.0 * dt, abs=1e-12)
+    assert stop_step(0.8, 1.5, 1.65, lim, dt) == pytest.approx(0.8 - 1.5 * dt, abs=1e-12)   # mid-way: the ramp
