@@ -216,3 +216,11 @@ def test_a_stop_past_its_wall_curve_brakes_at_the_acceleration_limit_not_harder(
     assert stop_step(0.8, 1.5, 3.30, lim, dt) == pytest.approx(0.8 - 2.0 * dt, abs=1e-12)   # past the wall
     assert stop_step(-0.8, 1.5, 0.0, lim, dt) == pytest.approx(-0.8 + 2.0 * dt, abs=1e-12)
     assert stop_step(0.8, 1.5, 1.65, lim, dt) == pytest.approx(0.8 - 1.5 * dt, abs=1e-12)   # mid-way: the ramp
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_a_non_finite_request_is_taken_for_zero_by_the_limits(bad):
+    from firmware.control.limits import AxisLimits
+    lim = AxisLimits(1.0, 2.0, 0.05, 3.25, 1.5)
+    assert limit_velocity(bad, 0.0, 1.65, lim, 0.002) == 0.0
+    assert limit_velocity(bad, 0.5, 1.65, lim, 0.002) == pytest.approx(0.5 - 2.0 * 0.002, abs=1e-12)
