@@ -341,3 +341,32 @@ def test_a_reset_that_clears_a_fault_says_which(alone):
     said["estimator"] = F.LOAD_CELL_TIMEOUT  # the angle sensor is back, the load cell not
     assert run(reset=True) == [f"reset: {describe(F.ANGLE_SENSOR_TIMEOUT)}"]
     assert s.faults == F.LOAD_CELL_TIMEOUT
+
+
+# -- drive_restarts: which heartbeats mean a drive may have reset ---------------------------------
+def _restarts(seen, states):
+    from drivers.frames import Heartbeat
+    from firmware.supervision import drive_restarts
+    s = _state()
+    s.nmt_states[:] = list(seen)
+    from types import SimpleNamespace
+    rereferenced = []
+    s.feedback = tuple(SimpleNamespace(rereference=lambda k=k: rereferenced.append(k)) for k in range(3))
+    drive_restarts(s, CycleInputs(0, drive_heartbeats=tuple(None if st is None else Heartbeat(st) for st in states)))
+    return [k for k in range(3) if s.drive_restarted[k]], rereferenced
+
+
+def test_a_boot_up_or_leaving_operational_may_be_a_reset_behind_a_silent_drive_too():
+    from firmware.supervision import NMT_BOOT_UP, NMT_OPERATIONAL
+    op = NMT_OPERATIONAL
+    assert _restarts((op, op, op), (None, NMT_BOOT_UP, None)) == ([1], [1])
+    assert _restarts((op, op, op), (None, None, 127)) == ([2], [2])   # left operational: a hidden boot-up
+    assert _restarts((op, op, op), (op, op, op)) == ([], [])
+
+
+def test_back_operational_after_a_lost_heartbeat_or_the_same_state_again_is_no_reset():
+    from firmware.supervision import HEARTBEAT_LOST, NMT_OPERATIONAL
+    op = NMT_OPERATIONAL
+    assert _restarts((HEARTBEAT_LOST, op, op), (op, op, op)) == ([], [])
+    assert _restarts((127, op, op), (127, op, op)) == ([], [])
+    assert _restarts((HEARTBEAT_LOST, op, op), (127, op, op)) == ([0], [0])  # back in another state: may have
