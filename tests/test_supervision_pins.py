@@ -277,12 +277,13 @@ def test_a_wake_up_later_than_its_limit_is_a_loop_overrun_and_said_with_its_figu
 def test_a_new_fault_is_said_with_the_plausibility_reasons_only_when_it_is_one_of_theirs(alone):
     from firmware.safety import describe
     s, said, run = alone
-    s.plausibility.reasons = ["tension against m (g - a): 40 N off"]
+    s.plausibility.reasons = ["tension against m (g - a): 40 N off", "drive X not following"]
     said["estimator"] = F.ANGLE_SENSOR_TIMEOUT
     assert run() == [f"fault: {describe(F.ANGLE_SENSOR_TIMEOUT)}"]
     assert run() == []  # latched: said once
     said["plausibility"] = F.IMPLAUSIBLE_PHYSICS
-    assert run() == [f"fault: {describe(F.IMPLAUSIBLE_PHYSICS)} (tension against m (g - a): 40 N off)"]
+    assert run() == [f"fault: {describe(F.IMPLAUSIBLE_PHYSICS)} (tension against m (g - a): 40 N off; "
+                     "drive X not following)"]
 
 
 # -- canopen_faults: what is said of a drive's heartbeat ----------------------------------------
@@ -370,3 +371,23 @@ def test_back_operational_after_a_lost_heartbeat_or_the_same_state_again_is_no_r
     assert _restarts((HEARTBEAT_LOST, op, op), (op, op, op)) == ([], [])
     assert _restarts((127, op, op), (127, op, op)) == ([], [])
     assert _restarts((HEARTBEAT_LOST, op, op), (127, op, op)) == ([0], [0])  # back in another state: may have
+
+
+def test_a_late_wake_up_keeps_the_other_faults_of_its_period(alone):
+    s, said, run = alone
+    said["estimator"] = F.CABLE_ANGLE_LIMIT
+    run(periods=round(CONFIG.safety.late_wakeup_limit_s / 0.002) + 1)
+    assert s.faults == F.CABLE_ANGLE_LIMIT | F.LOOP_OVERRUNS
+
+
+@pytest.mark.parametrize("mode, enabled", [(FirmwareMode.COOPERATION, True), (FirmwareMode.CONTROLLED_STOP, True),
+                                           (FirmwareMode.IDLE, False), (FirmwareMode.FAULT, False)])
+def test_the_plausibility_checks_are_told_whether_the_drives_are_enabled(alone, monkeypatch, mode, enabled):
+    """(A drive that does not follow its command is a fault only while it is enabled.)"""
+    from firmware import supervision as sup
+    s, _, _ = alone
+    s.mode = mode
+    told = []
+    monkeypatch.setattr(s.plausibility, "check", lambda s_, inp, est, on: told.append(on) or 0)
+    sup.supervise(s, CycleInputs(0), None, False, False, CONFIG)
+    assert told == [enabled]
