@@ -391,3 +391,41 @@ def test_the_plausibility_checks_are_told_whether_the_drives_are_enabled(alone, 
     monkeypatch.setattr(s.plausibility, "check", lambda s_, inp, est, on: told.append(on) or 0)
     sup.supervise(s, CycleInputs(0), None, False, False, CONFIG)
     assert told == [enabled]
+
+
+def test_a_drive_first_heard_booting_may_have_reset_one_first_heard_in_another_state_not():
+    from firmware.supervision import NMT_BOOT_UP
+    assert _restarts((None, None, None), (NMT_BOOT_UP, None, None)) == ([0], [0])
+    assert _restarts((None, None, None), (127, None, None)) == ([], [])
+
+
+# -- drive_recovery: the fault reset of drives in FAULT ------------------------------------------
+def _faulted(*axes):
+    status = {a: DriveStatus(RUNNING | (int(StatusWord.FAULT) if a in axes else 0), 1.0, 0.0) for a in "XYZ"}
+    return _present(drive_x=status["X"], drive_y=status["Y"], drive_z=status["Z"])
+
+
+def test_a_fault_reset_of_two_drives_in_fault_applies_once_both_have_left_it_and_says_both():
+    from firmware.supervision import drive_recovery
+    s = _state(FirmwareMode.FAULT)
+    assert drive_recovery(s, _faulted("X", "Y"), True, CONFIG) == (False, [
+        "fault reset: drive X, Y told to reset its fault (control word bit 7); the reset applies once it has "
+        "left it"])
+    assert s.fault_reset_pulse
+    assert drive_recovery(s, _faulted("Y"), False, CONFIG) == (False, [])
+    assert not s.fault_reset_pulse
+    assert drive_recovery(s, _faulted(), False, CONFIG) == (True, ["drive X, Y left its fault: the fault reset applies"])
+    assert s.fault_resetting == ()
+
+
+def test_a_fault_reset_lapses_exactly_fault_reset_timeout_s_after_the_press_with_a_drive_still_in_fault():
+    from firmware.supervision import drive_recovery
+    t = CONFIG.drives.fault_reset_timeout_s
+    n = round(t / 0.002)
+    s = _state(FirmwareMode.FAULT)
+    drive_recovery(s, _faulted("Z"), True, CONFIG)
+    for _ in range(n - 1):
+        assert drive_recovery(s, _faulted("Z"), False, CONFIG) == (False, [])
+    assert drive_recovery(s, _faulted("Z"), False, CONFIG) == (False, [
+        f"drive Z still in fault {t:g} s after the fault reset: the reset lapsed (the drive fault stays)"])
+    assert s.fault_resetting == ()
