@@ -423,9 +423,9 @@ def test_a_fault_reset_lapses_exactly_fault_reset_timeout_s_after_the_press_with
     t = CONFIG.drives.fault_reset_timeout_s
     n = round(t / 0.002)
     s = _state(FirmwareMode.FAULT)
-    drive_recovery(s, _faulted("Z"), True, CONFIG)
+    drive_recovery(s, _faulted("Y", "Z"), True, CONFIG)
     for _ in range(n - 1):
-        assert drive_recovery(s, _faulted("Z"), False, CONFIG) == (False, [])
-    assert drive_recovery(s, _faulted("Z"), False, CONFIG) == (False, [
-        f"drive Z still in fault {t:g} s after the fault reset: the reset lapsed (the drive fault stays)"])
+        assert drive_recovery(s, _faulted("Y", "Z"), False, CONFIG) == (False, [])
+    assert drive_recovery(s, _faulted("Y", "Z"), False, CONFIG) == (False, [
+        f"drive Y, Z still in fault {t:g} s after the fault reset: the reset lapsed (the drive fault stays)"])
     assert s.fault_resetting == ()
