@@ -86,7 +86,9 @@ def main(argv: list[str] | None = None) -> int:
         for mu in m["mutants"]:
             if mu["status"] == "survived" and mu["name"] in why:
                 mu["equivalent"] = why[mu["name"]]
-    total = {k: sum(m[k] for m in modules) for k in ("total", "killed", "survived", "timeout")}
+    for m in modules:
+        m["equivalent"] = sum(1 for mu in m["mutants"] if mu["status"] == "survived" and "equivalent" in mu)
+    total = {k: sum(m[k] for m in modules) for k in ("total", "killed", "survived", "timeout", "equivalent")}
     checked = total["killed"] + total["timeout"] + total["survived"]
     total["score"] = (total["killed"] + total["timeout"]) / checked if checked else None
     args.out.mkdir(parents=True, exist_ok=True)
@@ -97,13 +99,21 @@ def main(argv: list[str] | None = None) -> int:
 
     lines = ["# Mutation testing (mutmut)", "",
              "Score: (killed + timeout) / (killed + timeout + survived).", "",
-             "| module | total | killed | survived | timeout | other | score |", "|---|---|---|---|---|---|---|"]
+             "Survivors judged equivalent (tests/mutants_equivalent.txt, each with its reason) are counted "
+             "among the survivors; the last column leaves them out.", "",
+             "| module | total | killed | survived | of which equivalent | timeout | other | score "
+             "| score without the equivalent |", "|---|---|---|---|---|---|---|---|---|"]
+
+    def score_without(m):
+        detected = m["killed"] + m["timeout"]
+        checked = detected + m["survived"] - m["equivalent"]
+        return detected / checked if checked else None
     for m in modules:
         other = ", ".join(f"{k} {v}" for k, v in m["other"].items()) or "-"
-        lines.append(f"| {m['module']} | {m['total']} | {m['killed']} | {m['survived']} | {m['timeout']} | {other} "
-                     f"| {pct(m['score'])} |")
-    lines.append(f"| **all** | {total['total']} | {total['killed']} | {total['survived']} | {total['timeout']} | "
-                 f"| {pct(total['score'])} |")
+        lines.append(f"| {m['module']} | {m['total']} | {m['killed']} | {m['survived']} | {m['equivalent']} "
+                     f"| {m['timeout']} | {other} | {pct(m['score'])} | {pct(score_without(m))} |")
+    lines.append(f"| **all** | {total['total']} | {total['killed']} | {total['survived']} | {total['equivalent']} "
+                 f"| {total['timeout']} | | {pct(total['score'])} | {pct(score_without(total))} |")
     for m in modules:
         left = [mu for mu in m["mutants"] if mu["status"] not in DETECTED]
         if not left:
