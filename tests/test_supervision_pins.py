@@ -429,3 +429,91 @@ def test_a_fault_reset_lapses_exactly_fault_reset_timeout_s_after_the_press_with
     assert drive_recovery(s, _faulted("Y", "Z"), False, CONFIG) == (False, [
         f"drive Y, Z still in fault {t:g} s after the fault reset: the reset lapsed (the drive fault stays)"])
     assert s.fault_resetting == ()
+
+
+# -- drive_recovery: a drive configured again after it reset ---------------------------------------
+def _recovering(**state):
+    from firmware.supervision import NMT_OPERATIONAL
+    s = _state(FirmwareMode.FAULT)
+    s.nmt_states[:] = [NMT_OPERATIONAL] * 3
+    for k, v in state.items():
+        setattr(s, k, v)
+    return s
+
+
+ASKED_Y = ("fault reset: drive Y configured again (identity, SDO configuration, NMT start); the reset applies to "
+           "its faults once it is operational")
+
+
+@pytest.mark.parametrize("why", ["restarted", "pre-operational"])
+def test_a_press_asks_for_a_drive_that_may_have_reset_or_is_not_operational_to_be_configured_again(why):
+    from firmware.supervision import drive_recovery
+    s = _recovering()
+    if why == "restarted":
+        s.drive_restarted[1] = True
+    else:
+        s.nmt_states[1] = 127
+    assert drive_recovery(s, _present(), True, CONFIG) == (True, [ASKED_Y])
+    assert s.reconfigure == ("Y",) and s.reconfiguring == ("Y",)
+    assert s.reconfigure_wait == round(CONFIG.drives.reconfigure_timeout_s / 0.002)
+    assert drive_recovery(s, _present(), False, CONFIG) == (False, [])
+    assert s.reconfigure == ()  # asked in the press's period only
+
+
+def test_a_press_with_every_drive_operational_asks_for_nothing():
+    from firmware.supervision import drive_recovery
+    s = _recovering()
+    s.nmt_states[2] = None  # never heard: nothing to configure
+    assert drive_recovery(s, _present(), True, CONFIG) == (True, [])
+    assert s.reconfigure == () and s.reconfiguring == ()
+    s = _recovering(mode=FirmwareMode.CONTROLLED_STOP)  # drives enabled: a drive in FAULT is not told
+    assert drive_recovery(s, _faulted("X"), True, CONFIG) == (True, []) and s.fault_resetting == ()
+
+
+def test_the_reset_applies_once_the_drive_is_configured_operational_and_its_tpdo1_back():
+    from firmware.supervision import NMT_OPERATIONAL, drive_recovery
+    s = _recovering()
+    s.drive_restarted[1] = True
+    drive_recovery(s, _present(), True, CONFIG)
+    s.nmt_states[1] = 127
+    assert drive_recovery(s, _present(drives_configured=frozenset({"Y"})), False, CONFIG) == (False, [])
+    s.nmt_states[1] = NMT_OPERATIONAL
+    assert drive_recovery(s, _present(drive_y=None), False, CONFIG) == (False, [])       # no TPDO1 yet
+    assert drive_recovery(s, _present(), False, CONFIG) == (True, [
+        "drive Y operational again after its configuration: the fault reset applies"])
+    assert s.reconfiguring == () and not s.drive_restarted[1] and s.reconfigure_done == set()
+
+
+def test_a_drive_operational_without_its_configuration_reported_is_not_back():
+    from firmware.supervision import drive_recovery
+    s = _recovering()
+    s.drive_restarted[1] = True
+    drive_recovery(s, _present(), True, CONFIG)
+    for _ in range(3):  # operational with its TPDO1 (it started itself) but never reported configured
+        assert drive_recovery(s, _present(), False, CONFIG) == (False, [])
+
+
+def test_a_drive_that_could_not_be_configured_lapses_the_reset_at_once():
+    from firmware.supervision import drive_recovery
+    s = _recovering()
+    s.drive_restarted[1] = True
+    drive_recovery(s, _present(), True, CONFIG)
+    assert drive_recovery(s, _present(drives_not_configured=frozenset({"Y"})), True, CONFIG) == (True, [
+        "drive Y could not be configured again: the fault reset lapsed (the drive fault stays; press it again "
+        "to retry)"])
+    assert s.reconfiguring == () and s.reconfigure_wait == 0 and s.reconfigure_done == set()
+
+
+def test_the_reconfiguration_lapses_exactly_reconfigure_timeout_s_after_the_press():
+    from firmware.supervision import drive_recovery
+    t = CONFIG.drives.reconfigure_timeout_s
+    n = round(t / 0.002)
+    s = _recovering()
+    s.drive_restarted[0] = s.drive_restarted[1] = True
+    drive_recovery(s, _present(), True, CONFIG)
+    for _ in range(n - 1):
+        assert drive_recovery(s, _present(), False, CONFIG) == (False, [])
+    assert drive_recovery(s, _present(), False, CONFIG) == (False, [
+        f"drive X, Y not operational {t:g} s after its configuration was asked: the fault reset lapsed (the drive "
+        "fault stays)"])
+    assert s.reconfiguring == () and s.reconfigure_done == set()
