@@ -496,10 +496,10 @@ def test_a_drive_operational_without_its_configuration_reported_is_not_back():
 def test_a_drive_that_could_not_be_configured_lapses_the_reset_at_once():
     from firmware.supervision import drive_recovery
     s = _recovering()
-    s.drive_restarted[1] = True
+    s.drive_restarted[1] = s.drive_restarted[2] = True
     drive_recovery(s, _present(), True, CONFIG)
-    assert drive_recovery(s, _present(drives_not_configured=frozenset({"Y"})), True, CONFIG) == (True, [
-        "drive Y could not be configured again: the fault reset lapsed (the drive fault stays; press it again "
+    assert drive_recovery(s, _present(drives_not_configured=frozenset({"Z", "Y"})), True, CONFIG) == (True, [
+        "drive Y, Z could not be configured again: the fault reset lapsed (the drive fault stays; press it again "
         "to retry)"])
     assert s.reconfiguring == () and s.reconfigure_wait == 0 and s.reconfigure_done == set()
 
