@@ -510,7 +510,7 @@ def test_the_reconfiguration_lapses_exactly_reconfigure_timeout_s_after_the_pres
     n = round(t / 0.002)
     s = _recovering()
     s.drive_restarted[0] = s.drive_restarted[1] = True
-    drive_recovery(s, _present(), True, CONFIG)
+    assert drive_recovery(s, _present(), True, CONFIG) == (True, [ASKED_Y.replace("drive Y", "drive X, Y")])
     for _ in range(n - 1):
         assert drive_recovery(s, _present(), False, CONFIG) == (False, [])
     assert drive_recovery(s, _present(), False, CONFIG) == (False, [
