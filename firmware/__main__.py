@@ -40,7 +40,7 @@ def _parser() -> ArgumentParser:
     add_bus_arguments(parser)
     parser.add_argument("--lockstep", action="store_true",
                         help="no sleeping: next SYNC as soon as the commands are out (tests, benches)")
-    parser.add_argument("--duration", type=positive_number, help="stop after this many seconds of cycles")
+    parser.add_argument("--duration", type=positive_number, help="stop after this many seconds (periods elapsed, missed included)")
     parser.add_argument("--status-line", action="store_true", help="a live one-line status on stderr")
     parser.add_argument("--signals", type=output_file, help="write the internal signals (every 5th cycle) to this CSV")
     parser.add_argument("--stats-json", type=output_file, help="write the loop statistics to this JSON file at exit")

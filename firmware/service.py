@@ -283,8 +283,10 @@ class FirmwareLoop:
         if self._shutdown_cycles is None:
             if self.hooks.should_stop and self.hooks.should_stop():
                 self._shutdown_cycles, self._reason = 0, "stopped"
-            elif self._max_cycles is not None and self._cycle >= self._max_cycles:
-                self._shutdown_cycles = 0  # the duration is over: stop as on SIGTERM
+            elif self._max_cycles is not None and self._cycle + self.stats.missed_cycles >= self._max_cycles:
+                # the duration is over (in periods elapsed, the missed ones included: the
+                # time since start, whatever the machine's stalls): stop as on SIGTERM
+                self._shutdown_cycles = 0
             if self._shutdown_cycles is not None:
                 self._notifier.notify("STOPPING=1")
             return

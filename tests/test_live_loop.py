@@ -381,3 +381,35 @@ def test_pauses_while_the_cart_moves_are_judged_once_not_a_position_fault(period
         h.plant.step(tuple(c.target_velocity_mps for c in h.outputs.commands), PERIOD_S)
         h.run(150)
     assert h.state.faults == 0, (Fault(h.state.faults), h.plant.v)
+
+
+def test_the_duration_is_time_elapsed_so_missed_periods_end_the_run_no_later():
+    """--duration counts the periods elapsed since the start, the missed ones included: a
+    loop that misses periods (a stalled machine) begins its stop at the same time as one
+    that misses none, not later by the periods it missed (the HIL bench ends the firmware
+    before the simulator by this)."""
+    def stops_at(miss_every):
+        loop = FirmwareLoop(Nodes(), cfgmod.load(), lockstep=True)
+        calls = {"n": 0}
+
+        def wait():
+            calls["n"] += 1
+            if miss_every and calls["n"] % miss_every == 0:
+                loop.stats.missed_cycles += 3
+                return 0.0, 4
+            return 0.0, 1
+        loop._wait_for_deadline = wait
+        began = []
+        original = loop._shutdown
+
+        def shutdown(out):
+            before = loop._shutdown_cycles
+            original(out)
+            if before is None and loop._shutdown_cycles is not None:
+                began.append(loop._cycle + loop.stats.missed_cycles)
+        loop._shutdown = shutdown
+        loop.run(1.0)
+        return began[0], loop.stats.missed_cycles
+    assert stops_at(0) == (500, 0)
+    elapsed, missed = stops_at(10)
+    assert missed > 100 and 500 <= elapsed <= 503
