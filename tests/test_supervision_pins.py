@@ -4,6 +4,7 @@ unless a test takes one away. Each test pins a decision that ``make mutants`` fo
 unpinned by the fast tests: a fault that wipes out the others of its period, the slow
 E2E bucket, a foreign sender, a drive behind a silent one."""
 import dataclasses
+from types import SimpleNamespace
 
 import pytest
 
@@ -91,11 +92,16 @@ def test_a_drive_in_fault_behind_a_silent_drive_is_still_a_drive_fault(silent):
 
 
 # -- motion_faults ---------------------------------------------------------------------------
-def _motion(s, **changes):
-    from types import SimpleNamespace
-
+def _motion(s, angle_ready=True, **changes):
     from firmware.supervision import motion_faults
-    return motion_faults(s, _present(**changes), SimpleNamespace(angle_ready=True), CONFIG)
+    return motion_faults(s, _present(**changes), SimpleNamespace(angle_ready=angle_ready), CONFIG)
+
+
+def _homing_limit():
+    """The periods start-up may home for: the grace, then homing_time_s per attempt."""
+    from drivers.dbc import PERIOD_S
+    from firmware.supervision import HOMING_ATTEMPTS, STARTUP_GRACE_S
+    return round((CONFIG.angle_sensor.homing_time_s * HOMING_ATTEMPTS + STARTUP_GRACE_S) / PERIOD_S)
 
 
 @pytest.mark.parametrize("axis", [0, 1])
@@ -125,36 +131,25 @@ def test_homing_that_never_succeeds_is_a_fault_one_period_past_its_time_and_a_ho
     """Start-up may home for [angle_sensor] homing_time_s x HOMING_ATTEMPTS after the
     grace; one period more without the angle and the cable length both homed is
     HOMING_FAILED, which lasts until homing succeeds. Homed, start-up is never it."""
-    from types import SimpleNamespace
-
-    from drivers.dbc import PERIOD_S
-    from firmware.supervision import HOMING_ATTEMPTS, STARTUP_GRACE_S, motion_faults
-    limit = round((CONFIG.angle_sensor.homing_time_s * HOMING_ATTEMPTS + STARTUP_GRACE_S) / PERIOD_S)
+    limit = _homing_limit()
     homed = angle_ready and winch_homed
     s = _state(FirmwareMode.STARTUP)
     s.winch.length.offset_m = 0.0 if winch_homed else None  # the cable length homed or not
-    est = SimpleNamespace(angle_ready=angle_ready)
     s.cycles_in_mode = limit
-    assert motion_faults(s, _present(), est, CONFIG) == 0
+    assert _motion(s, angle_ready) == 0
     s.cycles_in_mode = limit + 1
-    assert motion_faults(s, _present(), est, CONFIG) == (0 if homed else F.HOMING_FAILED)
+    assert _motion(s, angle_ready) == (0 if homed else F.HOMING_FAILED)
     s.mode, s.faults = FirmwareMode.FAULT, F.HOMING_FAILED  # latched: its cause lasts until homed
-    assert motion_faults(s, _present(), est, CONFIG) == (0 if homed else F.HOMING_FAILED)
+    assert _motion(s, angle_ready) == (0 if homed else F.HOMING_FAILED)
 
 
 def test_homing_failed_keeps_the_other_faults_of_its_period():
-    from types import SimpleNamespace
-
-    from drivers.dbc import PERIOD_S
-    from firmware.supervision import HOMING_ATTEMPTS, STARTUP_GRACE_S, motion_faults
-    limit = round((CONFIG.angle_sensor.homing_time_s * HOMING_ATTEMPTS + STARTUP_GRACE_S) / PERIOD_S)
     n = CONFIG.safety.overrun_limit
     s = _state(FirmwareMode.STARTUP)
-    s.cycles_in_mode = limit + 1
-    unhomed = SimpleNamespace(angle_ready=False)
-    assert motion_faults(s, _present(overruns_in_row=n), unhomed, CONFIG) == F.HOMING_FAILED | F.LOOP_OVERRUNS
+    s.cycles_in_mode = _homing_limit() + 1
+    assert _motion(s, False, overruns_in_row=n) == F.HOMING_FAILED | F.LOOP_OVERRUNS
     s.mode, s.faults = FirmwareMode.FAULT, F.HOMING_FAILED
-    assert motion_faults(s, _present(overruns_in_row=n), unhomed, CONFIG) == F.HOMING_FAILED | F.LOOP_OVERRUNS
+    assert _motion(s, False, overruns_in_row=n) == F.HOMING_FAILED | F.LOOP_OVERRUNS
 
 
 # -- payload_faults --------------------------------------------------------------------------
@@ -171,8 +166,6 @@ def _float_state():
 
 
 def _payload(s, force_N, length_m=1.25, at_wall=False, relearned=False):
-    from types import SimpleNamespace
-
     from firmware.supervision import payload_faults
     s.winch.float_ctl.at_wall = at_wall
     est = SimpleNamespace(cable_length_m=length_m, operator_force_N=force_N, mass_relearned=relearned,
@@ -250,8 +243,8 @@ def alone(monkeypatch):
     s = _state()
     monkeypatch.setattr(s.plausibility, "check", lambda *a: said["plausibility"])
 
-    def run(periods=1, reset=False):
-        return sup.supervise(s, CycleInputs(0, periods=periods), None, False, reset, CONFIG)
+    def run(periods=1, reset=False, **inputs):
+        return sup.supervise(s, CycleInputs(0, periods=periods, **inputs), None, False, reset, CONFIG)
     return s, said, run
 
 
@@ -321,11 +314,11 @@ def test_a_foreign_sender_is_said_once_when_its_fault_is_new(alone, monkeypatch)
     and not for another fault while such frames come."""
     from firmware import supervision as sup
     from firmware.safety import describe
-    s, said, _ = alone
+    s, said, supervise = alone
     monkeypatch.setattr(sup, "source_faults", lambda s_, inp: F.FOREIGN_SENDER if inp.foreign_frames else 0)
 
     def run(foreign):
-        return sup.supervise(s, CycleInputs(0, foreign_frames=foreign), None, False, False, CONFIG)
+        return supervise(foreign_frames=foreign)
     words = "another node sends frames with the firmware's own identifiers: a forger or a second firmware on the bus"
     assert run(1) == [f"fault: {describe(F.FOREIGN_SENDER)}", words]
     assert run(1) == []
@@ -350,7 +343,6 @@ def _restarts(seen, states):
     from firmware.supervision import drive_restarts
     s = _state()
     s.nmt_states[:] = list(seen)
-    from types import SimpleNamespace
     rereferenced = []
     s.feedback = tuple(SimpleNamespace(rereference=lambda k=k: rereferenced.append(k)) for k in range(3))
     drive_restarts(s, CycleInputs(0, drive_heartbeats=tuple(None if st is None else Heartbeat(st) for st in states)))
@@ -384,12 +376,11 @@ def test_a_late_wake_up_keeps_the_other_faults_of_its_period(alone):
                                            (FirmwareMode.IDLE, False), (FirmwareMode.FAULT, False)])
 def test_the_plausibility_checks_are_told_whether_the_drives_are_enabled(alone, monkeypatch, mode, enabled):
     """(A drive that does not follow its command is a fault only while it is enabled.)"""
-    from firmware import supervision as sup
-    s, _, _ = alone
+    s, _, run = alone
     s.mode = mode
     told = []
     monkeypatch.setattr(s.plausibility, "check", lambda s_, inp, est, on: told.append(on) or 0)
-    sup.supervise(s, CycleInputs(0), None, False, False, CONFIG)
+    run()
     assert told == [enabled]
 
 
