@@ -21,7 +21,7 @@ from .control.horizontal import AxisController
 from .control.limits import AxisLimits
 from .control.vertical import FloatAdmittance, WinchMove
 from .estimation.cable_angle import ControlAngle, DisagreementMonitor, EncoderHoming, angle_filter, hall_angle
-from .estimation.intent import IntentObserver
+from .estimation.intent import IntentObserver, PayloadTrack
 from .estimation.motion import AccelerationFusion, CableLength
 from .units import DEG
 
@@ -58,18 +58,21 @@ class CartAxis:
         c = config.cooperation
         self.wall_hold_m: float | None = None  # let go pushing into a wall: the cart is held here
         self.hold_push = 0  # periods of a clear push while held at a wall
+        self.rest_force_mps2 = 0.0  # the force estimate's average at rest, untouched (the lean while it stops)
         self.pinned = 0  # pushed into a wall (+1 upper, -1 lower): the cart does not back away
         self.intent = IntentObserver(c.observer_hz, dt, nominal_length_m(config), c.prefilter_hz)
         # the let-go's own, faster observer (None: the one above decides it)
         self.release = (IntentObserver(c.release_observer_hz, dt, nominal_length_m(config), c.release_prefilter_hz)
                         if c.release_observer_hz > 0.0 else None)
         self._force_observers = (self.intent,) if self.release is None else (self.intent, self.release)
+        # the payload's own recent motion, where a stop after a let-go starts from
+        self.track = PayloadTrack(max(c.release_time_s, 0.1), dt)
         self._lag_alpha = 1.0 - math.exp(-dt / (config.plausibility.drive_lag_s + dt))
         self.accel_seen = 0.0
         self.intent_from_command = c.observer_input == "command"
         self.admittance = CooperationAdmittance(c.damping_Nspm, c.brake_decel_mps2, c.stop_time_ratio,
                                                 c.brake_force_N, c.force_deadband_N, dt, c.release_time_s,
-                                                c.repush_force_N, c.release_ratio)
+                                                c.repush_force_N, c.release_ratio, lim.acceleration_max_mps2)
         self.limits = AxisLimits(lim.velocity_max_mps, lim.acceleration_max_mps2, lim.wall_margin_m,
                                  workspace_m - lim.wall_margin_m, config.safety.stop_deceleration_mps2,
                                  lim.reaction_time_s)

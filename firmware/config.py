@@ -139,12 +139,14 @@ class CooperationConfig:
                                "since the stop began, and after a stop the cart is held at rest for the force "
                                "observer's settling time unless pushed past repush_force_N; 0: brake_force_N "
                                "alone, as the law was before")
-    release_observer_hz: float = num(3.0, 0.0, 20.0, doc="a second force observer, this fast with "
-                                     "release_prefilter_hz in front, decides the let-go (the admittance follows the "
-                                     "first): 1 Hz is late by half a second after a let-go, this one by 0.1-0.2 s "
-                                     "with a few N of noise, against which release_ratio decides; used where it is "
-                                     "faster than the first (heavier payloads); 0: the first decides")
-    release_prefilter_hz: float = num(4.0, 0.0, 50.0, doc="see release_observer_hz: two first-order "
+    release_observer_hz: float = num(4.0, 0.0, 20.0, doc="a second force observer, this fast with "
+                                     "release_prefilter_hz in front, decides the let-go, and where its mean over "
+                                     "release_time_s reads less than release_ratio of the first's force the "
+                                     "admittance takes that mean (a push that has ended: the first, 1 Hz, still holds "
+                                     "it for half a second); its noise (the cable's vibration, several N) the mean "
+                                     "averages; used where it is faster than the first (heavier payloads); 0: the "
+                                     "first decides")
+    release_prefilter_hz: float = num(8.0, 0.0, 50.0, doc="see release_observer_hz: two first-order "
                                       "low-passes on its angle and cart acceleration (the cable's vibration, which a "
                                       "faster observer lets through as force); 0: none")
     start_force_N: float = num(0.6, 0.0, 50.0, doc="cooperation is refused while the force estimate on the "

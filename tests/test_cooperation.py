@@ -5,9 +5,11 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from firmware.control.cooperation import CooperationAdmittance, stop_plan
-from firmware.estimation.intent import IntentObserver
+from firmware.control.cooperation import STOP_ACCEL_SHARE, CooperationAdmittance, cart_flies, flyable_stop_time, stop_plan
+from firmware.estimation.intent import IntentObserver, PayloadTrack
 from firmware.units import G
 from hil_sim.experiments import common
 from hil_sim.lockstep import Lockstep
@@ -88,7 +90,9 @@ def test_a_stop_from_a_payload_braking_already_does_not_reverse_it(v0, a0, lengt
     the minimum-jerk stop from there in 2.5 sqrt(L/g) would carry it past rest and back (by 46 %
     of v0 from 0.3 m/s at 2.8 m). It is planned shorter where it has to be, one way throughout,
     but not shorter than 0.5 sqrt(L/g) (the last case: a few cm/s braked hard, the cart would
-    be asked for a step)."""
+    be asked for a step). Within that, it is 5 % longer than the shortest the cart under it can
+    fly: one way (its speed p_dot + (L/g) p_ddd) and within its 2 m/s^2 (its acceleration
+    p_dd + (L/g) p_dddd)."""
     adm = CooperationAdmittance(22.0, 0.8, 2.5, 1.2, 1.0, DT, release_time_s=0.2)
     adm.reset(v0)
     adm.step(0.0, 10.0, length_m, -1.0, 1.0, (v0, a0, 0.0))
@@ -97,13 +101,103 @@ def test_a_stop_from_a_payload_braking_already_does_not_reverse_it(v0, a0, lengt
     assert adm.stopping
     natural, shortest = 2.5 * math.sqrt(length_m / G), 0.5 * math.sqrt(length_m / G)
     one_way = 2.5 * abs(v0) / abs(a0)
-    assert adm._duration == pytest.approx(max(min(natural, one_way), shortest), rel=1e-9)
+    longest = max(min(natural, one_way), shortest)
+    T = adm._duration
+    lo = min(max(shortest, 1.875 * abs(v0) / 0.8), longest)
+    assert lo - 1e-9 <= T <= longest + 1e-9
+    lag = length_m / G
+    if T < longest - 1e-9:
+        cap = STOP_ACCEL_SHARE * 2.0  # (the admittance's default acceleration limit, the shipped one)
+        assert cart_flies(v0, a0, 0.0, T, lag, cap)
+        if T > lo * 1.0001:  # the shortest, 5 % longer: 5 % shorter it flies, a little more it cannot
+            assert cart_flies(v0, a0, 0.0, T / 1.05, lag, cap)
+            assert not cart_flies(v0, a0, 0.0, 0.99 * T / 1.05, lag, cap)
     speeds = []
     while adm.stopping:
         speeds.append(adm.step(0.0, 10.0, length_m, -1.0, 1.0, (0.0, 0.0, 0.0))[0])
     assert speeds[-1] == 0.0
     if one_way >= shortest:
         assert all(s * v0 >= -1e-12 for s in speeds)
+
+
+@settings(max_examples=200, deadline=None)
+@given(v0=st.floats(0.02, 1.0), a0=st.floats(-3.0, 3.0), j0=st.floats(-10.0, 10.0), length_m=st.floats(0.8, 2.8),
+       sign=st.sampled_from([1.0, -1.0]))
+def test_a_shortened_stop_is_one_the_cart_can_fly(v0, a0, j0, length_m, sign):
+    """Whatever the payload's state, the stop's time lies in its bounds, and where it is shorter
+    than the longest allowed, the cart's planned speed keeps one sign and its acceleration stays
+    within the share of its limit asked (checked here on 400 points, not the 24 the search
+    uses; within 1 % of v0 and of the limit)."""
+    v0, a0, j0 = sign * v0, sign * a0, sign * j0
+    lag, lo, hi = length_m / G, 0.5 * math.sqrt(length_m / G), 2.5 * math.sqrt(length_m / G)
+    T = flyable_stop_time(v0, a0, j0, lo, hi, lag, 1.5)
+    assert lo <= T <= hi * (1 + 1e-12)
+    if T < hi:
+        c = stop_plan(v0, a0, j0, T)
+        for k in range(400):
+            tau = k / 400
+            v = sum(c[n] * tau ** n for n in range(6))
+            a = sum(n * c[n] * tau ** (n - 1) for n in range(1, 6)) / T
+            jerk = sum(n * (n - 1) * c[n] * tau ** (n - 2) for n in range(2, 6)) / T ** 2
+            snap = sum(n * (n - 1) * (n - 2) * c[n] * tau ** (n - 3) for n in range(3, 6)) / T ** 3
+            assert sign * (v + lag * jerk) >= -0.01 * abs(v0), (tau, v, jerk)
+            assert abs(a + lag * snap) <= 1.01 * 1.5, (tau, a, snap)
+
+
+@pytest.mark.parametrize("length_m,seed", [(2.5, 1), (1.2, 2), (0.8, 3)])
+def test_the_payload_track_gives_its_state_after_a_shove_where_the_observer_lags(length_m, seed):
+    """A shove (80 N for 0.2 s on 45 kg) with the cart chasing the payload: 0.3 s after it, the
+    payload's speed fitted to its positions (cart position and angle, 0.04 deg of noise) is within
+    5 mm/s of the truth, its acceleration and jerk within 0.05 m/s^2 and 0.25 m/s^3; the 1 Hz
+    observer's rate, its force state still holding the shove, is tens of mm/s off."""
+    rng = np.random.default_rng(seed)
+    L, track, obs = length_m, PayloadTrack(0.2, DT), IntentObserver(1.0, DT, length_m)
+    x = v = th = rate = 0.0
+    for k in range(int(2.5 / DT)):
+        t = k * DT
+        u = 1.5 * math.sin(math.pi * t / 1.2) if t < 1.2 else 0.0  # the cart chasing, then at speed
+        f = 80.0 / 45.0 if t < 0.2 else 0.0
+        rate += DT * (-G * math.sin(th) - u * math.cos(th) + f * math.cos(th)) / L
+        th += DT * rate
+        v += DT * u
+        x += DT * v
+        meas = th + rng.normal(0.0, 0.04 * math.pi / 180)
+        track.step(x, meas, L)
+        obs.step(meas, u, L)
+        if abs(t - 0.5) < DT / 2:
+            p_speed = v + L * math.cos(th) * rate
+            p_acc = -G * math.tan(th) + 0.0  # (no hand on it)
+            p_jerk = -G * rate
+            est_v, est_a, est_j = track.state(v, L)
+            assert est_v == pytest.approx(p_speed, abs=0.005)
+            assert est_a == pytest.approx(p_acc, abs=0.05)
+            assert est_j == pytest.approx(p_jerk, abs=0.25)
+            assert abs((v + L * obs.rate) - p_speed) > 0.02
+    assert track.ready
+    track.reset()
+    assert not track.ready
+
+
+def test_the_admittance_stops_following_a_push_the_faster_estimate_says_has_ended():
+    """The first estimate (1 Hz) still reads a shove half a second after it ended; where the faster
+    one's mean over release_time_s reads less than release_ratio of it, the admittance follows that
+    mean (not the first estimate's ghost), and 0 where it is the other way. A steady push that both
+    read alike is followed on the first: no bias from the faster one's noise."""
+    def run(first, fast, seconds=0.6):
+        adm = CooperationAdmittance(22.0, 0.8, 2.5, 1.2, 1.0, DT, release_time_s=0.2, repush_force_N=3.0,
+                                    release_ratio=0.5)
+        adm.reset(0.3)
+        for _ in range(int(seconds / DT)):
+            # (the payload slower than half of v_a: no let-go is judged, only what is followed)
+            adm.step(first, 45.0, 1.25, -1.0, 1.0, (0.1, 0.0, 0.0), fast)
+            assert not adm.stopping
+        return adm
+    ghost, followed, pulled = run(20.0, 3.0), run(20.0, 20.0), run(20.0, -3.0)
+    steady, noisy = run(8.0, 8.0, 3.0), run(8.0, 5.0, 3.0)
+    # the ghost of 20 N moves it as 3 N would (the window full from 0.2 s on); read by both, as 20 N
+    assert ghost.velocity_mps < followed.velocity_mps - 0.05
+    assert pulled.velocity_mps < ghost.velocity_mps
+    assert steady.velocity_mps == pytest.approx(noisy.velocity_mps, abs=1e-12)  # 5 N is not below half of 8
 
 
 def test_a_let_go_is_seen_through_an_estimate_settling_about_zero():
@@ -323,12 +417,14 @@ def test_push_release_over_payloads_and_lengths(mass_kg, length_m, force_N):
     assert np.max(np.abs(tr.truth["theta1_rad"][tr.t > 9.0])) < 0.25 * math.pi / 180
 
 
-@pytest.mark.parametrize("seed", [5, 11])
+@pytest.mark.parametrize("seed", [5, 11, 1, 7])
 def test_a_stop_is_not_given_up_on_the_estimates_noise(seed):
     """20 kg on 2.8 m: the estimate's noise with nobody touching is about 1 N, with single
     samples past repush_force_N either way. A stop given up on one (it was, on seeds 5 and
     11: a sample of -3.1 N) left the payload coasting on B, at rest only 3.75 s after the
-    let-go."""
+    let-go. (Seeds 1 and 7: with the stop and settling hold leaning the cable by the force
+    estimate itself, its noise, +-2 N on 20 kg, moved the cart in the hold and left the payload
+    swinging at 5-6 mm/s, at rest 2.9 s after the let-go.)"""
     tr = _run(2.8, [{"kind": "steady", "start_s": 2.0, "duration_s": 1.2, "force_x_N": 20.0}], 8.2, 20.0,
               x0=0.3, seed=seed)
     rel = _after(tr, 3.2)

@@ -26,13 +26,14 @@ def test_e1_adaptive_settles_within_the_paper_at_both_lengths(e1):
     assert 1.0 < e1["adaptive@1.2"]["peak_deg"] < 6.0
 
 
-def test_e1_law_by_intent_moves_the_payload_and_settles_later(e1):
-    # an impulse is a push for it: the payload goes on its way, then a pendulum-paced stop
-    # (measured: 0.28 m and 1.86 s at 2.5 m, 0.22 m and 1.61 s at 1.2 m; 2.47 / 2.17 s before
-    # the let-go was judged on the faster observer's mean)
+def test_e1_law_by_intent_moves_the_payload_and_settles_within_the_target(e1):
+    # an impulse is a push for it: the payload goes on its way, then a stop as short as the cart
+    # can fly from the payload's own state (measured: 0.25 m and 1.46 s at 2.5 m, 0.19 m and
+    # 1.32 s at 1.2 m; 1.86 / 1.61 s with the 3 Hz let-go observer, the stop of 2.5 sqrt(L/g)
+    # from the first observer's late rate)
     for L in ("2.5", "1.2"):
         m = e1[f"intent@{L}"]
-        assert 0.1 < m["moved_m"] < 0.6 and 1.2 < m["settle_s"] < 2.3
+        assert 0.1 < m["moved_m"] < 0.6 and 0.9 < m["settle_s"] <= 1.5
 
 
 def test_e1_fixed_gains_tuned_long_swing_on_a_short_cable(e1):

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import partial
 
 from drivers.dbc import PERIOD_S
 from drivers.frames import FirmwareMode
@@ -51,6 +52,26 @@ def gains(length_m: float, config: Config) -> tuple[Gains, Gains]:
     return coop, auto
 
 
+#: the untouched estimate's average at rest: a first-order low-pass of 2 s
+REST_ALPHA = PERIOD_S / 2.0
+
+
+def _lean(ax, v_a: float, a_a: float) -> float:
+    """The cable angle that moves the payload as the admittance's reference does (flatness of
+    the pendulum: p_dd = f - g theta, so theta_eq = (f - a_a) / g).
+
+    While it stops and is held after a stop nobody pushes: f is then what the estimate read
+    untouched at rest (the angle zero's residual, REST_ALPHA), not the estimate, which carries
+    the stop's own transient and, on a light payload, degrees of noise (+-2.7 N on 12 kg is
+    +-2.3 deg: the sway loop followed it and set the payload swinging at rest)."""
+    adm, f = ax.admittance, ax.intent.force_mps2
+    if adm.stopping or adm.settling:
+        return (ax.rest_force_mps2 - a_a) / G
+    if v_a == 0.0:
+        ax.rest_force_mps2 += REST_ALPHA * (f - ax.rest_force_mps2)
+    return (f - a_a) / G
+
+
 def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_ctl, config: Config) -> list[float]:
     h, mode = config.horizontal, s.mode
     positions, speeds = est.cart_position_m, est.cart_velocity_mps
@@ -69,8 +90,7 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                 lo, hi = ax.limits.wall_speed(positions[i], PERIOD_S)
                 adm, L = ax.admittance, est.control_length_m * h.gain_length_factor
                 push, v_max, fast = est.operator_force_xy_N[i], ax.limits.v_max_mps, est.release_force_xy_N
-                # the observer's angle rate: the pendulum model with the operator's force in it
-                # follows the swing with far less noise than the angle filter's
+                # the observer's angle rate (its model has his force in it: far less noisy than the filter's)
                 rate = ax.intent.rate
                 at_wall = (push > 0.0 and hi < v_max and ax.admittance.velocity_mps >= hi - 1e-9) or \
                     (push < 0.0 and -lo < v_max and ax.admittance.velocity_mps <= lo + 1e-9)
@@ -92,10 +112,11 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                 # after a stop the observer's force carries the stop's own transient for about
                 # 2 pi / w_o (its three poles): held at rest that long, unless he pushes
                 adm.settle_cycles = round(SETTLE_PERIODS / ax.intent.w_o / PERIOD_S)
-                v_a, a_a = adm.step(push, est.force_mass_kg, L, lo, hi, payload, fast[i] if fast else None)
-                # the cable angle that moves the payload as the reference does (flatness of the
-                # pendulum: p_dd = f - g theta), and the cart speed and acceleration that give it
-                lean = ((0.0 if adm.stopping else ax.intent.force_mps2) - a_a) / G
+                v_a, a_a = adm.step(push, est.force_mass_kg, L, lo, hi, payload, fast[i] if fast else None,
+                                    partial(ax.track.state, speeds[i], L) if ax.track.ready else None)
+                # the cable angle that moves the payload as the reference does, and the cart
+                # speed and acceleration that give it
+                lean = _lean(ax, v_a, a_a)
                 lean_rate, lean_acc = -adm.jerk_mps3 / G, -adm.snap_mps4 / G
                 cmd[i] = ctl.step(COOPERATION, coop, auto, theta - lean, rate - lean_rate,
                                   positions[i], speeds[i], targets[i], L, v_a - L * lean_rate, a_a - L * lean_acc)

@@ -60,6 +60,10 @@ from ..units import G
 MONOTONE_STOP = 2.5
 #: and never shorter than this times sqrt(L/g) (a twelfth of the pendulum's period)
 SHORTEST_STOP = 0.5
+#: a stop shortened to what the cart can fly is made this much longer (the plan is of the linear pendulum)
+STOP_MARGIN = 1.05
+#: and the cart is asked for at most this share of its acceleration limit (the rest for the sway feedback)
+STOP_ACCEL_SHARE = 1.0
 
 
 def stop_plan(v0: float, a0: float, j0: float, duration_s: float) -> tuple[float, ...]:
@@ -71,15 +75,57 @@ def stop_plan(v0: float, a0: float, j0: float, duration_s: float) -> tuple[float
     return c0, c1, c2, 10 * s - 4 * d + 0.5 * e, -15 * s + 7 * d - e, 6 * s - 3 * d + 0.5 * e
 
 
+def _speed(c: tuple[float, ...], tau: float) -> float:
+    return c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
+
+
+#: where a planned stop's cart is checked (not at its end, where its speed is 0 and rounds either way)
+_CHECKS = tuple(k / 24 for k in range(24))
+
+
+def cart_flies(v0: float, a0: float, j0: float, T: float, lag_s2: float, accel_max_mps2: float) -> bool:
+    """The cart under a payload stopped by stop_plan(v0, a0, j0, T) can fly it: it keeps the
+    payload's direction and stays within ``accel_max_mps2``. It is at x = p + (L/g) p_dd (the
+    flatness of the pendulum, ``lag_s2`` = L/g): its speed is the payload's plus L/g times the
+    payload's jerk, its acceleration the payload's plus L/g times its snap."""
+    c, sign = stop_plan(v0, a0, j0, T), (1.0 if v0 >= 0.0 else -1.0)
+    k1, k2, k3 = lag_s2 / (T * T), 1.0 / T, lag_s2 / (T * T * T)
+    for tau in _CHECKS:
+        jerk = 2 * c[2] + tau * (6 * c[3] + tau * (12 * c[4] + tau * 20 * c[5]))
+        if sign * (_speed(c, tau) + k1 * jerk) < -1e-3 * abs(v0):
+            return False
+        accel = c[1] + tau * (2 * c[2] + tau * (3 * c[3] + tau * (4 * c[4] + tau * 5 * c[5])))
+        snap = 6 * c[3] + tau * (24 * c[4] + tau * 60 * c[5])
+        if abs(k2 * accel + k3 * snap) > accel_max_mps2:
+            return False
+    return True
+
+
+def flyable_stop_time(v0: float, a0: float, j0: float, lo_s: float, hi_s: float, lag_s2: float,
+                      accel_max_mps2: float) -> float:
+    """The stop time in [lo_s, hi_s]: STOP_MARGIN longer than the shortest the cart can fly
+    (cart_flies; bisection, a longer stop asks less of it), hi_s where even that one cannot."""
+    lo, hi = lo_s / STOP_MARGIN, hi_s / STOP_MARGIN
+    if lo >= hi or not cart_flies(v0, a0, j0, hi, lag_s2, accel_max_mps2):
+        return hi_s
+    if cart_flies(v0, a0, j0, lo, lag_s2, accel_max_mps2):
+        return lo_s
+    for _ in range(10):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if cart_flies(v0, a0, j0, mid, lag_s2, accel_max_mps2) else (mid, hi)
+    return STOP_MARGIN * hi
+
+
 class CooperationAdmittance:
     """The operator's force in, the reference the cart controller tracks out."""
 
     def __init__(self, damping_Nspm: float, brake_decel_mps2: float, stop_time_ratio: float,
                  brake_force_N: float, force_deadband_N: float, dt_s: float, release_time_s: float = 0.0,
-                 repush_force_N: float | None = None, release_ratio: float = 0.0):
+                 repush_force_N: float | None = None, release_ratio: float = 0.0, cart_accel_max_mps2: float = 2.0):
         self.damping = damping_Nspm
         self.brake_decel = brake_decel_mps2
         self.stop_time_ratio = stop_time_ratio
+        self.cart_accel_max = cart_accel_max_mps2  # the axis's limit, which a stop's plan keeps within
         self.brake_force = brake_force_N
         self.repush_force = brake_force_N if repush_force_N is None else max(repush_force_N, brake_force_N)
         self.force_deadband = force_deadband_N
@@ -105,6 +151,7 @@ class CooperationAdmittance:
         self._settling = 0  # periods left at rest after a stop (the force estimate settling), or a push
         self._filled = self._next = 0  # samples in the window (it is judged once full), the next slot
         self._sum = 0.0  # their sum
+        self._mean = math.inf
 
     def _eased(self, v: float, along: float, release_force_N: float, payload_mps: float) -> bool:
         """Eased off: his force along the motion, on average over release_time_s, below its share
@@ -118,11 +165,21 @@ class CooperationAdmittance:
         # be ripe the moment a push takes v_a off zero, a stop at every start)
         if v == 0.0:
             self._restart_window()
-        mean = (1.0 if v >= 0.0 else -1.0) * self._windowed(release_force_N)
+        self._mean = self._windowed(release_force_N)
+        mean = (1.0 if v >= 0.0 else -1.0) * self._mean
         holding = self.force_deadband + self.damping * abs(v)
         return (self.release_ratio > 0.0 and self.damping * abs(v) > self.brake_force
                 and mean < self.release_ratio * holding
                 and along > -self.repush_force and abs(payload_mps) > 0.5 * abs(v))
+
+    def _input(self, force_N: float, release_force_N: float | None) -> float:
+        """The force the admittance follows: the first estimate, unless the faster one's mean over
+        release_time_s reads less than release_ratio of it (a push that has ended, which the first
+        still holds for half a second): then that mean (0 if it is the other way)."""
+        mean = self._mean
+        if release_force_N is None or not math.isfinite(mean) or abs(mean) >= self.release_ratio * abs(force_N):
+            return force_N
+        return mean if mean * force_N > 0.0 else 0.0
 
     def _past(self, force_N: float, v: float, threshold: float) -> bool:
         """A push past ``threshold``: along the motion while a stop is under way (a pull slows it
@@ -148,8 +205,15 @@ class CooperationAdmittance:
     def stopping(self) -> bool:
         return self._plan is not None
 
+    @property
+    def settling(self) -> bool:
+        """Held at rest after a stop while the force estimate settles (it carries the stop's
+        own transient, not a hand)."""
+        return self._plan is None and self._settling > 0
+
     def step(self, force_N: float, mass_kg: float, length_m: float, lo_mps: float, hi_mps: float,
-             payload: tuple[float, float, float], release_force_N: float | None = None) -> tuple[float, float]:
+             payload: tuple[float, float, float], release_force_N: float | None = None,
+             stop_from=None) -> tuple[float, float]:
         """One period: (v_a, a_a), the payload's reference speed and acceleration for the
         operator's force on a payload of ``mass_kg``. v_a stays inside the speeds the limits
         allow here (walls, speed limit), so it never winds up against them.
@@ -188,16 +252,23 @@ class CooperationAdmittance:
         elif self._plan is None and (self._released > self.release_cycles or eased):
             # let go: a stop to rest in the time the pendulum needs
             v0, a0, j0 = payload
-            T = max(self.stop_time_ratio * math.sqrt(length_m / G), 1.875 * abs(v0) / self.brake_decel)
+            if stop_from is not None:  # his force off it: the payload's state from its own track
+                v0, a0, j0 = stop_from()
+            shortest, braked = SHORTEST_STOP * math.sqrt(length_m / G), 1.875 * abs(v0) / self.brake_decel
+            T = max(self.stop_time_ratio * math.sqrt(length_m / G), braked)
             if v0 * a0 < 0.0:  # braking already (a light payload's lean): no slower than stays one way
-                T = max(min(T, MONOTONE_STOP * abs(v0) / abs(a0)), SHORTEST_STOP * math.sqrt(length_m / G))
+                T = max(min(T, MONOTONE_STOP * abs(v0) / abs(a0)), shortest)
+            # and no slower than need be: as short as the cart under it can fly (a payload braking
+            # already asks less of it; from a steady speed this is T itself)
+            T = flyable_stop_time(v0, a0, j0, min(max(shortest, braked), T), T, length_m / G,
+                                  STOP_ACCEL_SHARE * self.cart_accel_max)
             self._plan, self._t, self._duration = stop_plan(v0, a0, j0, T), 0.0, T
             self._lowest = abs(force_N)
         self._settling = 0 if repushed else max(self._settling - 1, 0)  # (held at rest, below)
         if self._plan is None and self._settling:
             v_next = a = jerk = snap = 0.0
         elif self._plan is None:
-            a = (deadband(force_N, self.force_deadband) - self.damping * v) / mass_kg
+            a = (deadband(self._input(force_N, release_force_N), self.force_deadband) - self.damping * v) / mass_kg
             v_next = v + a * dt
             jerk, snap = self.damping * a / mass_kg * -1.0, 0.0
         else:

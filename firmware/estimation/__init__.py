@@ -144,6 +144,11 @@ def estimate(s, inp: CycleInputs, config: Config) -> Estimates:
     th1, rate1, enc_hall1, tripped1 = x.estimate_angle(fresh, cart_acc[0], L_ctl)
     th2, rate2, enc_hall2, tripped2 = y.estimate_angle(fresh, cart_acc[1], L_ctl)
     thetas, rates = (th1, th2), (rate1, rate2)
+    for ax, p, th in ((x, positions[0], th1), (y, positions[1], th2)):
+        if x.homed and y.homed:
+            ax.track.step(p, th, L_ctl)
+        else:
+            ax.track.reset()
     beta = beta1(th1, th2)
     vertical = _vertical(s, inp, config, thetas, rates, beta, cart_acc, winch_acc, L_p, length_ok)
     mass, mass_valid, instant = vertical[3], vertical[4], vertical[7]

@@ -92,3 +92,70 @@ class IntentObserver:
         self.rate = rate + dt * ((f - G * th - lu[1]) * self._inv_l + self.l2 * e)
         self.force_mps2 = f + dt * self.l3 * e
         return self.force_mps2
+
+
+class PayloadTrack:
+    """The payload's horizontal speed, acceleration and jerk once nobody pushes it (one axis),
+    fitted to its recent positions, where a stop after a let-go starts from.
+
+    The payload is at p = x + L sin(theta) (the cart's position and the fused angle, both
+    nearly free of lag); with no hand on it, the cable alone accelerates it: p_dd = -g
+    tan(theta). Over the last ``window_s`` (the let-go had to last that long, so his force is
+    off it) p less the double integral of that acceleration is a straight line whose slope,
+    plus the acceleration's integral, is the payload's speed now. It is a least-squares fit
+    of a tenth of a second or more of positions, so the angle's noise reaches the speed as a
+    few millimetres per second; the force observers' own rates lag a shove by 70-100 ms
+    (their force state still holds the push), which is a tenth of the payload's speed.
+
+    Only the samples are kept each period (a ring, O(1)); the fit is computed when asked
+    (once per let-go)."""
+
+    def __init__(self, window_s: float, dt_s: float):
+        self.dt_s = dt_s
+        n = max(round(window_s / dt_s), 3)
+        self._p, self._a = [0.0] * n, [0.0] * n
+        self.reset()
+
+    def reset(self) -> None:
+        self._filled = self._next = 0
+
+    def step(self, cart_position_m: float, theta_rad: float, length_m: float) -> None:
+        i = self._next
+        self._p[i] = cart_position_m + length_m * math.sin(theta_rad)
+        self._a[i] = -G * math.tan(theta_rad)
+        self._next = (i + 1) % len(self._p)
+        self._filled = min(self._filled + 1, len(self._p))
+
+    @property
+    def ready(self) -> bool:
+        return self._filled == len(self._p)
+
+    def state(self, cart_speed_mps: float, length_m: float) -> tuple[float, float, float]:
+        """The payload's speed, acceleration and jerk now (m/s, m/s^2, m/s^3): its speed fitted
+        over the window (which must be full), the cable's acceleration -g theta, and its rate of
+        change from theta_dot = (p_dot - x_dot) / L."""
+        v = self.speed()
+        i = (self._next - 1) % len(self._a)
+        return v, self._a[i], -G * (v - cart_speed_mps) / length_m
+
+    def speed(self) -> float:
+        """The payload's speed now (m/s), fitted over the window; the window must be full."""
+        n, dt, start = len(self._p), self.dt_s, self._next
+        v = d = 0.0  # the cable's acceleration integrated once and twice from the window's start
+        a_prev = self._a[start]
+        s_t = s_z = s_tt = s_tz = 0.0
+        for k in range(n):
+            j = (start + k) % n
+            a = self._a[j]
+            if k:
+                v_prev = v
+                v += 0.5 * (a_prev + a) * dt
+                d += 0.5 * (v_prev + v) * dt
+            a_prev = a
+            t, z = k * dt, self._p[j] - d
+            s_t += t
+            s_z += z
+            s_tt += t * t
+            s_tz += t * z
+        slope = (n * s_tz - s_t * s_z) / (n * s_tt - s_t * s_t)
+        return slope + v
