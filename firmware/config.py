@@ -144,8 +144,8 @@ class CooperationConfig:
                                      "release_time_s reads less than release_ratio of the first's force the "
                                      "admittance takes that mean (a push that has ended: the first, 1 Hz, still holds "
                                      "it for half a second); its noise (the cable's vibration, several N) the mean "
-                                     "averages; used where it is faster than the first (heavier payloads); 0: the "
-                                     "first decides")
+                                     "averages; used where it is faster than the first (every payload with the "
+                                     "shipped values); 0: the first decides")
     release_prefilter_hz: float = num(8.0, 0.0, 50.0, doc="see release_observer_hz: two first-order "
                                       "low-passes on its angle and cart acceleration (the cable's vibration, which a "
                                       "faster observer lets through as force); 0: none")

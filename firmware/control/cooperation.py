@@ -15,10 +15,13 @@ The estimate falls behind the hand: at 1 Hz it passes brake_force_N about 0.8 s
 after a let-go from 15 N. So a let-go is also seen when, along the motion, the
 force's mean over release_time_s falls below ``release_ratio`` times what holds
 the admittance's speed (F_db + B v), judged on a second, faster estimate where
-there is one (``release_force_N``: a 3 Hz observer, prefiltered against the
+there is one (``release_force_N``: a 4 Hz observer, prefiltered against the
 cable's vibration, on payloads whose own observer is slower): it sees a let-go
-0.1-0.2 s after the hand is off, with a few newtons of noise about zero that the
-mean averages out (every sample below, as this was once judged, never came). A
+0.1-0.2 s after the hand is off, with several newtons of noise about zero that the
+mean averages out (every sample below, as this was once judged, never came).
+Where that mean reads less than release_ratio of the first estimate, the
+admittance follows the mean (a push that has ended, which the first still holds
+for half a second: the cart chased it). A
 clear pull on the first estimate is no let-go (his to steer by), and the
 easing-off counts only at speeds that take more than brake_force_N to hold and
 while the payload still carries more than half of v_a (a light payload's lean
@@ -27,9 +30,12 @@ so begun is given up when the first estimate along the motion rises
 repush_force_N above the lowest it has fallen to since, for a quarter of
 release_time_s (a pull slows it as the stop does; one noisy sample is no push).
 A let-go is judged only while moving. The stop is planned from the payload's
-own speed, acceleration and jerk; from a payload braking already (a light one's
-lean, g theta) it is made short enough to stay one way (|a0| T <= 2.5 |v0|), or
-the quintic would carry the payload past rest and back. After a stop the cart
+own speed, acceleration and jerk (``stop_from``: fitted to its positions, where
+the observers' rates lag); from a payload braking already (a light one's lean,
+g theta) it is made short enough to stay one way (|a0| T <= 2.5 |v0|), or the
+quintic would carry the payload past rest and back; within its bounds it is as
+short as the cart under the payload can fly (``flyable_stop_time``: one way,
+within its acceleration limit). After a stop the cart
 is held at rest for the observer's settling time (2 pi / w_o, passed in as
 ``settle_cycles``), unless he pushes again: the stop's own accelerations leave
 a transient in F^ that would start it again.
@@ -221,7 +227,9 @@ class CooperationAdmittance:
         ``payload``: its speed, acceleration and jerk as measured now, where a stop starts
         from (not from the admittance's state, which has run on the late force estimate
         since the operator let go). ``release_force_N``: the same force from a faster
-        observer, on which the easing-off is judged (None: ``force_N``)."""
+        observer, on which the easing-off is judged (None: ``force_N``). ``stop_from``: a
+        function giving the payload's (speed, acceleration, jerk) for a stop to start from,
+        called only at a let-go (None: ``payload``)."""
         v, dt = self.velocity_mps, self.dt_s
         along = force_N if v >= 0.0 else -force_N
         eased = self._eased(v, along, force_N if release_force_N is None else release_force_N, payload[0])

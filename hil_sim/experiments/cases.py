@@ -114,12 +114,15 @@ def e1(short: bool = False):
         "swings on, the paper's finding. The adaptive controller recomputes its gains from the "
         "measured length and keeps its damping.",
         "'adaptive' is the paper's law. The shipped law by intent takes the impulse as a push: the "
-        "payload moves on (about 0.3 m) and is brought to rest by a minimum-jerk stop of "
-        "2.5 sqrt(L/g) once the let-go is seen (the mean over release_time_s of the 3 Hz, prefiltered "
-        "release observer's force below release_ratio of what holds the speed: about 0.65 s after "
-        "the shove ends at 2.5 m); the cable stays above 0.25 deg while the stop leans it, and a "
-        "shorter stop reverses the cart in its middle. It does not meet the 1.5 s target (README: "
-        "what bounds it); the paper's law walks the cart back after a push, the law by intent does not.",
+        "payload moves on (about 0.25 m) and is brought to rest once the let-go is seen (the mean "
+        "over release_time_s of the 4 Hz, prefiltered release observer's force below release_ratio "
+        "of what holds the speed, about 0.6 s after the shove ends; meanwhile the admittance follows "
+        "that mean, not the 1 Hz estimate still holding the shove). The stop starts from the "
+        "payload's own state (its positions fitted over 0.2 s) and is as short as the cart can fly "
+        "it, one way and within its acceleration limit: 0.77 s at 2.5 m, 0.55 s at 1.2 m, the "
+        "payload's lean braking it already. Before these, 1.86 / 1.61 s (a stop of 2.5 sqrt(L/g) "
+        "from the observer's late rate); the paper's law walks the cart back after a push, the "
+        "law by intent does not.",
     ]
     return Result("E1", "Cooperation: impulse on the payload, adaptive against fixed gains",
                   "L_p = 2.5 m and 1.2 m, zeta = 0.9, omega = 1.5 sqrt(g/L)", metrics, discussion,
