@@ -123,7 +123,14 @@ def test_stop_fault_gives_controlled_stop_then_drives_disabled(fault):
     # the reset homes the angle and the cable length again, drives disabled meanwhile
     assert h.mode == FirmwareMode.STARTUP and not h.state.winch.homed
     assert h.outputs.commands[0].control_word == int(CW_SHUTDOWN)
+    # (homing waits for a still cable: the stop left a swing of about 3 deg, undamped with the
+    # drives off, and whether a 0.5 s window of it moves less than 2 deg on both axes is its phase)
     h.run(round(h.config.angle_sensor.homing_time_s / DT) + 20)
+    for _ in range(40):
+        if h.mode != FirmwareMode.STARTUP:
+            break
+        assert h.outputs.commands[0].control_word == int(CW_SHUTDOWN)
+        h.run(50)
     assert h.mode == FirmwareMode.IDLE
 
 

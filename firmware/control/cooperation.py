@@ -85,7 +85,10 @@ def _speed(c: tuple[float, ...], tau: float) -> float:
     return c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
 
 
-#: where a planned stop's cart is checked (not at its end, where its speed is 0 and rounds either way)
+#: where a planned stop's cart is checked: not at its end, where its speed is 0 (and rounds either
+#: way) and the quintic's free snap leaves a step in the cart's acceleration (up to about 5 % of
+#: the limit over it) that the sway feedback takes; checking it too made light payloads' stops
+#: longer and their walk-back worse (12 kg on 2.0 m after 10 N: 5.8 mm against 2.2)
 _CHECKS = tuple(k / 24 for k in range(24))
 
 
@@ -153,6 +156,7 @@ class CooperationAdmittance:
         self._t = self._duration = 0.0
         self._released = 0  # periods the force has stayed below brake_force_N
         self._pushing = 0  # periods it has stayed past the re-push threshold
+        self._pulling = 0  # periods the faster mean has read a clear pull while a stop is under way
         self._lowest = 0.0  # the lowest |force| since the stop under way began
         self._settling = 0  # periods left at rest after a stop (the force estimate settling), or a push
         self._filled = self._next = 0  # samples in the window (it is judged once full), the next slot
@@ -166,7 +170,9 @@ class CooperationAdmittance:
         (``along``: his to steer by). Only at a speed that takes more than brake_force_N to hold
         (below, the estimate's noise past the deadband moves v_a, and a mean of it is no let-go:
         brake_force_N decides there), and while the payload still carries most of that speed: one
-        its own lean has braked already, a light one, comes to rest with the admittance as it is."""
+        its own lean has braked already, a light one, comes to rest with the admittance as it is.
+        A clear pull on the faster estimate's mean is his too (it shows there before the first
+        reads it)."""
         # (judged only while moving, on a window begun after the cart did: judged at rest it would
         # be ripe the moment a push takes v_a off zero, a stop at every start)
         if v == 0.0:
@@ -176,16 +182,19 @@ class CooperationAdmittance:
         holding = self.force_deadband + self.damping * abs(v)
         return (self.release_ratio > 0.0 and self.damping * abs(v) > self.brake_force
                 and mean < self.release_ratio * holding
-                and along > -self.repush_force and abs(payload_mps) > 0.5 * abs(v))
+                and along > -self.repush_force and mean > -self.repush_force
+                and abs(payload_mps) > 0.5 * abs(v))
 
     def _input(self, force_N: float, release_force_N: float | None) -> float:
         """The force the admittance follows: the first estimate, unless the faster one's mean over
         release_time_s reads less than release_ratio of it (a push that has ended, which the first
         still holds for half a second): then that mean (0 if it is the other way)."""
         mean = self._mean
-        if release_force_N is None or not math.isfinite(mean) or abs(mean) >= self.release_ratio * abs(force_N):
+        if release_force_N is None or not math.isfinite(mean):
             return force_N
-        return mean if mean * force_N > 0.0 else 0.0
+        if mean * force_N < 0.0:  # turned: a clear pull is his (the first still reads the push), else 0
+            return mean if abs(mean) >= self.repush_force else 0.0
+        return force_N if abs(mean) >= self.release_ratio * abs(force_N) else mean
 
     def _past(self, force_N: float, v: float, threshold: float) -> bool:
         """A push past ``threshold``: along the motion while a stop is under way (a pull slows it
@@ -206,6 +215,37 @@ class CooperationAdmittance:
         if self._next == 0:
             self._sum = sum(w)  # (no rounding carried on from one turn to the next)
         return self._sum / len(w) if self._filled == len(w) else math.inf
+
+    def _given_up(self, force_N: float, release_force_N: float | None, v: float) -> tuple[bool, bool]:
+        """(a stop under way is given up, by a push again): a push along the motion past the
+        threshold held repush_cycles, or a clear pull on the faster estimate's mean held
+        release_cycles."""
+        if self._plan is not None:
+            self._lowest = min(self._lowest, abs(force_N))
+        # given up on a clear push: past repush_force_N, and with release_ratio that much above
+        # the lowest the estimate has fallen to since the stop began (it began above brake_force_N)
+        relative = self.release_ratio > 0.0 and self._plan is not None
+        threshold = self.repush_force + (self._lowest if relative else 0.0)
+        # a stop is given up only by a push along the motion (a pull slows it as the stop does,
+        # and the estimate's noise is as likely the other way), and held for repush_cycles: a
+        # single sample past it is as often the cable's vibration as a hand
+        # and where there is a faster estimate, it agrees: a push again shows there first, and
+        # what the first still reads after a pull has ended (0.5 s of it) is no push
+        pushing = self._past(force_N, v, threshold) and (
+            release_force_N is None
+            or (self._past(release_force_N, v, threshold) and release_force_N * force_N > 0.0))
+        self._pushing = self._pushing + 1 if pushing else 0
+        repushed = self._pushing > self.repush_cycles
+        # (with no stop under way a push is simply not a let-go: released is 0, as repush_force_N is
+        # at least brake_force_N and an eased force is no push)
+        # or by a clear pull on the faster estimate (a pull to slow down that a let-go was judged in
+        # the middle of, the mean passing through the eased band on its way from push to pull: the
+        # stop's cart stood under a payload he pulled back, 30 mm walked back)
+        along_mean = (1.0 if v >= 0.0 else -1.0) * self._mean if math.isfinite(self._mean) else 0.0
+        self._pulling = self._pulling + 1 if self._plan is not None and along_mean <= -self.repush_force else 0
+        pulled = self._pulling > self.release_cycles
+        given_up = self._plan is not None and (repushed or pulled)
+        return given_up, repushed
 
     @property
     def stopping(self) -> bool:
@@ -234,26 +274,8 @@ class CooperationAdmittance:
         along = force_N if v >= 0.0 else -force_N
         eased = self._eased(v, along, force_N if release_force_N is None else release_force_N, payload[0])
         self._released = self._released + 1 if v != 0.0 and abs(force_N) < self.brake_force else 0
-        if self._plan is not None:
-            self._lowest = min(self._lowest, abs(force_N))
-        # given up on a clear push: past repush_force_N, and with release_ratio that much above
-        # the lowest the estimate has fallen to since the stop began (it began above brake_force_N)
-        relative = self.release_ratio > 0.0 and self._plan is not None
-        threshold = self.repush_force + (self._lowest if relative else 0.0)
-        # a stop is given up only by a push along the motion (a pull slows it as the stop does,
-        # and the estimate's noise is as likely the other way), and held for repush_cycles: a
-        # single sample past it is as often the cable's vibration as a hand
-        # and where there is a faster estimate, it agrees: a push again shows there first, and
-        # what the first still reads after a pull has ended (0.5 s of it) is no push
-        pushing = self._past(force_N, v, threshold) and (
-            release_force_N is None
-            or (self._past(release_force_N, v, threshold) and release_force_N * force_N > 0.0))
-        self._pushing = self._pushing + 1 if pushing else 0
-        repushed = self._pushing > self.repush_cycles
-        # (with no stop under way a push is simply not a let-go: released is 0, as repush_force_N is
-        # at least brake_force_N and an eased force is no push)
-        given_up = self._plan is not None and repushed
-        if given_up:  # his again: a new let-go must last release_time_s
+        given_up, repushed = self._given_up(force_N, release_force_N, v)
+        if given_up and repushed:  # his again: a new let-go must last release_time_s
             self._restart_window()
         if given_up or v == 0.0:
             self._plan = None  # (a stop under way ends only on a clear push: hysteresis)
