@@ -188,7 +188,8 @@ class CooperationAdmittance:
     def _input(self, force_N: float, release_force_N: float | None) -> float:
         """The force the admittance follows: the first estimate, unless the faster one's mean over
         release_time_s reads less than release_ratio of it (a push that has ended, which the first
-        still holds for half a second): then that mean (0 if it is the other way)."""
+        still holds for half a second): then that mean; turned the other way, the mean where it
+        is a clear pull (past repush_force_N: his, before the first reads it), else 0."""
         mean = self._mean
         if release_force_N is None or not math.isfinite(mean):
             return force_N
