@@ -81,8 +81,13 @@ def stop_plan(v0: float, a0: float, j0: float, duration_s: float) -> tuple[float
     return c0, c1, c2, 10 * s - 4 * d + 0.5 * e, -15 * s + 7 * d - e, 6 * s - 3 * d + 0.5 * e
 
 
-def _speed(c: tuple[float, ...], tau: float) -> float:
-    return c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
+def plan_at(c: tuple[float, ...], tau: float) -> tuple[float, float, float, float]:
+    """The stop plan's speed and its first three derivatives in tau at ``tau`` (divide them by
+    T, T^2, T^3 for the acceleration, jerk and snap in time)."""
+    return (c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5])))),
+            c[1] + tau * (2 * c[2] + tau * (3 * c[3] + tau * (4 * c[4] + tau * 5 * c[5]))),
+            2 * c[2] + tau * (6 * c[3] + tau * (12 * c[4] + tau * 20 * c[5])),
+            6 * c[3] + tau * (24 * c[4] + tau * 60 * c[5]))
 
 
 #: where a planned stop's cart is checked: not at its end, where its speed is 0 (and rounds either
@@ -100,12 +105,8 @@ def cart_flies(v0: float, a0: float, j0: float, T: float, lag_s2: float, accel_m
     c, sign = stop_plan(v0, a0, j0, T), (1.0 if v0 >= 0.0 else -1.0)
     k1, k2, k3 = lag_s2 / (T * T), 1.0 / T, lag_s2 / (T * T * T)
     for tau in _CHECKS:
-        jerk = 2 * c[2] + tau * (6 * c[3] + tau * (12 * c[4] + tau * 20 * c[5]))
-        if sign * (_speed(c, tau) + k1 * jerk) < -1e-3 * abs(v0):
-            return False
-        accel = c[1] + tau * (2 * c[2] + tau * (3 * c[3] + tau * (4 * c[4] + tau * 5 * c[5])))
-        snap = 6 * c[3] + tau * (24 * c[4] + tau * 60 * c[5])
-        if abs(k2 * accel + k3 * snap) > accel_max_mps2:
+        speed, accel, jerk, snap = plan_at(c, tau)
+        if sign * (speed + k1 * jerk) < -1e-3 * abs(v0) or abs(k2 * accel + k3 * snap) > accel_max_mps2:
             return False
     return True
 
@@ -306,10 +307,8 @@ class CooperationAdmittance:
             self._t += dt
             T, c = self._duration, self._plan
             tau = min(self._t / T, 1.0)
-            v_next = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
-            a = (c[1] + tau * (2 * c[2] + tau * (3 * c[3] + tau * (4 * c[4] + tau * 5 * c[5])))) / T
-            jerk = (2 * c[2] + tau * (6 * c[3] + tau * (12 * c[4] + tau * 20 * c[5]))) / T ** 2
-            snap = (6 * c[3] + tau * (24 * c[4] + tau * 60 * c[5])) / T ** 3
+            v_next, a, jerk, snap = plan_at(c, tau)
+            a, jerk, snap = a / T, jerk / T ** 2, snap / T ** 3
             if tau >= 1.0:
                 v_next = a = jerk = snap = 0.0
                 self._plan = None

@@ -144,8 +144,9 @@ def estimate(s, inp: CycleInputs, config: Config) -> Estimates:
     th1, rate1, enc_hall1, tripped1 = x.estimate_angle(fresh, cart_acc[0], L_ctl)
     th2, rate2, enc_hall2, tripped2 = y.estimate_angle(fresh, cart_acc[1], L_ctl)
     thetas, rates = (th1, th2), (rate1, rate2)
+    homed = x.homed and y.homed  # (after this period's homing steps)
     for ax, p, th in ((x, positions[0], th1), (y, positions[1], th2)):
-        if x.homed and y.homed:
+        if homed:
             ax.track.step(p, th, L_ctl)
         else:
             ax.track.reset()
