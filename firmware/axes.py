@@ -60,6 +60,7 @@ class CartAxis:
         self.hold_push = 0  # periods of a clear push while held at a wall
         self.rest_force_mps2 = 0.0  # the force estimate's average at rest, untouched (the lean while it stops)
         self.pinned = 0  # pushed into a wall (+1 upper, -1 lower): the cart does not back away
+        self.rest_hold_m: float | None = None  # at rest in cooperation: the cart's position held here
         self.intent = IntentObserver(c.observer_hz, dt, nominal_length_m(config), c.prefilter_hz)
         # the let-go's own, faster observer (None: the one above decides it)
         self.release = (IntentObserver(c.release_observer_hz, dt, nominal_length_m(config), c.release_prefilter_hz)

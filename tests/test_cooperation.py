@@ -620,3 +620,122 @@ def test_after_a_stop_a_pull_the_first_estimate_still_reads_is_no_push():
     hold = round(0.2 / DT) // 4
     speeds = [adm.step(-9.0, 45.0, 1.25, -1.0, 1.0, (0.0, 0.0, 0.0), -9.0)[0] for _ in range(hold + 2)]
     assert speeds[-1] < 0.0
+
+
+def _adm():
+    return CooperationAdmittance(22.0, 0.8, 2.5, 1.2, 1.0, DT, release_time_s=0.2, repush_force_N=3.0,
+                                 release_ratio=0.5)
+
+
+def test_a_push_under_way_is_followed_on_the_first_estimate_before_the_faster_mean_catches_up():
+    """A push rising from rest, read alike by both estimates: the faster one's mean over
+    release_time_s lags it by half that. Followed on the mean, a light payload's cart leaned to
+    the first estimate while its admittance lagged, and backed away from the payload (200 mm
+    walked back after a 30 N shove of 10 kg). Once the mean has caught up the rule is the one
+    above: a first estimate the faster mean no longer holds up is a push that has ended."""
+    def rising(adm):
+        # moving from rest on a small push for release_time_s (the window full, of about 1.5 N)
+        for _ in range(round(0.25 / DT)):
+            adm.step(1.5, 45.0, 1.25, -1.0, 1.0, (adm.velocity_mps, 0.0, 0.0), 1.5)
+        v = adm.velocity_mps
+        assert 0.0 < v < 0.05
+        adm.step(20.0, 45.0, 1.25, -1.0, 1.0, (v, 0.0, 0.0), 20.0)  # the push, read by both: mean 1.6 N
+        return v, adm.velocity_mps
+    v, v1 = rising(_adm())
+    assert v1 - v == pytest.approx((20.0 - 1.0 - 22.0 * v) / 45.0 * DT, rel=1e-9)  # on 20 N, not the mean
+    # the mean caught up once (a steady push): a first estimate of 20 N the faster one no longer
+    # reads (3 N) is followed on its mean, as before
+    adm = _adm()
+    for _ in range(round(0.5 / DT)):
+        adm.step(8.0, 45.0, 1.25, -1.0, 1.0, (adm.velocity_mps, 0.0, 0.0), 8.0)
+    v = adm.velocity_mps
+    adm.step(20.0, 45.0, 1.25, -1.0, 1.0, (v, 0.0, 0.0), 3.0)
+    mean = (8.0 * 99 + 3.0) / 100
+    assert adm.velocity_mps - v == pytest.approx((mean - 1.0 - 22.0 * v) / 45.0 * DT, rel=1e-6)
+    # nor is a sample of the faster estimate's noise past release_ratio of a push that is ending
+    adm = _adm()
+    for _ in range(round(0.5 / DT)):
+        adm.step(8.0, 45.0, 1.25, -1.0, 1.0, (adm.velocity_mps, 0.0, 0.0), 8.0)
+    for _ in range(75):  # (the payload slower than half of v_a: no let-go judged, only what is followed)
+        adm.step(8.0, 45.0, 1.25, -1.0, 1.0, (0.1 * adm.velocity_mps, 0.0, 0.0), 0.0)
+    v = adm.velocity_mps
+    adm.step(8.0, 45.0, 1.25, -1.0, 1.0, (0.1 * v, 0.0, 0.0), 5.0)
+    assert not adm.stopping
+    mean = (8.0 * 24 + 5.0) / 100
+    assert adm.velocity_mps - v == pytest.approx((mean - 1.0 - 22.0 * v) / 45.0 * DT, rel=1e-6)
+    # and a first estimate below repush_force_N: the mean decides from the start
+    adm = _adm()
+    for _ in range(round(0.25 / DT)):
+        adm.step(1.2, 45.0, 1.25, -1.0, 1.0, (adm.velocity_mps, 0.0, 0.0), 1.2)
+    v = adm.velocity_mps
+    assert v > 0.0
+    adm.step(2.9, 45.0, 1.25, -1.0, 1.0, (v, 0.0, 0.0), 2.9)
+    mean = (1.2 * 99 + 2.9) / 100
+    assert adm.velocity_mps - v == pytest.approx((mean - 1.0 - 22.0 * v) / 45.0 * DT, rel=1e-6)
+
+
+@pytest.mark.parametrize("v0,stops", [(0.004, False), (-0.004, False), (0.008, True), (-0.02, True)])
+def test_let_go_at_rest_speed_is_at_rest_with_no_stop(v0, stops):
+    """The estimate's noise past the deadband moves v_a millimetres per second with nobody
+    touching; a let-go from there planned a stop from the payload track's own noise and moved the
+    cart by it. Below REST_SPEED_MPS it is at rest at once; faster, the stop is planned."""
+    from firmware.control.cooperation import REST_SPEED_MPS
+    assert abs(v0) < REST_SPEED_MPS or stops
+    adm = _adm()
+    adm.reset(v0)
+    planned = False
+    for _ in range(round(0.3 / DT)):
+        adm.step(0.0, 45.0, 1.25, -1.0, 1.0, (v0, 0.0, 0.0), 0.0)
+        planned |= adm.stopping
+    assert planned == stops
+    if not stops:
+        assert adm.velocity_mps == 0.0 and adm.accel_mps2 == 0.0
+
+
+def test_the_rest_hold_latches_where_the_admittance_came_to_rest_and_lets_go_when_it_moves():
+    from types import SimpleNamespace
+
+    from firmware.control import REST_HOLD_RATIO, _rest_hold
+    from firmware.control.cooperation import REST_SPEED_MPS
+    adm = _adm()
+    ax = SimpleNamespace(admittance=adm, rest_hold_m=None)
+    assert _rest_hold(ax, 0.1, 1.0, 2.0) == 0.0 and ax.rest_hold_m is None  # moving: nothing held
+    assert _rest_hold(ax, 0.0, 1.0, 2.0) == 0.0 and ax.rest_hold_m == 1.0   # at rest: held here
+    k = REST_HOLD_RATIO * math.sqrt(G / 2.0)
+    assert _rest_hold(ax, 0.0, 1.004, 2.0) == pytest.approx(-k * 0.004)      # back to where it was
+    assert _rest_hold(ax, 0.0, 0.997, 2.0) == pytest.approx(k * 0.003)
+    # a v_a the estimate's noise gives (below REST_SPEED_MPS) keeps the hold, and where it was
+    assert _rest_hold(ax, 0.6 * REST_SPEED_MPS, 1.002, 2.0) == pytest.approx(-k * 0.002)
+    assert _rest_hold(ax, 0.0, 1.002, 2.0) == pytest.approx(-k * 0.002) and ax.rest_hold_m == 1.0
+    assert _rest_hold(ax, -1.5 * REST_SPEED_MPS, 0.99, 2.0) == 0.0 and ax.rest_hold_m is None  # he moves it
+    # not latched in a stop or while the estimate settles after one (the cart is still getting there)
+    adm.reset(0.3)
+    for _ in range(round(0.3 / DT)):
+        adm.step(0.0, 45.0, 1.25, -1.0, 1.0, (0.3, 0.0, 0.0), 0.0)
+    assert adm.stopping
+    assert _rest_hold(ax, 0.0, 1.0, 2.0) == 0.0 and ax.rest_hold_m is None
+    adm.settle_cycles = 50
+    while adm.stopping:
+        adm.step(0.0, 45.0, 1.25, -1.0, 1.0, (0.0, 0.0, 0.0), 0.0)
+    assert adm.settling and adm.velocity_mps == 0.0
+    assert _rest_hold(ax, 0.0, 1.0, 2.0) == 0.0 and ax.rest_hold_m is None
+    while adm.settling:
+        adm.step(0.0, 45.0, 1.25, -1.0, 1.0, (0.0, 0.0, 0.0), 0.0)
+    assert _rest_hold(ax, adm.velocity_mps, 1.01, 2.0) == 0.0 and ax.rest_hold_m == 1.01  # at rest: now
+
+
+@pytest.mark.parametrize("mass_kg,length_m,offset_error_rad,seed", [
+    (10.0, 0.8, 0.002, 1), (45.0, 2.8, -0.002, 2), (12.0, 2.0, 0.0, 5), (45.0, 2.8, 0.001, 1)])
+def test_untouched_it_stays_over_payloads_lengths_and_a_commissioning_error(mass_kg, length_m, offset_error_rad, seed):
+    """Nobody touching, a Hall offset left wrong by up to 0.11 deg at commissioning: the law
+    has no position in it, and its cart crept K_theta / K_v times the angle's error (10 mm/s on
+    45 kg at 2.8 m, 5.7 mm/s on 10 kg at 0.8 m); held where it came to rest, it stays."""
+    from hil_sim.commissioning import COMMISSIONING_SEED, cached_overrides
+    cal = cached_overrides(None, COMMISSIONING_SEED)["angle_sensor"]["x"]["hall_offset_rad"]
+    over = {**INTENT, "angle_sensor": {"x": {"hall_offset_rad": cal + offset_error_rad}}}
+    scn = common.scenario("coop", length_m, 14.0, seed, payload={"mass_kg": mass_kg}, gantry={"x_m": 0.6},
+                          operator=[], pendant_events=[{"at_s": 0.8, "mode": "cooperation"}])
+    tr = common.run(scn, common.config(over))
+    x = tr.truth["x_m"][_after(tr, 2.0)]
+    assert abs(x[-1] - x[0]) / 12.0 <= 0.0005        # drift at most 0.5 mm/s
+    assert np.ptp(x) < 0.006                          # and millimetres off at most

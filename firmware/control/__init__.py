@@ -20,6 +20,7 @@ from ..inputs import CycleInputs
 from ..modes import PendantRequest, lift_inhibited
 from ..safety import ACTIVE_MODES
 from ..units import G
+from .cooperation import REST_SPEED_MPS
 from .gains import Gains, autonomous_gains, baseline_gain, cooperation_gains
 from .horizontal import AUTONOMOUS, COOPERATION
 from .limits import limit_velocity, ramp_to_zero, stop_step
@@ -54,6 +55,29 @@ def gains(length_m: float, config: Config) -> tuple[Gains, Gains]:
 
 #: the untouched estimate's average at rest: a first-order low-pass of 2 s
 REST_ALPHA = PERIOD_S / 2.0
+#: at rest the cart's position is held, with this gain times sqrt(g/L) on its error (per second): the
+#: slow pole pair it adds to the sway loop is damped (zeta about 0.6 on the longest cable) and a
+#: couple of seconds slow, so the hold takes no part in the sway's damping
+REST_HOLD_RATIO = 0.25
+
+
+def _rest_hold(ax, v_a: float, x: float, length_m: float) -> float:
+    """The speed that holds the cart where it came to rest (0 while it moves).
+
+    At rest the law has no position in it: the cart's speed follows K_theta / K_v times any
+    error of the angle against the lean (8 m/s per rad on a 2.8 m cable: a fused angle 0.015 deg
+    off crept the cart 2 mm/s, a payload walked back millimetres after every stop and drifted
+    untouched). Held from where the admittance stopped (v_a 0, no stop under way) until it moves
+    faster than REST_SPEED_MPS, such an error leaves the cart millimetres off instead."""
+    adm = ax.admittance
+    if v_a == 0.0 and not adm.stopping and not adm.settling:
+        if ax.rest_hold_m is None:
+            ax.rest_hold_m = x
+    elif abs(v_a) > REST_SPEED_MPS:
+        ax.rest_hold_m = None
+    if ax.rest_hold_m is None:
+        return 0.0
+    return REST_HOLD_RATIO * math.sqrt(G / length_m) * (ax.rest_hold_m - x)
 
 
 def _lean(ax, v_a: float, a_a: float) -> float:
@@ -105,6 +129,7 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                     cmd[i] = ctl.step(AUTONOMOUS, coop, auto, theta, rate, positions[i], speeds[i],
                                       ax.wall_hold_m, L)
                     adm.reset(0.0)
+                    ax.rest_hold_m = None
                     continue
                 # the payload's motion now (p = x + L theta, p_dd = f - g theta), where a stop
                 # starts from once he has let go (no force on it then, whatever the late estimate says)
@@ -116,10 +141,11 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                                     partial(ax.track.state, speeds[i], L) if ax.track.ready else None)
                 # the cable angle that moves the payload as the reference does, and the cart
                 # speed and acceleration that give it
+                hold = _rest_hold(ax, v_a, positions[i], L)
                 lean = _lean(ax, v_a, a_a)
                 lean_rate, lean_acc = -adm.jerk_mps3 / G, -adm.snap_mps4 / G
-                cmd[i] = ctl.step(COOPERATION, coop, auto, theta - lean, rate - lean_rate,
-                                  positions[i], speeds[i], targets[i], L, v_a - L * lean_rate, a_a - L * lean_acc)
+                cmd[i] = ctl.step(COOPERATION, coop, auto, theta - lean, rate - lean_rate, positions[i],
+                                  speeds[i], targets[i], L, v_a - L * lean_rate + hold, a_a - L * lean_acc)
                 # pushed into a wall: the cart stays at it (it does not back away to damp the
                 # swing his push keeps up there; his hands hold the payload), until he pushes
                 # it away or lets go (then it is held there, above)
@@ -138,7 +164,7 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                                   speeds[i], targets[i], est.control_length_m, intent)
             if not (mode == FirmwareMode.COOPERATION and config.cooperation.law == "intent"):
                 ax.admittance.reset(speeds[i])
-                ax.wall_hold_m, ax.pinned = None, 0
+                ax.wall_hold_m, ax.pinned, ax.rest_hold_m = None, 0, None
         elif mode == FirmwareMode.CONTROLLED_STOP or (mode in ACTIVE_MODES and drive is None):
             decel = config.safety.stop_deceleration_mps2
             # (a silent drive's position is unknown: its ramp alone)
@@ -146,11 +172,11 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                 else ramp_to_zero(ax.commanded, decel, PERIOD_S)
             ctl.hold(positions[i], cmd[i])
             ax.admittance.reset(cmd[i])
-            ax.wall_hold_m, ax.pinned = None, 0
+            ax.wall_hold_m, ax.pinned, ax.rest_hold_m = None, 0, None
         else:
             ctl.hold(positions[i], 0.0)
             ax.admittance.reset(0.0)
-            ax.wall_hold_m, ax.pinned = None, 0
+            ax.wall_hold_m, ax.pinned, ax.rest_hold_m = None, 0, None
     return cmd
 
 

@@ -68,6 +68,10 @@ MONOTONE_STOP = 2.5
 SHORTEST_STOP = 0.5
 #: a stop shortened to what the cart can fly is made this much longer (the plan is of the linear pendulum)
 STOP_MARGIN = 1.05
+#: an admittance slower than this (m/s) is at rest: let go from it, it is 0 at once, with no stop
+#: planned (from the payload track's noise one would be, millimetres per second it never had, and
+#: the cart moved them)
+REST_SPEED_MPS = 0.005
 #: and the cart is asked for at most this share of its acceleration limit (the rest for the sway feedback)
 STOP_ACCEL_SHARE = 1.0
 
@@ -163,6 +167,7 @@ class CooperationAdmittance:
         self._filled = self._next = 0  # samples in the window (it is judged once full), the next slot
         self._sum = 0.0  # their sum
         self._mean = math.inf
+        self._onset = True  # a push's start: the faster mean has not caught up with the first estimate
 
     def _eased(self, v: float, along: float, release_force_N: float, payload_mps: float) -> bool:
         """Eased off: his force along the motion, on average over release_time_s, below its share
@@ -194,6 +199,19 @@ class CooperationAdmittance:
         mean = self._mean
         if release_force_N is None or not math.isfinite(mean):
             return force_N
+        caught_up = abs(mean) >= self.release_ratio * abs(force_N) and mean * force_N >= 0.0
+        if self._onset and caught_up and abs(force_N) >= self.repush_force:
+            self._onset = False
+        if (self._onset and abs(force_N) >= self.repush_force
+                and release_force_N * force_N >= self.release_ratio * force_N * force_N):
+            # a push's start (from rest, or again in a stop), which the faster estimate itself
+            # reads and its mean (0.2 s behind) has not caught up with yet: on a light payload the
+            # first estimate is as fast as that mean, the admittance followed the mean's lag and
+            # the cart, leaning to the first estimate, backed away from the payload. Only until
+            # the mean first catches up (later, the faster estimate's noise past release_ratio of
+            # a push that is ending would be taken as his); below repush_force_N the mean decides,
+            # as at rest, where it is the quieter of the two
+            return force_N
         if mean * force_N < 0.0:  # turned: a clear pull is his (the first still reads the push), else 0
             return mean if abs(mean) >= self.repush_force else 0.0
         return force_N if abs(mean) >= self.release_ratio * abs(force_N) else mean
@@ -205,6 +223,7 @@ class CooperationAdmittance:
 
     def _restart_window(self) -> None:
         self._filled = self._next = 0
+        self._onset = True
         self._sum = 0.0
 
     def _windowed(self, force_N: float) -> float:
@@ -279,8 +298,11 @@ class CooperationAdmittance:
         given_up, repushed = self._given_up(force_N, release_force_N, v)
         if given_up and repushed:  # his again: a new let-go must last release_time_s
             self._restart_window()
+        halt = False
         if given_up or v == 0.0:
             self._plan = None  # (a stop under way ends only on a clear push: hysteresis)
+        elif self._plan is None and self._released > self.release_cycles and abs(v) < REST_SPEED_MPS:
+            halt = True  # let go at rest (the force estimate's noise past the deadband): at rest now
         elif self._plan is None and (self._released > self.release_cycles or eased):
             # let go: a stop to rest in the time the pendulum needs
             v0, a0, j0 = payload
@@ -297,7 +319,7 @@ class CooperationAdmittance:
             self._plan, self._t, self._duration = stop_plan(v0, a0, j0, T), 0.0, T
             self._lowest = abs(force_N)
         self._settling = 0 if repushed else max(self._settling - 1, 0)  # (held at rest, below)
-        if self._plan is None and self._settling:
+        if self._plan is None and (self._settling or halt):
             v_next = a = jerk = snap = 0.0
         elif self._plan is None:
             a = (deadband(self._input(force_N, release_force_N), self.force_deadband) - self.damping * v) / mass_kg
