@@ -80,6 +80,21 @@ def _rest_hold(ax, v_a: float, x: float, length_m: float) -> float:
     return REST_HOLD_RATIO * math.sqrt(G / length_m) * (ax.rest_hold_m - x)
 
 
+def _pinned(ax, cmd: float, at_wall: bool, push: float, x: float, config: Config) -> float:
+    """Pushed into a wall: the cart stays at it (it does not back away to damp the swing his
+    push keeps up there; his hands hold the payload), until he pushes it away or lets go (then
+    it is held there: ``wall_hold_m``). The command, kept from backing away."""
+    if at_wall:
+        ax.pinned = 1 if push > 0.0 else -1
+    elif ax.pinned and push * ax.pinned <= -config.cooperation.repush_force_N:
+        ax.pinned = 0
+    if ax.pinned and cmd * ax.pinned < 0.0:
+        cmd = ax.controller.hold_command(0.0, x)
+    if ax.pinned and abs(push) < config.cooperation.brake_force_N:
+        ax.wall_hold_m, ax.pinned = x, 0
+    return cmd
+
+
 def _lean(ax, v_a: float, a_a: float) -> float:
     """The cable angle that moves the payload as the admittance's reference does (flatness of
     the pendulum: p_dd = f - g theta, so theta_eq = (f - a_a) / g).
@@ -146,17 +161,7 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                 lean_rate, lean_acc = -adm.jerk_mps3 / G, -adm.snap_mps4 / G
                 cmd[i] = ctl.step(COOPERATION, coop, auto, theta - lean, rate - lean_rate, positions[i],
                                   speeds[i], targets[i], L, v_a - L * lean_rate + hold, a_a - L * lean_acc)
-                # pushed into a wall: the cart stays at it (it does not back away to damp the
-                # swing his push keeps up there; his hands hold the payload), until he pushes
-                # it away or lets go (then it is held there, above)
-                if at_wall:
-                    ax.pinned = 1 if push > 0.0 else -1
-                elif ax.pinned and push * ax.pinned <= -config.cooperation.repush_force_N:
-                    ax.pinned = 0
-                if ax.pinned and cmd[i] * ax.pinned < 0.0:
-                    cmd[i] = ctl.hold_command(0.0, positions[i])
-                if ax.pinned and abs(push) < config.cooperation.brake_force_N:
-                    ax.wall_hold_m, ax.pinned = positions[i], 0
+                cmd[i] = _pinned(ax, cmd[i], at_wall, push, positions[i], config)
             else:
                 law = AUTONOMOUS if mode == FirmwareMode.AUTONOMOUS else COOPERATION
                 intent = h.assist_gain_mps_per_rad * deadband(theta, ax.control_angle.width)
