@@ -120,6 +120,10 @@ class CooperationConfig:
                                  "the commanded one through the drive's lag, or the fused one (commanded corrected by "
                                  "the measured, whose noise the force then carries)")
     damping_Nspm: float = num(22.0, 1.0, 1000.0, doc="B_h: the force per speed a person needs at steady speed")
+    damping_lag_ratio: float = num(1.0, 0.0, 5.0, doc="the damping force B_h v follows the speed with a lag of this "
+                                   "times L B_h / (m g), the time the cable's lean needs to carry it without the cart "
+                                   "backing away from the push (at most m / B_h: the admittance no less damped than "
+                                   "zeta 0.5); 0: at once (the cart backed away from a shove of a light payload)")
     brake_decel_mps2: float = num(0.8, 0.05, 5.0, doc="the stop after a release decelerates at most this much (the "
                                   "cable leans a / g while it does): faster payloads take longer")
     stop_time_ratio: float = num(2.5, 0.5, 20.0, doc="the stop after a release takes this times sqrt(L/g) (at "

@@ -692,36 +692,89 @@ def test_let_go_at_rest_speed_is_at_rest_with_no_stop(v0, stops):
         assert adm.velocity_mps == 0.0 and adm.accel_mps2 == 0.0
 
 
-def test_the_rest_hold_latches_where_the_admittance_came_to_rest_and_lets_go_when_it_moves():
+def test_the_rest_hold_latches_where_the_payload_came_to_rest_and_lets_go_when_it_moves():
     from types import SimpleNamespace
 
     from firmware.control import REST_HOLD_RATIO, _rest_hold
-    from firmware.control.cooperation import REST_SPEED_MPS
+    from firmware.control.cooperation import REST_SPEED_MPS as REST
     adm = _adm()
     ax = SimpleNamespace(admittance=adm, rest_hold_m=None)
-    assert _rest_hold(ax, 0.1, 1.0, 2.0) == 0.0 and ax.rest_hold_m is None  # moving: nothing held
-    assert _rest_hold(ax, 0.0, 1.0, 2.0) == 0.0 and ax.rest_hold_m == 1.0   # at rest: held here
+    assert _rest_hold(ax, 0.1, 1.0, (1.02, 0.1), 2.0) == 0.0 and ax.rest_hold_m is None  # moving: nothing held
+    # the admittance at rest, the payload still moving (a stop's residual): not yet
+    assert _rest_hold(ax, 0.0, 1.0, (1.02, 1.5 * REST), 2.0) == 0.0 and ax.rest_hold_m is None
+    # both at rest: held under the payload (not where the cart is, short of it)
     k = REST_HOLD_RATIO * math.sqrt(G / 2.0)
-    assert _rest_hold(ax, 0.0, 1.004, 2.0) == pytest.approx(-k * 0.004)      # back to where it was
-    assert _rest_hold(ax, 0.0, 0.997, 2.0) == pytest.approx(k * 0.003)
-    # a v_a the estimate's noise gives (below REST_SPEED_MPS) keeps the hold, and where it was
-    assert _rest_hold(ax, 0.6 * REST_SPEED_MPS, 1.002, 2.0) == pytest.approx(-k * 0.002)
-    assert _rest_hold(ax, 0.0, 1.002, 2.0) == pytest.approx(-k * 0.002) and ax.rest_hold_m == 1.0
-    assert _rest_hold(ax, -1.5 * REST_SPEED_MPS, 0.99, 2.0) == 0.0 and ax.rest_hold_m is None  # he moves it
-    # not latched in a stop or while the estimate settles after one (the cart is still getting there)
+    assert _rest_hold(ax, 0.0, 1.0, (1.02, 0.5 * REST), 2.0) == pytest.approx(k * 0.02) and ax.rest_hold_m == 1.02
+    assert _rest_hold(ax, 0.0, 1.024, (1.03, 0.0), 2.0) == pytest.approx(-k * 0.004)  # back to where it was
+    # a v_a the estimate's noise gives (below twice REST_SPEED_MPS) keeps the hold, and where it was
+    assert _rest_hold(ax, 1.8 * REST, 1.022, (1.0, 0.0), 2.0) == pytest.approx(-k * 0.002)
+    assert ax.rest_hold_m == 1.02
+    assert _rest_hold(ax, -2.2 * REST, 0.99, (1.0, 0.0), 2.0) == 0.0 and ax.rest_hold_m is None  # he moves it
+    # not latched in a stop (the cart is still getting there); from its end, while the estimate
+    # settles, it is
     adm.reset(0.3)
     for _ in range(round(0.3 / DT)):
         adm.step(0.0, 45.0, 1.25, -1.0, 1.0, (0.3, 0.0, 0.0), 0.0)
     assert adm.stopping
-    assert _rest_hold(ax, 0.0, 1.0, 2.0) == 0.0 and ax.rest_hold_m is None
+    assert _rest_hold(ax, 0.0, 1.0, (1.0, 0.0), 2.0) == 0.0 and ax.rest_hold_m is None
     adm.settle_cycles = 50
     while adm.stopping:
         adm.step(0.0, 45.0, 1.25, -1.0, 1.0, (0.0, 0.0, 0.0), 0.0)
     assert adm.settling and adm.velocity_mps == 0.0
-    assert _rest_hold(ax, 0.0, 1.0, 2.0) == 0.0 and ax.rest_hold_m is None
-    while adm.settling:
-        adm.step(0.0, 45.0, 1.25, -1.0, 1.0, (0.0, 0.0, 0.0), 0.0)
-    assert _rest_hold(ax, adm.velocity_mps, 1.01, 2.0) == 0.0 and ax.rest_hold_m == 1.01  # at rest: now
+    assert _rest_hold(ax, 0.0, 1.0, (1.01, 0.0), 2.0) == pytest.approx(k * 0.01) and ax.rest_hold_m == 1.01
+
+
+def _pushed(lag_s, force_N=30.0, mass_kg=10.0, seconds=0.2, length_m=2.8):
+    """An admittance pushed from rest by force_N: the cart speed its lean asks (v - L lean_rate)."""
+    adm = _adm()
+    adm.damping_lag_s = lag_s
+    carts, speeds = [], []
+    for _ in range(round(seconds / DT)):
+        v, _ = adm.step(force_N, mass_kg, length_m, -1.0, 1.0, (adm.velocity_mps, 0.0, 0.0), force_N)
+        carts.append(v - length_m * (-adm.jerk_mps3 / G))
+        speeds.append(v)
+    return adm, np.array(carts), np.array(speeds)
+
+
+@pytest.mark.parametrize("length_m", [1.5, 2.8])
+def test_with_the_damping_lagged_the_cart_does_not_back_away_from_a_shove(length_m):
+    """10 kg: the damping carried by the lean B v / (m g) at once asks the cart for
+    v - L B a / (m g), 0.46 m/s backwards in a 30 N shove on 2.8 m; lagged by L B / (m g) it
+    asks the lagged speed, never backwards (1.5 m), or by at most m / B (2.8 m: the admittance
+    no less damped than zeta 0.5) a fifth as much; the payload runs as the person pushed it.
+    The force per speed at steady speed is the same B."""
+    from firmware.config import Config
+    from firmware.control import _damping_lag
+    cfg = Config()
+    lag = _damping_lag(22.0, 10.0, length_m, cfg)
+    capped = length_m * 22.0 / (10.0 * G) > 10.0 / 22.0
+    assert capped == (length_m == 2.8)
+    assert lag == pytest.approx(min(length_m * 22.0 / (10.0 * G), 10.0 / 22.0))
+    _, at_once, _ = _pushed(0.0, length_m=length_m)
+    _, lagged, speeds = _pushed(lag, length_m=length_m)
+    assert at_once.min() < -0.1
+    assert lagged.min() >= (0.2 * at_once.min() if capped else -1e-9) and speeds[-1] > 0.4
+    # on 45 kg on 1.25 m it is short (L B / (m g) = 0.06 s): the law nearly as it was
+    assert _damping_lag(22.0, 45.0, 1.25, cfg) == pytest.approx(1.25 * 22.0 / (45.0 * G))
+    assert _damping_lag(22.0, 10.0, length_m, config_with(damping_lag_ratio=0.0)) == 0.0
+    adm, _, _ = _pushed(lag, force_N=8.0, mass_kg=45.0, seconds=30.0, length_m=length_m)
+    assert adm.velocity_mps == pytest.approx((8.0 - 1.0) / 22.0, rel=1e-3)  # F = F_db + B v
+    assert adm.damped_mps == pytest.approx(adm.velocity_mps, rel=1e-6)
+    # as the speed falls (a let-go) the damping is on the speed itself: the cart gains on the payload
+    adm, _, _ = _pushed(lag, force_N=30.0, seconds=0.2, length_m=length_m)
+    assert adm.damped_mps < adm.velocity_mps
+    while adm.damped_mps != adm.velocity_mps:  # (2 N: no let-go judged, only what is followed)
+        adm.step(2.0, 10.0, length_m, -1.0, 1.0, (0.1 * adm.velocity_mps, 0.0, 0.0), 2.0)
+    for _ in range(10):
+        v = adm.velocity_mps
+        adm.step(2.0, 10.0, length_m, -1.0, 1.0, (0.1 * v, 0.0, 0.0), 2.0)
+        assert not adm.stopping and adm.damped_mps == adm.velocity_mps < v
+        assert adm.jerk_mps3 == pytest.approx(-22.0 * adm.accel_mps2 / 10.0)
+
+
+def config_with(**cooperation):
+    from firmware import config as fwconfig
+    return fwconfig.from_dict({"cooperation": cooperation}, "test")
 
 
 @pytest.mark.parametrize("mass_kg,length_m,offset_error_rad,seed", [
@@ -739,3 +792,20 @@ def test_untouched_it_stays_over_payloads_lengths_and_a_commissioning_error(mass
     x = tr.truth["x_m"][_after(tr, 2.0)]
     assert abs(x[-1] - x[0]) / 12.0 <= 0.0005        # drift at most 0.5 mm/s
     assert np.ptp(x) < 0.006                          # and millimetres off at most
+
+
+@pytest.mark.parametrize("mass_kg,length_m,force_N,seed", [(10.0, 2.8, 30.0, 1), (10.0, 2.8, 30.0, 2),
+                                                          (10.0, 1.5, 40.0, 5), (45.0, 2.5, 20.0, 1)])
+def test_a_shove_of_a_light_payload_on_a_long_cable_does_not_walk_back(mass_kg, length_m, force_N, seed):
+    """A 0.2 s shove. With the damping at once the cart backed away from the push (0.46 m/s on
+    10 kg at 2.8 m), the payload ran 0.35 m ahead of it, its lean braked it to rest before the
+    cart could get under it, and it swung back 250-290 mm (at rest 3 s after)."""
+    tr = _run(length_m, [{"kind": "steady", "start_s": 2.0, "duration_s": 0.2, "force_x_N": force_N}], 8.0,
+              mass_kg, x0=0.5, seed=seed)
+    rel = _after(tr, 2.2)
+    px, x, vpx = tr.truth["px_m"][rel], tr.truth["x_m"][rel], _smoothed(tr.truth["vpx_mps"])[rel]
+    assert px[-1] - px[0] > 0.03                      # it went his way
+    assert np.max(px) - px[-1] <= 0.005 and np.max(x) - x[-1] <= 0.006
+    assert np.min(x - tr.truth["x_m"][int(2.0 / DT)]) > -0.01  # the cart never backed away from it
+    moving = np.nonzero(np.abs(vpx[:-60]) > 0.005)[0]
+    assert tr.t[rel][moving[-1]] - 2.2 < 2.0

@@ -61,23 +61,39 @@ REST_ALPHA = PERIOD_S / 2.0
 REST_HOLD_RATIO = 0.25
 
 
-def _rest_hold(ax, v_a: float, x: float, length_m: float) -> float:
-    """The speed that holds the cart where it came to rest (0 while it moves).
+def _rest_hold(ax, v_a: float, x: float, payload: tuple[float, float], length_m: float) -> float:
+    """The speed that holds the cart under where the payload came to rest (0 while it moves).
 
     At rest the law has no position in it: the cart's speed follows K_theta / K_v times any
     error of the angle against the lean (8 m/s per rad on a 2.8 m cable: a fused angle 0.015 deg
-    off crept the cart 2 mm/s, a payload walked back millimetres after every stop and drifted
-    untouched). Held from where the admittance stopped (v_a 0, no stop under way) until it moves
-    faster than REST_SPEED_MPS, such an error leaves the cart millimetres off instead."""
-    adm = ax.admittance
-    if v_a == 0.0 and not adm.stopping and not adm.settling:
+    off crept the cart 2 mm/s), and a payload a stop left moving a few mm/s went on with the
+    cart under it (10 kg on 2 m: 4.4 mm/s, walked back). Latched at the payload's position
+    (``payload``: its position x + L theta and its speed) once the admittance and the payload
+    are both at rest (slower than REST_SPEED_MPS, no stop under way; the cart may still be short
+    of the payload), until the admittance moves at twice that; such errors then leave the cart
+    millimetres off."""
+    if abs(v_a) < REST_SPEED_MPS and not ax.admittance.stopping and abs(payload[1]) < REST_SPEED_MPS:
         if ax.rest_hold_m is None:
-            ax.rest_hold_m = x
-    elif abs(v_a) > REST_SPEED_MPS:
+            ax.rest_hold_m = payload[0]
+    elif abs(v_a) > 2.0 * REST_SPEED_MPS:  # (hysteresis: the force estimate's noise on a light payload)
         ax.rest_hold_m = None
     if ax.rest_hold_m is None:
         return 0.0
     return REST_HOLD_RATIO * math.sqrt(G / length_m) * (ax.rest_hold_m - x)
+
+
+def _damping_lag(damping_Nspm: float, mass_kg: float, length_m: float, config: Config) -> float:
+    """The lag of the admittance's damping force behind its speed. The damping is carried by
+    the cable's lean, theta = B v / (m g): with the force at once, the lean must grow at
+    B a / (m g) as the speed does, and the cart under it move at v - L B a / (m g), backwards at
+    a push's start (on 10 kg at 2.8 m, 0.63 s times the acceleration: 0.46 m/s away from a 30 N
+    shove, the payload 0.35 m ahead of it and beyond its reach at the let-go). Lagged by
+    L B / (m g) the lean grows no faster than the cart can build it moving forwards; bounded by
+    m / B (the admittance then a damping ratio of 0.5). On 45 kg it is 0.14 s at 2.8 m."""
+    r = config.cooperation.damping_lag_ratio
+    if r <= 0.0 or mass_kg <= 0.0:
+        return 0.0
+    return min(r * length_m * damping_Nspm / (mass_kg * G), mass_kg / damping_Nspm)
 
 
 def _pinned(ax, cmd: float, at_wall: bool, push: float, x: float, config: Config) -> float:
@@ -152,11 +168,12 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                 # after a stop the observer's force carries the stop's own transient for about
                 # 2 pi / w_o (its three poles): held at rest that long, unless he pushes
                 adm.settle_cycles = round(SETTLE_PERIODS / ax.intent.w_o / PERIOD_S)
+                adm.damping_lag_s = _damping_lag(adm.damping, est.force_mass_kg, L, config)
                 v_a, a_a = adm.step(push, est.force_mass_kg, L, lo, hi, payload, fast[i] if fast else None,
                                     partial(ax.track.state, speeds[i], L) if ax.track.ready else None)
                 # the cable angle that moves the payload as the reference does, and the cart
                 # speed and acceleration that give it
-                hold = _rest_hold(ax, v_a, positions[i], L)
+                hold = _rest_hold(ax, v_a, positions[i], (positions[i] + L * math.sin(theta), payload[0]), L)
                 lean = _lean(ax, v_a, a_a)
                 lean_rate, lean_acc = -adm.jerk_mps3 / G, -adm.snap_mps4 / G
                 cmd[i] = ctl.step(COOPERATION, coop, auto, theta - lean, rate - lean_rate, positions[i],

@@ -148,12 +148,15 @@ class CooperationAdmittance:
         self.repush_cycles = self.release_cycles // 4
         self.release_ratio = release_ratio
         self.settle_cycles = 0  # set by the caller: the force observer's settling time after a stop
+        #: set by the caller: the time constant (s) the damping force follows the speed with (0: at once)
+        self.damping_lag_s = 0.0
         # the last release_time_s of the (fast) force estimate, whose mean the easing-off is judged on
         self._window = [0.0] * max(self.release_cycles, 1)
         self.reset(0.0)
 
     def reset(self, velocity_mps: float) -> None:
         self.velocity_mps = velocity_mps
+        self.damped_mps = velocity_mps  # the speed the damping force is on (the speed, lagged)
         self.accel_mps2 = 0.0
         self.jerk_mps3 = 0.0
         self.snap_mps4 = 0.0
@@ -322,9 +325,18 @@ class CooperationAdmittance:
         if self._plan is None and (self._settling or halt):
             v_next = a = jerk = snap = 0.0
         elif self._plan is None:
-            a = (deadband(self._input(force_N, release_force_N), self.force_deadband) - self.damping * v) / mass_kg
+            w, lag = self.damped_mps, self.damping_lag_s
+            a = (deadband(self._input(force_N, release_force_N), self.force_deadband) - self.damping * w) / mass_kg
             v_next = v + a * dt
-            jerk, snap = self.damping * a / mass_kg * -1.0, 0.0
+            if lag > dt and abs(v_next) > abs(w) and v_next * w >= 0.0:
+                # the damping through a lean that grows no faster than the cart can build it (as the
+                # speed rises; as it falls the lean does, and the cart gains on the payload)
+                w_d = (v - w) / lag
+                jerk, snap = -self.damping * w_d / mass_kg, -self.damping * (a - w_d) / (lag * mass_kg)
+                self.damped_mps = w + w_d * dt
+            else:
+                jerk, snap = self.damping * a / mass_kg * -1.0, 0.0
+                self.damped_mps = v_next
         else:
             self._t += dt
             T, c = self._duration, self._plan
@@ -339,5 +351,8 @@ class CooperationAdmittance:
             v_next = min(max(v_next, lo_mps), hi_mps)
             a, jerk, snap = (v_next - v) / dt, 0.0, 0.0
             self._plan = None
+            self.damped_mps = v_next
+        if self._plan is not None or v_next == 0.0:  # (a stop, at rest: the damping's speed is the speed)
+            self.damped_mps = v_next
         self.velocity_mps, self.accel_mps2, self.jerk_mps3, self.snap_mps4 = v_next, a, jerk, snap
         return v_next, a
