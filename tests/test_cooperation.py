@@ -383,11 +383,15 @@ def test_after_a_stop_the_cart_is_held_at_rest_while_the_estimate_settles(residu
 
 # (the 2.5 m / 15 N release walked back 0-8 mm over seeds before the let-go was also seen as
 # a force fallen below its share of the speed's: 0.2-2.4 mm over seeds 1, 2, 3, 5, 7 now)
-@pytest.mark.parametrize("length_m,force_N,walk_back_m", [(1.25, 6.0, 0.005), (1.25, 15.0, 0.005), (2.5, 6.0, 0.005),
-                                                          (2.5, 15.0, 0.005)])
-def test_push_and_release_no_walk_back(length_m, force_N, walk_back_m):
+# (seed 1 at 2.5 m after 15 N: the payload ended the stop 8-10 mm/s short of rest, the cart
+# lagging the plan, and was below 5 mm/s 2.02 s after the let-go; 1.37 s with the stop's
+# speed feedback in the lean)
+@pytest.mark.parametrize("length_m,force_N,walk_back_m,seed", [(1.25, 6.0, 0.005, 5), (1.25, 15.0, 0.005, 5),
+                                                               (2.5, 6.0, 0.005, 5), (2.5, 15.0, 0.005, 5),
+                                                               (2.5, 15.0, 0.005, 1)])
+def test_push_and_release_no_walk_back(length_m, force_N, walk_back_m, seed):
     tr = _run(length_m, [{"kind": "steady", "start_s": 2.0, "duration_s": 4.0, "force_x_N": force_N}], 11.0,
-              x0=0.5)
+              x0=0.5, seed=seed)
     rel = _after(tr, 6.0)
     px, vpx = tr.truth["px_m"][rel], _smoothed(tr.truth["vpx_mps"])[rel]
     x = tr.truth["x_m"][rel]
@@ -809,3 +813,24 @@ def test_a_shove_of_a_light_payload_on_a_long_cable_does_not_walk_back(mass_kg, 
     assert np.min(x - tr.truth["x_m"][int(2.0 / DT)]) > -0.01  # the cart never backed away from it
     moving = np.nonzero(np.abs(vpx[:-60]) > 0.005)[0]
     assert tr.t[rel][moving[-1]] - 2.2 < 2.0
+
+
+def test_in_a_stop_the_lean_brakes_the_payloads_speed_error():
+    """In a stop (and held after it) the lean is theta_eq = (f_rest - a_a + k (p' - v_a)) / g,
+    k = STOP_SPEED_RATIO sqrt(g/L): a payload faster than the plan is leaned back harder;
+    pushed (no stop) the lean is the force's alone."""
+    from types import SimpleNamespace
+
+    from firmware.control import STOP_SPEED_RATIO, _lean
+    adm = _adm()
+    intent = SimpleNamespace(force_mps2=0.3)
+    ax = SimpleNamespace(admittance=adm, intent=intent, rest_force_mps2=0.02)
+    assert _lean(ax, 0.2, 0.1, 0.5, 2.0) == pytest.approx((0.3 - 0.1) / G)  # pushed: the payload speed no part
+    adm.reset(0.3)
+    for _ in range(round(0.3 / DT)):
+        adm.step(0.0, 45.0, 1.25, -1.0, 1.0, (0.3, 0.0, 0.0), 0.0)
+    assert adm.stopping
+    k = STOP_SPEED_RATIO * math.sqrt(G / 2.0)
+    assert k > 0.0
+    assert _lean(ax, 0.2, -0.1, 0.21, 2.0) == pytest.approx((0.02 + 0.1 + k * 0.01) / G)
+    assert _lean(ax, 0.2, -0.1, 0.19, 2.0) == pytest.approx((0.02 + 0.1 - k * 0.01) / G)

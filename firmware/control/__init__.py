@@ -111,17 +111,28 @@ def _pinned(ax, cmd: float, at_wall: bool, push: float, x: float, config: Config
     return cmd
 
 
-def _lean(ax, v_a: float, a_a: float) -> float:
+#: in a stop and while held after it, the lean also brakes the payload's speed error against
+#: the reference at this times sqrt(g/L) per second
+STOP_SPEED_RATIO = 0.5
+
+
+def _lean(ax, v_a: float, a_a: float, payload_mps: float, length_m: float) -> float:
     """The cable angle that moves the payload as the admittance's reference does (flatness of
     the pendulum: p_dd = f - g theta, so theta_eq = (f - a_a) / g).
 
     While it stops and is held after a stop nobody pushes: f is then what the estimate read
     untouched at rest (the angle zero's residual, REST_ALPHA), not the estimate, which carries
     the stop's own transient and, on a light payload, degrees of noise (+-2.7 N on 12 kg is
-    +-2.3 deg: the sway loop followed it and set the payload swinging at rest)."""
+    +-2.3 deg: the sway loop followed it and set the payload swinging at rest). And the lean
+    then also brakes the payload's measured speed against the reference, STOP_SPEED_RATIO
+    sqrt(g/L) times its error (p_dd = f - g theta: a first-order loop on the error, slower
+    than the sway's poles): the cart lags the stop's plan a little, and the payload ended it
+    8-10 mm/s short of rest, coasting on with the cart under it (45 kg at 2.5 m after 15 N:
+    below 5 mm/s 2.02 s after the let-go, 1.37 s with it)."""
     adm, f = ax.admittance, ax.intent.force_mps2
     if adm.stopping or adm.settling:
-        return (ax.rest_force_mps2 - a_a) / G
+        k = STOP_SPEED_RATIO * math.sqrt(G / length_m)
+        return (ax.rest_force_mps2 - a_a + k * (payload_mps - v_a)) / G
     if v_a == 0.0:
         ax.rest_force_mps2 += REST_ALPHA * (f - ax.rest_force_mps2)
     return (f - a_a) / G
@@ -174,7 +185,7 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                 # the cable angle that moves the payload as the reference does, and the cart
                 # speed and acceleration that give it
                 hold = _rest_hold(ax, v_a, positions[i], (positions[i] + L * math.sin(theta), payload[0]), L)
-                lean = _lean(ax, v_a, a_a)
+                lean = _lean(ax, v_a, a_a, payload[0], L)
                 lean_rate, lean_acc = -adm.jerk_mps3 / G, -adm.snap_mps4 / G
                 cmd[i] = ctl.step(COOPERATION, coop, auto, theta - lean, rate - lean_rate, positions[i],
                                   speeds[i], targets[i], L, v_a - L * lean_rate + hold, a_a - L * lean_acc)
