@@ -48,6 +48,7 @@ class CartAxis:
         self.drive_field = f"drive_{name.lower()}"  # its drive's CycleInputs field
         self.calibration = calibration
         self.homing = EncoderHoming(homing_cycles(config), a.homing_max_motion_deg * DEG)
+        self._zero_alpha = PERIOD_S / a.zero_track_time_s if a.zero_track_time_s > 0.0 else 0.0
         self.kalman = angle_filter(k.model, dt, k.encoder_noise_deg * DEG, k.hall_noise_deg * DEG,
                                   k.pendulum_accel_noise_radps2, k.kinematic_jerk_noise_radps3,
                                   nominal_length_m(config))
@@ -130,6 +131,7 @@ class CartAxis:
                 encoder = raw + homing.zero_rad
                 disagreement = encoder - hall
                 tripped = self.monitor.step(encoder, hall)
+                homing.track(raw, hall, self._zero_alpha, self.monitor.limit)
         if not self.homing.done:
             for obs in self._force_observers:
                 obs.reset(0.0)

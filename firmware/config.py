@@ -46,6 +46,10 @@ class HallCalibration:
 class AngleSensorConfig:
     homing_time_s: float = num(0.5, 0.02, 10.0, doc="Hall averaging at start-up to zero the encoders")
     homing_max_motion_deg: float = num(2.0, 0.1, 20.0, doc="cable must be this still while homing")
+    zero_track_time_s: float = num(10.0, 0.0, 3600.0, doc="after homing the encoders' zero follows the Hall "
+                                   "with this time constant: the homing's average carries the Hall noise's "
+                                   "error (0.3 mrad on the datasheet's, a force of m g times it the cooperation "
+                                   "law follows); 0: the zero stays as homed")
     disagreement_limit_deg: float = num(2.0, 0.2, 20.0, doc="encoder vs Hall")
     disagreement_time_s: float = num(0.2, 0.0, 5.0, doc="how long a disagreement must last to be a fault")
     angle_limit_deg: float = num(30.0, 2.0, 45.0, doc="cable angle beyond which motion stops")

@@ -165,3 +165,33 @@ def test_the_scalar_pendulum_filter_is_filterpys_to_rounding():
         assert fast.nis == pytest.approx(ref.nis, rel=1e-7, abs=1e-12)
     P = np.array([[fast.p00, fast.p01], [fast.p10, fast.p11]])
     assert np.allclose(P, ref.kf.P, rtol=1e-9, atol=0)
+
+
+def test_the_encoder_zero_follows_the_hall_after_homing():
+    """Homing averages 0.5 s of a noisy Hall: its error (0.3 mrad on the datasheet's 0.3 deg of
+    noise, 1.1 mrad on 1 deg) stayed in the fused angle all run, a force m g times it that
+    cooperation followed. After homing the zero follows the Hall (a first-order low-pass, each
+    sample clipped to the disagreement limit so a noisy Hall pulls it both ways alike)."""
+    true_zero, sigma, alpha = 0.0123, 1.0 * DEG, 0.002 / 10.0
+    homed, tracked = [], []
+    for seed in range(8):
+        rng = np.random.default_rng(seed)
+        h = EncoderHoming(cycles=250, max_motion_rad=2 * DEG)
+        while not h.done:
+            h.add(0.0, true_zero + rng.normal(0.0, sigma))
+        homed.append(h.zero_rad - true_zero)
+        fixed = EncoderHoming(cycles=1, max_motion_rad=2 * DEG)
+        fixed.add(0.0, h.zero_rad)
+        for _ in range(round(30.0 / 0.002)):
+            hall = true_zero + rng.normal(0.0, sigma)
+            h.track(0.0, hall, alpha, 2 * DEG)
+            fixed.track(0.0, hall, 0.0, 2 * DEG)  # (alpha 0: as homed)
+        assert fixed.zero_rad - true_zero == homed[-1]
+        tracked.append(h.zero_rad - true_zero)
+    rms = lambda e: math.sqrt(sum(x * x for x in e) / len(e))  # noqa: E731
+    assert 0.7e-3 < rms(homed) < 1.6e-3                 # sigma / sqrt(250)
+    assert rms(tracked) < 0.3 * rms(homed)               # sigma sqrt(alpha / 2): 0.18 mrad
+    # one sample of a fault-sized disagreement moves it by alpha times the limit at most
+    z = h.zero_rad
+    h.track(0.0, z + 30 * DEG, alpha, 2 * DEG)
+    assert h.zero_rad - z == pytest.approx(alpha * 2 * DEG)

@@ -795,7 +795,9 @@ def test_untouched_it_stays_over_payloads_lengths_and_a_commissioning_error(mass
     tr = common.run(scn, common.config(over))
     x = tr.truth["x_m"][_after(tr, 2.0)]
     assert abs(x[-1] - x[0]) / 12.0 <= 0.0005        # drift at most 0.5 mm/s
-    assert np.ptp(x) < 0.006                          # and millimetres off at most
+    # and millimetres off at most (the hold's offset against the creep such an error asks:
+    # 6.5 mm on 45 kg at 2.8 m, 0.002 rad, seed 2, with the encoder zero following the Hall)
+    assert np.ptp(x) < 0.008
 
 
 @pytest.mark.parametrize("mass_kg,length_m,force_N,seed", [(10.0, 2.8, 30.0, 1), (10.0, 2.8, 30.0, 2),
@@ -834,3 +836,17 @@ def test_in_a_stop_the_lean_brakes_the_payloads_speed_error():
     assert k > 0.0
     assert _lean(ax, 0.2, -0.1, 0.21, 2.0) == pytest.approx((0.02 + 0.1 + k * 0.01) / G)
     assert _lean(ax, 0.2, -0.1, 0.19, 2.0) == pytest.approx((0.02 + 0.1 - k * 0.01) / G)
+
+
+def test_untouched_with_a_noisy_hall_the_encoder_zero_is_refined_and_it_stays():
+    """1 deg of Hall noise and 0.2 deg of 9 Hz vibration (three and four times the datasheet's):
+    the homing's 0.5 s average left the encoders' zero 0.56 mrad off on this seed, 0.25 N on
+    45 kg, past the deadband with the estimate's noise: 11 mm/s, beyond the rest hold's
+    release, 125 mm in 13 s. The zero follows the Hall after homing (zero_track_time_s)."""
+    scn = common.scenario("coop", 2.8, 14.0, 2, payload={"mass_kg": 45.0}, gantry={"x_m": 0.6}, operator=[],
+                          pendant_events=[{"at_s": 0.8, "mode": "cooperation"}],
+                          angle_sensor={"hall_noise_deg": 1.0, "vibration_deg": 0.2})
+    tr = common.run(scn, common.config(INTENT))
+    x = tr.truth["x_m"]
+    assert abs(x[-1] - x[int(1.0 / DT)]) < 0.01
+    assert abs(x[-1] - x[-2000]) / 4.0 < 0.0005

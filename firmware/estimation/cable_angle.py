@@ -136,6 +136,15 @@ class EncoderHoming:
         if self._n >= self.cycles:
             self.zero_rad = self._sum / self._n
 
+    def track(self, encoder_rad: float, hall_rad: float, alpha: float, limit_rad: float) -> None:
+        """After homing, the zero follows the Hall: a first-order low-pass of the Hall less the
+        zeroed encoder (``alpha``: its gain a period), each sample clipped to +-``limit_rad`` (the
+        disagreement a fault is; clipped, not dropped, so a noisy Hall pulls it both ways alike)."""
+        if self.zero_rad is None or alpha <= 0.0:
+            return
+        error = hall_rad - (encoder_rad + self.zero_rad)
+        self.zero_rad += alpha * min(max(error, -limit_rad), limit_rad)
+
 
 class DisagreementMonitor:
     """True once |a - b| has stayed above a limit for a given number of cycles."""
