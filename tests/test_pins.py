@@ -233,8 +233,10 @@ def _homed_axis(config=CFG):
 def test_the_hall_reading_weighs_in_the_fused_angle_by_the_configured_noises():
     """Encoder at 0, Hall held at +1 deg: the fused angle settles at the weighted mean
     the configured noises give, 1 deg x s_enc^2 / (s_enc^2 + s_hall^2) (0.0075 deg as
-    shipped), not on the encoder alone."""
-    ax = _homed_axis()
+    shipped), not on the encoder alone. (The encoders' zero held as homed: after homing it
+    follows the Hall over zero_track_time_s, which would take the whole degree in.)"""
+    cfg = cfgmod.from_dict({"angle_sensor": {"zero_track_time_s": 0.0}}, "test")
+    ax = _homed_axis(cfg)
     k = CFG.kalman
     share = k.encoder_noise_deg ** 2 / (k.encoder_noise_deg ** 2 + k.hall_noise_deg ** 2)
     for _ in range(1000):
