@@ -103,6 +103,10 @@ class CartAxis:
         """The limit phase sent ``sent_mps`` instead of the controller's command."""
         self.controller.v_cmd = sent_mps
 
+    def release_holds(self) -> None:
+        """Out of the cooperation law by intent: no wall hold, no pinning, no rest hold."""
+        self.wall_hold_m, self.pinned, self.rest_hold_m = None, 0, None
+
     def rehome(self) -> None:
         """Forget the encoder's zero (after a fault reset): it is homed again from the Hall."""
         self.homing.reset()

@@ -197,7 +197,7 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                                   speeds[i], targets[i], est.control_length_m, intent)
             if not (mode == FirmwareMode.COOPERATION and config.cooperation.law == "intent"):
                 ax.admittance.reset(speeds[i])
-                ax.wall_hold_m, ax.pinned, ax.rest_hold_m = None, 0, None
+                ax.release_holds()
         elif mode == FirmwareMode.CONTROLLED_STOP or (mode in ACTIVE_MODES and drive is None):
             decel = config.safety.stop_deceleration_mps2
             # (a silent drive's position is unknown: its ramp alone)
@@ -205,11 +205,11 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                 else ramp_to_zero(ax.commanded, decel, PERIOD_S)
             ctl.hold(positions[i], cmd[i])
             ax.admittance.reset(cmd[i])
-            ax.wall_hold_m, ax.pinned, ax.rest_hold_m = None, 0, None
+            ax.release_holds()
         else:
             ctl.hold(positions[i], 0.0)
             ax.admittance.reset(0.0)
-            ax.wall_hold_m, ax.pinned, ax.rest_hold_m = None, 0, None
+            ax.release_holds()
     return cmd
 
 
