@@ -372,11 +372,12 @@ class DrivesConfig:
     reconfigure_timeout_s: float = num(5.0, 0.5, 600.0, doc="a drive that reset mid-run is configured again "
                                        "on the operator's fault reset (outside the loop); the reset applies "
                                        "once it is operational with its TPDO1 back, or lapses after this long")
-    fault_reset_timeout_s: float = num(0.05, 0.01, 1.0, doc="a drive in FAULT leaves it on the control word's "
-                                       "fault reset (bit 7, sent with the operator's press, taken at the next "
-                                       "SYNC): the press is held until it has, or lapses after this long with the "
-                                       "drive still in fault (its cause not gone); a drive does it in one or two "
-                                       "periods, the rest is room for a lost frame")
+    fault_reset_timeout_s: float = num(0.25, 0.01, 1.0, doc="a drive in FAULT leaves it on the control word's "
+                                       "fault reset (bit 7, set from the operator's press, taken at the next "
+                                       "SYNC, held while the drive is in fault): the press is held until it has, "
+                                       "or lapses after this long with the drive still in fault (its cause not "
+                                       "gone); a drive does it in one or two periods, the rest is room for lost "
+                                       "frames and a stalled bus or drive (0.05 s lapsed on a loaded machine)")
 
     def counts_per_m(self, axis: str) -> float:
         return {"X": self.counts_per_m_x, "Y": self.counts_per_m_y, "Z": self.counts_per_m_z}[axis]

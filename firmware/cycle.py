@@ -88,8 +88,8 @@ class FirmwareState:
     reconfigure_wait: int = 0
     #: of those, the ones the worker reported configured
     reconfigure_done: set = field(default_factory=set)
-    #: the drives in FAULT told to reset it (control word bit 7, ``fault_reset_pulse`` the
-    #: period of the press), and the periods left for them to leave it
+    #: the drives in FAULT told to reset it (control word bit 7, ``fault_reset_pulse``, from
+    #: the period of the press until they have left it), and the periods left for them to leave it
     fault_resetting: tuple = ()
     fault_reset_wait: int = 0
     fault_reset_pulse: bool = False

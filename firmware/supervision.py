@@ -178,9 +178,11 @@ def drive_recovery(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bo
     are cleared by the reset applied again when the worker has reported them configured
     (``inp.drives_configured``) and they are operational with their TPDO1 back (one press
     does it all); it lapses if the worker failed, or after ``[drives] reconfigure_timeout_s``.
-    A drive in FAULT (its status word) leaves it only on the control word's fault reset,
-    which goes out in the press's period and takes effect at the next SYNC: the press is
-    held until every such drive has left FAULT, then applies (one press), or lapses after
+    A drive in FAULT (its status word) leaves it only on the rising edge of the control
+    word's fault reset (bit 7), which goes out from the press's period and takes effect at
+    the next SYNC; the bit is held while a drive is still in FAULT (a synchronous RPDO lost,
+    or overwritten by the next before its SYNC, would lose a one-period pulse), so the
+    press is held until every such drive has left FAULT, then applies (one press), or lapses after
     ``[drives] fault_reset_timeout_s`` with the drive still in it (its fault is not gone).
     Returns this period's reset and the events."""
     s.reconfigure, events = (), []
@@ -197,6 +199,8 @@ def drive_recovery(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bo
             s.fault_resetting = ()
             events.append(f"drive {', '.join(still)} still in fault {config.drives.fault_reset_timeout_s:g} s after "
                           "the fault reset: the reset lapsed (the drive fault stays)")
+        else:  # bit 7 held until the drive has left FAULT: a lost or overwritten frame loses no edge
+            s.fault_reset_pulse = not drives_enabled(s.mode)
         return reset, events
     if s.reconfiguring:
         s.reconfigure_done |= inp.drives_configured & set(s.reconfiguring)

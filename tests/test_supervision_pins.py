@@ -404,9 +404,9 @@ def test_a_fault_reset_of_two_drives_in_fault_applies_once_both_have_left_it_and
         "left it"])
     assert s.fault_reset_pulse
     assert drive_recovery(s, _faulted("Y"), False, CONFIG) == (False, [])
-    assert not s.fault_reset_pulse
+    assert s.fault_reset_pulse  # (held while Y is in fault: a lost frame loses no edge)
     assert drive_recovery(s, _faulted(), False, CONFIG) == (True, ["drive X, Y left its fault: the fault reset applies"])
-    assert s.fault_resetting == ()
+    assert s.fault_resetting == () and not s.fault_reset_pulse
 
 
 def test_a_fault_reset_lapses_exactly_fault_reset_timeout_s_after_the_press_with_a_drive_still_in_fault():
@@ -417,9 +417,11 @@ def test_a_fault_reset_lapses_exactly_fault_reset_timeout_s_after_the_press_with
     drive_recovery(s, _faulted("Y", "Z"), True, CONFIG)
     for _ in range(n - 1):
         assert drive_recovery(s, _faulted("Y", "Z"), False, CONFIG) == (False, [])
+        assert s.fault_reset_pulse
     assert drive_recovery(s, _faulted("Y", "Z"), False, CONFIG) == (False, [
         f"drive Y, Z still in fault {t:g} s after the fault reset: the reset lapsed (the drive fault stays)"])
-    assert s.fault_resetting == ()
+    assert s.fault_resetting == () and not s.fault_reset_pulse
+    assert drive_recovery(s, _faulted("Y", "Z"), False, CONFIG) == (False, []) and not s.fault_reset_pulse
 
 
 # -- drive_recovery: a drive configured again after it reset ---------------------------------------
