@@ -111,6 +111,8 @@ def test_stop_fault_gives_controlled_stop_then_drives_disabled(fault):
     # reset while the cause is still there: nothing clears, at any period from the press on
     pressed = len(h.history)
     pulse_reset(h)
+    # (a drive in FAULT holds the press for [drives] fault_reset_timeout_s: past it, it has lapsed)
+    h.run(round(h.config.drives.fault_reset_timeout_s / DT))
     assert all(m == FirmwareMode.FAULT and f & bit for m, f, _, _ in h.history[pressed:]), \
         next((k, m.name, Fault(f)) for k, (m, f, _, _) in enumerate(h.history[pressed:])
              if m != FirmwareMode.FAULT or not f & bit)
