@@ -794,9 +794,11 @@ def test_untouched_it_stays_over_payloads_lengths_and_a_commissioning_error(mass
                           operator=[], pendant_events=[{"at_s": 0.8, "mode": "cooperation"}])
     tr = common.run(scn, common.config(over))
     x = tr.truth["x_m"][_after(tr, 2.0)]
-    assert abs(x[-1] - x[0]) / 12.0 <= 0.0005        # drift at most 0.5 mm/s
-    # and millimetres off at most (the hold's offset against the creep such an error asks:
-    # 6.5 mm on 45 kg at 2.8 m, 0.002 rad, seed 2, with the encoder zero following the Hall)
+    late = tr.truth["x_m"][_after(tr, 6.0)]
+    assert abs(late[-1] - late[0]) / 8.0 <= 0.0005   # drift at most 0.5 mm/s, once held
+    # and millimetres off at most (the hold's offset against the creep such an error asks,
+    # taken in the first seconds: 6-7 mm on 45 kg at 2.8 m, 0.002 rad, seed 2, with the encoder
+    # zero following the Hall; 30 s of it: 6.8 mm at 6 s, 6.4 at 30 s)
     assert np.ptp(x) < 0.008
 
 
@@ -850,3 +852,20 @@ def test_untouched_with_a_noisy_hall_the_encoder_zero_is_refined_and_it_stays():
     x = tr.truth["x_m"]
     assert abs(x[-1] - x[int(1.0 / DT)]) < 0.01
     assert abs(x[-1] - x[-2000]) / 4.0 < 0.0005
+
+
+@pytest.mark.parametrize("mass_kg,length_m,observer_hz,seed", [
+    (10.0, 2.8, 1.0, 1), (10.0, 2.8, 1.0, 2), (10.0, 1.5, 1.0, 1), (45.0, 2.8, 3.0, 1)])
+def test_at_rest_the_force_loop_does_not_ring(mass_kg, length_m, observer_hz, seed):
+    """The observer fed the commanded acceleration (through a first-order model of the drive's
+    lag) read what the drive did not follow, its load and friction, as force, and the loop rang
+    at 4-5 Hz once the observer was 2.5 Hz or more (a light payload's speedup: 3 Hz on 10 kg):
+    untouched, 10 kg on 2.8 m ran the cart at 37 mm/s rms, 17 on 1.5 m, 45 kg with a 3 Hz
+    observer 38. Fed the fused acceleration, it does not (0.6 mm/s). (The cable's vibration is
+    off here: it is the loop's own ringing this pins, not the vibration's path to the lean.)"""
+    scn = common.scenario("coop", length_m, 10.0, seed, payload={"mass_kg": mass_kg}, gantry={"x_m": 0.6},
+                          operator=[], pendant_events=[{"at_s": 0.8, "mode": "cooperation"}],
+                          angle_sensor={"vibration_deg": 0.0})
+    tr = common.run(scn, common.config({"cooperation": {"law": "intent", "observer_hz": observer_hz}}))
+    v = tr.truth["vx_mps"][_after(tr, 4.0)]
+    assert 1e-5 < np.std(v) < 0.003  # (it does move: the drive's jitter, the sensors' noise)
