@@ -35,7 +35,7 @@ run: setup sysdeps
 
 test: setup sysdeps
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --durations=25
 
 # The fusion method's confidences from data: each vertical term against the simulator's truth
 tune-fusion: setup
