@@ -143,6 +143,9 @@ def table(outcomes: list[Outcome]) -> list[str]:
         moving = [o for o in group if (o.failure, o.source, o.mode) not in AT_REST]
         seen = [o.detected_s for o in moving if o.detected_s is not None]
         worst = f"{max(seen) * 1e3:.0f} ms" if seen else "none"
+        missed = [o.mode for o in moving if o.detected_s is None]
+        if missed and seen:  # (the worst of the others is not the worst: say where it is never seen)
+            worst += f", never in {', '.join(missed)}"
         if len(moving) < len(group):
             rest = ", ".join(o.mode for o in group if o not in moving)
             worst += f" (axis at rest in {rest}: harmless there)"
