@@ -142,9 +142,9 @@ class CartAxis:
             return 0.0, 0.0, disagreement, tripped
         kf = self.kalman
         kf.step(encoder, hall, cart_accel_mps2, length_m)
-        # the intent observer is fed the fused acceleration (``observer_input``), or the commanded
-        # one through the drive's lag, whose mismatch with the drive (its load, its friction) it
-        # reads as force: a loop that rang at 4 Hz with an observer of 2.5 Hz or more
+        # the intent observer is fed the commanded acceleration through the drive's lag, or the
+        # fused one (``observer_input``): the commanded one's mismatch with the drive (its load, its
+        # friction) it reads as force, a loop that rings at 4-5 Hz with an observer of 2.5 Hz or more
         self.accel_seen += self._lag_alpha * (self.commanded_accel - self.accel_seen)
         accel = self.accel_seen if self.intent_from_command else cart_accel_mps2
         for obs in self._force_observers:

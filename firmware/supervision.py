@@ -189,7 +189,8 @@ def drive_recovery(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bo
     s.fault_reset_pulse = False
     if s.fault_resetting:
         names = ", ".join(s.fault_resetting)
-        still = [a for a in s.fault_resetting if _in_fault(inp, a)]
+        # (a drive whose status word is not here this period has not shown it left FAULT)
+        still = [a for a in s.fault_resetting if _in_fault(inp, a) or _status(inp, a) is None]
         s.fault_reset_wait -= 1
         if not still:
             s.fault_resetting, s.fault_reset_wait = (), 0
@@ -245,6 +246,10 @@ def drive_recovery(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bo
                           "the reset applies once it has left it")
             return False, events
     return reset, events
+
+
+def _status(inp: CycleInputs, axis: str):
+    return getattr(inp, f"drive_{axis.lower()}")
 
 
 def _in_fault(inp: CycleInputs, axis: str) -> bool:

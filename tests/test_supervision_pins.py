@@ -409,6 +409,19 @@ def test_a_fault_reset_of_two_drives_in_fault_applies_once_both_have_left_it_and
     assert s.fault_resetting == () and not s.fault_reset_pulse
 
 
+def test_a_drive_whose_status_is_missing_while_the_reset_is_held_has_not_left_its_fault():
+    """A lost TPDO1 is no news of the drive: the held reset waits (bit 7 still set) rather
+    than read the drive as out of FAULT and apply (a break test: 50 ms of lost status frames
+    cleared drive_fault for 38 ms with the drive still in it)."""
+    from firmware.supervision import drive_recovery
+    s = _state(FirmwareMode.FAULT)
+    drive_recovery(s, _faulted("X"), True, CONFIG)
+    for _ in range(5):
+        assert drive_recovery(s, _present(drive_x=None), False, CONFIG) == (False, [])
+        assert s.fault_reset_pulse and s.fault_resetting == ("X",)
+    assert drive_recovery(s, _faulted(), False, CONFIG) == (True, ["drive X left its fault: the fault reset applies"])
+
+
 def test_a_fault_reset_lapses_exactly_fault_reset_timeout_s_after_the_press_with_a_drive_still_in_fault():
     from firmware.supervision import drive_recovery
     t = CONFIG.drives.fault_reset_timeout_s
