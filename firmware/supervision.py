@@ -177,7 +177,8 @@ def drive_recovery(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bo
     operational, or silent. The press clears at once what is gone; the drives' faults
     are cleared by the reset applied again when the worker has reported them configured
     (``inp.drives_configured``) and they are operational with their TPDO1 back (one press
-    does it all); it lapses if the worker failed, or after ``[drives] reconfigure_timeout_s``.
+    does it all: a drive then in FAULT has its fault reset first, as below); it lapses if the
+    worker failed, or after ``[drives] reconfigure_timeout_s``.
     A drive in FAULT (its status word) leaves it only on the rising edge of the control
     word's fault reset (bit 7), which goes out from the press's period and takes effect at
     the next SYNC; the bit is held while a drive is still in FAULT (a synchronous RPDO lost,
@@ -218,7 +219,16 @@ def drive_recovery(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bo
         if back:
             for a in s.reconfiguring:
                 s.drive_restarted["XYZ".index(a)] = False
+            faulted = tuple(a for a in "XYZ" if _in_fault(inp, a))
             s.reconfiguring, s.reconfigure_wait, s.reconfigure_done = (), 0, set()
+            if faulted and not drives_enabled(s.mode):
+                # in FAULT too: its fault reset as for any drive in FAULT, then the press applies
+                s.fault_resetting, s.fault_reset_pulse = faulted, True
+                s.fault_reset_wait = max(1, round(config.drives.fault_reset_timeout_s / PERIOD_S))
+                events.append(f"drive {names} operational again after its configuration; drive "
+                              f"{', '.join(faulted)} told to reset its fault (control word bit 7); the reset "
+                              "applies once it has left it")
+                return False, events
             events.append(f"drive {names} operational again after its configuration: the fault reset applies")
             return True, events
         if s.reconfigure_wait <= 0:

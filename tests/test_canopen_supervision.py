@@ -638,3 +638,17 @@ def test_an_emcy_error_and_its_reset_in_one_period_is_still_a_drive_fault():
     rec = ls.run(1.0)
     assert any("drive Y EMCY 0x2310" in e for _, e in rec.events), rec.events
     assert ls.state.faults & F.DRIVE_FAULT
+
+
+@pytest.mark.parametrize("fault_at", [3.5, 4.0])
+def test_one_press_recovers_a_drive_that_rebooted_and_is_in_fault_too(fault_at):
+    """A drive that reset mid-run and was also in FAULT (before the press, or during its
+    configuration again): the press configures it, then resets its fault (bit 7, held until
+    it has left FAULT), then applies: one press (a break test: the reset applied at once and
+    drive_fault stayed, a second press was needed)."""
+    ls, rec = _reboot_run("X", RESET, 6.0,
+                          faults=[{"kind": "drive_fault", "source": "X", "start_s": fault_at, "duration_s": 0.02}])
+    told = _first(rec, "drive X told to reset its fault")
+    left = _first(rec, "drive X left its fault: the fault reset applies")
+    assert told is not None and left is not None and 4.0 < told <= left < 4.0 + 0.5, rec.events
+    assert ls.state.faults == 0 and ls.state.mode != FirmwareMode.FAULT, rec.events
