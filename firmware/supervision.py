@@ -168,6 +168,42 @@ def drive_restarts(s, inp: CycleInputs) -> None:
             s.drive_restarted[k] = True
 
 
+def _reconfiguring(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bool, list[str]]:
+    """drive_recovery while drives are being configured again (see there)."""
+    events = []
+    s.reconfigure_done |= inp.drives_configured & set(s.reconfiguring)
+    names = ", ".join(s.reconfiguring)
+    failed = inp.drives_not_configured & set(s.reconfiguring)
+    if failed:
+        s.reconfiguring, s.reconfigure_wait, s.reconfigure_done = (), 0, set()
+        events.append(f"drive {', '.join(sorted(failed))} could not be configured again: the fault reset "
+                      "lapsed (the drive fault stays; press it again to retry)")
+        return reset, events
+    back = all(a in s.reconfigure_done and s.nmt_states["XYZ".index(a)] == NMT_OPERATIONAL
+               and getattr(inp, f"drive_{a.lower()}") is not None for a in s.reconfiguring)
+    s.reconfigure_wait -= 1
+    if back:
+        for a in s.reconfiguring:
+            s.drive_restarted["XYZ".index(a)] = False
+        faulted = tuple(a for a in "XYZ" if _in_fault(inp, a))
+        s.reconfiguring, s.reconfigure_wait, s.reconfigure_done = (), 0, set()
+        if faulted and not drives_enabled(s.mode):
+            # in FAULT too: its fault reset as for any drive in FAULT, then the press applies
+            s.fault_resetting, s.fault_reset_pulse = faulted, True
+            s.fault_reset_wait = max(1, round(config.drives.fault_reset_timeout_s / PERIOD_S))
+            events.append(f"drive {names} operational again after its configuration; drive "
+                          f"{', '.join(faulted)} told to reset its fault (control word bit 7); the reset "
+                          "applies once it has left it")
+            return False, events
+        events.append(f"drive {names} operational again after its configuration: the fault reset applies")
+        return True, events
+    if s.reconfigure_wait <= 0:
+        s.reconfiguring, s.reconfigure_done = (), set()
+        events.append(f"drive {names} not operational {config.drives.reconfigure_timeout_s:g} s after its "
+                      "configuration was asked: the fault reset lapsed (the drive fault stays)")
+    return reset, events
+
+
 def drive_recovery(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bool, list[str]]:
     """A drive that reset mid-run (boot-up, then pre-operational: no PDOs) needs its
     configuration and an NMT start again, which only its master can give: on the
@@ -205,37 +241,7 @@ def drive_recovery(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bo
             s.fault_reset_pulse = not drives_enabled(s.mode)
         return reset, events
     if s.reconfiguring:
-        s.reconfigure_done |= inp.drives_configured & set(s.reconfiguring)
-        names = ", ".join(s.reconfiguring)
-        failed = inp.drives_not_configured & set(s.reconfiguring)
-        if failed:
-            s.reconfiguring, s.reconfigure_wait, s.reconfigure_done = (), 0, set()
-            events.append(f"drive {', '.join(sorted(failed))} could not be configured again: the fault reset "
-                          "lapsed (the drive fault stays; press it again to retry)")
-            return reset, events
-        back = all(a in s.reconfigure_done and s.nmt_states["XYZ".index(a)] == NMT_OPERATIONAL
-                   and getattr(inp, f"drive_{a.lower()}") is not None for a in s.reconfiguring)
-        s.reconfigure_wait -= 1
-        if back:
-            for a in s.reconfiguring:
-                s.drive_restarted["XYZ".index(a)] = False
-            faulted = tuple(a for a in "XYZ" if _in_fault(inp, a))
-            s.reconfiguring, s.reconfigure_wait, s.reconfigure_done = (), 0, set()
-            if faulted and not drives_enabled(s.mode):
-                # in FAULT too: its fault reset as for any drive in FAULT, then the press applies
-                s.fault_resetting, s.fault_reset_pulse = faulted, True
-                s.fault_reset_wait = max(1, round(config.drives.fault_reset_timeout_s / PERIOD_S))
-                events.append(f"drive {names} operational again after its configuration; drive "
-                              f"{', '.join(faulted)} told to reset its fault (control word bit 7); the reset "
-                              "applies once it has left it")
-                return False, events
-            events.append(f"drive {names} operational again after its configuration: the fault reset applies")
-            return True, events
-        if s.reconfigure_wait <= 0:
-            s.reconfiguring, s.reconfigure_done = (), set()
-            events.append(f"drive {names} not operational {config.drives.reconfigure_timeout_s:g} s after its "
-                          "configuration was asked: the fault reset lapsed (the drive fault stays)")
-        return reset, events
+        return _reconfiguring(s, inp, reset, config)
     if reset:
         need = tuple(a for a, state, restarted in zip("XYZ", s.nmt_states, s.drive_restarted)
                      if restarted or state not in (None, NMT_OPERATIONAL))
