@@ -180,7 +180,7 @@ def _reconfiguring(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bo
                       "lapsed (the drive fault stays; press it again to retry)")
         return reset, events
     back = all(a in s.reconfigure_done and s.nmt_states["XYZ".index(a)] == NMT_OPERATIONAL
-               and getattr(inp, f"drive_{a.lower()}") is not None for a in s.reconfiguring)
+               and _status(inp, a) is not None for a in s.reconfiguring)
     s.reconfigure_wait -= 1
     if back:
         for a in s.reconfiguring:
@@ -189,8 +189,7 @@ def _reconfiguring(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bo
         s.reconfiguring, s.reconfigure_wait, s.reconfigure_done = (), 0, set()
         if faulted and not drives_enabled(s.mode):
             # in FAULT too: its fault reset as for any drive in FAULT, then the press applies
-            s.fault_resetting, s.fault_reset_pulse = faulted, True
-            s.fault_reset_wait = max(1, round(config.drives.fault_reset_timeout_s / PERIOD_S))
+            _start_fault_reset(s, faulted, config)
             events.append(f"drive {names} operational again after its configuration; drive "
                           f"{', '.join(faulted)} told to reset its fault (control word bit 7); the reset "
                           "applies once it has left it")
@@ -256,21 +255,27 @@ def drive_recovery(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bo
         # controlled stop the press acts as before, on what is gone)
         faulted = () if drives_enabled(s.mode) else tuple(a for a in "XYZ" if _in_fault(inp, a))
         if faulted:
-            s.fault_resetting, s.fault_reset_pulse = faulted, True
-            s.fault_reset_wait = max(1, round(config.drives.fault_reset_timeout_s / PERIOD_S))
+            _start_fault_reset(s, faulted, config)
             events.append(f"fault reset: drive {', '.join(faulted)} told to reset its fault (control word bit 7); "
                           "the reset applies once it has left it")
             return False, events
     return reset, events
 
 
+def _start_fault_reset(s, faulted: tuple[str, ...], config: Config) -> None:
+    """Bit 7 out from this period, held while these drives are in FAULT (drive_recovery)."""
+    s.fault_resetting, s.fault_reset_pulse = faulted, True
+    s.fault_reset_wait = max(1, round(config.drives.fault_reset_timeout_s / PERIOD_S))
+
+
 def _status(inp: CycleInputs, axis: str):
+    """The drive's status (this period's TPDO1), or None if it is not here."""
     return getattr(inp, f"drive_{axis.lower()}")
 
 
 def _in_fault(inp: CycleInputs, axis: str) -> bool:
     """The drive's status word (this period's TPDO1) says FAULT."""
-    d = getattr(inp, f"drive_{axis.lower()}")
+    d = _status(inp, axis)
     return d is not None and bool(d.status_word & _DRIVE_FAULT_BIT)
 
 
