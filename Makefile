@@ -33,9 +33,21 @@ sysdeps:
 run: setup sysdeps
 	$(BIN)/python -m hil_sim.bench --scenario demo --out build/run
 
+# The suite in two passes: what runs simulations in one process (lockstep, deterministic) on
+# $(WORKERS) pytest-xdist workers; then, one at a time, what starts the programs as deployed
+# (real-time loops, namespaces, user-mode Linux, the benches, the command lines), which want the
+# cores (the real-time HIL runs last: the user-mode Linux lockstep batch, started at collection,
+# runs on the second core beside the rest of this pass). WORKERS=0: the first pass in one process.
+WORKERS ?= 2
+SERIAL_TESTS := tests/test_back2back.py tests/test_benches.py tests/test_cli_bad_input.py tests/test_live_loop.py \
+                tests/test_sim_process.py tests/test_hil.py
+
 test: setup sysdeps
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q --durations=25
+	@rc=0; \
+	$(BIN)/python -m pytest -q --durations=15 -n $(WORKERS) $(addprefix --ignore=,$(SERIAL_TESTS)) || rc=$$?; \
+	$(BIN)/python -m pytest -q --durations=10 $(SERIAL_TESTS) || rc=$$?; \
+	exit $$rc
 
 # The fusion method's confidences from data: each vertical term against the simulator's truth
 tune-fusion: setup
