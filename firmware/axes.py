@@ -71,7 +71,9 @@ class CartAxis:
         self.track = PayloadTrack(max(c.release_time_s, 0.1), dt)
         self._lag_alpha = 1.0 - math.exp(-dt / (config.plausibility.drive_lag_s + dt))
         self.accel_seen = 0.0
-        self.intent_from_command = c.observer_input == "command"
+        self.observer_input = c.observer_input
+        #: blend: the fused input's share, and its change per period
+        self.fused_share, self._share_step = 1.0, (1.0 if c.observer_blend_s <= 0 else dt / c.observer_blend_s)
         self.admittance = CooperationAdmittance(c.damping_Nspm, c.brake_decel_mps2, c.stop_time_ratio,
                                                 c.brake_force_N, c.force_deadband_N, dt, c.release_time_s,
                                                 c.repush_force_N, c.release_ratio, lim.acceleration_max_mps2)
@@ -142,14 +144,30 @@ class CartAxis:
             return 0.0, 0.0, disagreement, tripped
         kf = self.kalman
         kf.step(encoder, hall, cart_accel_mps2, length_m)
-        # the intent observer is fed the commanded acceleration through the drive's lag, or the
-        # fused one (``observer_input``): the commanded one's mismatch with the drive (its load, its
-        # friction) it reads as force, a loop that rings at 4-5 Hz with an observer of 2.5 Hz or more
         self.accel_seen += self._lag_alpha * (self.commanded_accel - self.accel_seen)
-        accel = self.accel_seen if self.intent_from_command else cart_accel_mps2
+        accel = self._observer_accel(cart_accel_mps2)
         for obs in self._force_observers:
             obs.step(kf.angle_rad, accel, length_m)
         return kf.angle_rad, kf.rate_radps, disagreement, tripped
+
+    def _observer_accel(self, fused_mps2: float) -> float:
+        """The cart acceleration the force observers are fed (``observer_input``): the commanded
+        one through the drive's lag, the fused one (the angle filter's input, ``fused_mps2``), or
+        (blend) the fused one while the admittance is at rest and the commanded one while it
+        moves. The observer reads any difference between its input and the angle filter's as
+        force: at rest, the lean following that force closed a loop that rang on light payloads
+        (the angle filter's input, the commanded acceleration with the measured correction, is
+        ahead of the drive's lag); in a push and its stop the commanded one (what the cart does)
+        leaves the least transient in the estimate. At rest both are near 0 (the cart still), so
+        the change-over is seamless; it takes ``observer_blend_s`` (a noise kick of the
+        admittance at rest is no change)."""
+        if self.observer_input != "blend":
+            return self.accel_seen if self.observer_input == "command" else fused_mps2
+        adm = self.admittance
+        at_rest = adm.velocity_mps == 0.0 and not adm.stopping
+        step = self._share_step
+        self.fused_share = min(self.fused_share + step, 1.0) if at_rest else max(self.fused_share - step, 0.0)
+        return self.fused_share * fused_mps2 + (1.0 - self.fused_share) * self.accel_seen
 
 
 class WinchAxis:

@@ -120,12 +120,18 @@ class CooperationConfig:
     observer_speedup_max: float = num(3.0, 1.0, 10.0, doc="see observer_mass_kg")
     prefilter_hz: float = num(0.0, 0.0, 50.0, doc="two first-order low-passes on the angle before the observer "
                               "(the cable's fast vibration); 0: none")
-    observer_input: str = choice("command", ("command", "fused"), doc="the cart acceleration the observer is fed: "
-                                 "the commanded one through the drive's lag, or the fused one (commanded corrected by "
-                                 "the measured). The commanded one reads what the drive does not follow, its load and "
-                                 "friction, as force: with an observer of 2.5 Hz or more the loop rings at 4-5 Hz (10 kg "
-                                 "on 2.8 m, cable vibration off, 37 mm/s rms at rest; fused 0.6); the fused one walks 10 "
-                                 "kg on 2.8 m back 7-20 mm after 8 N for 1.5 s (command 0.6-3.5)")
+    observer_input: str = choice("blend", ("blend", "command", "fused"), doc="the cart acceleration the observer is "
+                                 "fed: the commanded one through the drive's lag, the fused one (commanded corrected by "
+                                 "the measured: the angle filter's own input), or blend: the fused one while the "
+                                 "admittance is at rest, the commanded one while it moves, each taken over in "
+                                 "observer_blend_s. The commanded one differs from the angle filter's input, and the "
+                                 "observer reads the difference as force: at rest, with an observer of 2.5 Hz or more, "
+                                 "that loop rings (10 kg on 2.8 m, cable vibration off, 37 mm/s rms; fused and blend "
+                                 "0.6); the fused one walked light payloads on long cables back up to 11 mm after 8 N for 1.5 s "
+                                 "(command and blend up to 2.9)")
+    observer_blend_s: float = num(0.3, 0.0, 5.0, doc="see observer_input: the time blend takes to go from one "
+                                  "input to the other (0: at once; a noise kick of the admittance at rest then "
+                                  "switched it, and a light payload on a short cable wandered 6 mm)")
     damping_Nspm: float = num(22.0, 1.0, 1000.0, doc="B_h: the force per speed a person needs at steady speed")
     damping_lag_ratio: float = num(1.0, 0.0, 5.0, doc="the damping force B_h v follows the speed with a lag of this "
                                    "times L B_h / (m g), the time the cable's lean needs to carry it without the cart "

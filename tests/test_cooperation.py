@@ -854,20 +854,22 @@ def test_untouched_with_a_noisy_hall_the_encoder_zero_is_refined_and_it_stays():
     assert abs(x[-1] - x[-2000]) / 4.0 < 0.0005
 
 
+@pytest.mark.parametrize("observer_input", ["blend", "fused"])
 @pytest.mark.parametrize("mass_kg,length_m,observer_hz,seed", [
     (10.0, 2.8, 1.0, 1), (10.0, 2.8, 1.0, 2), (10.0, 1.5, 1.0, 1), (45.0, 2.8, 3.0, 1)])
-def test_fed_the_fused_acceleration_the_force_loop_does_not_ring_at_rest(mass_kg, length_m, observer_hz, seed):
+def test_untouched_the_force_loop_does_not_ring_at_rest(mass_kg, length_m, observer_hz, seed, observer_input):
     """The observer fed the commanded acceleration (through a first-order model of the drive's
-    lag, the shipped default) reads what the drive does not follow, its load and friction, as
-    force, and the loop rings at 4-5 Hz once the observer is 2.5 Hz or more (a light payload's
-    speedup: 3 Hz on 10 kg): untouched, 10 kg on 2.8 m ran the cart at 37 mm/s rms, 17 on
-    1.5 m, 45 kg with a 3 Hz observer 38 (README, not met). Fed the fused acceleration
-    (``observer_input = "fused"``, not shipped: it walks light payloads back after a push),
-    it does not (0.6 mm/s). (The cable's vibration is off here: the loop's own ringing.)"""
+    lag) differs from the angle filter's input, reads the difference as force, and with the lean
+    on that force the loop rings once the observer is 2.5 Hz or more (a light payload's speedup:
+    3 Hz on 10 kg): untouched, 10 kg on 2.8 m ran the cart at 37 mm/s rms, 17 on 1.5 m, 45 kg
+    with a 3 Hz observer 38 (all four cases fail with ``observer_input = "command"``). Fed the
+    fused acceleration (the angle filter's own input) at rest, as the shipped blend does, or
+    always (fused), it does not (0.6 mm/s). (The cable's vibration is off here: the loop's own
+    ringing.)"""
     scn = common.scenario("coop", length_m, 10.0, seed, payload={"mass_kg": mass_kg}, gantry={"x_m": 0.6},
                           operator=[], pendant_events=[{"at_s": 0.8, "mode": "cooperation"}],
                           angle_sensor={"vibration_deg": 0.0})
     tr = common.run(scn, common.config({"cooperation": {"law": "intent", "observer_hz": observer_hz,
-                                                        "observer_input": "fused"}}))
+                                                        "observer_input": observer_input}}))
     v = tr.truth["vx_mps"][_after(tr, 4.0)]
     assert 1e-5 < np.std(v) < 0.003  # (it does move: the drive's jitter, the sensors' noise)
