@@ -216,10 +216,12 @@ def drive_recovery(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bo
     worker failed, or after ``[drives] reconfigure_timeout_s``.
     A drive in FAULT (its status word) leaves it only on the rising edge of the control
     word's fault reset (bit 7), which goes out from the press's period and takes effect at
-    the next SYNC; the bit is held while a drive is still in FAULT (a synchronous RPDO lost,
-    or overwritten by the next before its SYNC, would lose a one-period pulse), so the
-    press is held until every such drive has left FAULT, then applies (one press), or lapses after
-    ``[drives] fault_reset_timeout_s`` with the drive still in it (its fault is not gone).
+    the next SYNC; while a drive is still in FAULT the bit goes on as a train, set and clear
+    for FAULT_RESET_ON_PERIODS each (a synchronous RPDO lost, or overwritten by the next
+    before its SYNC, would lose a one-period pulse; a bit held high would give a drive whose
+    cause goes meanwhile no new edge), so the press is held until every such drive has left
+    FAULT, then applies (one press), or lapses after ``[drives] fault_reset_timeout_s`` with
+    the drive still in it (its fault is not gone).
     Returns this period's reset and the events."""
     s.reconfigure, events = (), []
     s.fault_reset_pulse = False
@@ -236,8 +238,9 @@ def drive_recovery(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bo
             s.fault_resetting = ()
             events.append(f"drive {', '.join(still)} still in fault {config.drives.fault_reset_timeout_s:g} s after "
                           "the fault reset: the reset lapsed (the drive fault stays)")
-        else:  # bit 7 held until the drive has left FAULT: a lost or overwritten frame loses no edge
-            s.fault_reset_pulse = not drives_enabled(s.mode)
+        else:  # bit 7 as a train until the drive has left FAULT (see FAULT_RESET_ON_PERIODS)
+            since = _fault_reset_periods(config) - s.fault_reset_wait
+            s.fault_reset_pulse = not drives_enabled(s.mode) and since % FAULT_RESET_TRAIN < FAULT_RESET_ON_PERIODS
         return reset, events
     if s.reconfiguring:
         return _reconfiguring(s, inp, reset, config)
@@ -262,10 +265,22 @@ def drive_recovery(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bo
     return reset, events
 
 
+#: while a drive is in FAULT after a press, bit 7 is set for this many periods, then clear for as
+#: many, and so on: each set phase spans several SYNCs (a lost or overwritten RPDO loses no edge),
+#: and a fault whose cause goes while the press is held is reset on the next rising edge (held
+#: high, the bit gave the drive no new edge, and a second press was needed)
+FAULT_RESET_ON_PERIODS = 5
+FAULT_RESET_TRAIN = 2 * FAULT_RESET_ON_PERIODS
+
+
+def _fault_reset_periods(config: Config) -> int:
+    return max(1, round(config.drives.fault_reset_timeout_s / PERIOD_S))
+
+
 def _start_fault_reset(s, faulted: tuple[str, ...], config: Config) -> None:
-    """Bit 7 out from this period, held while these drives are in FAULT (drive_recovery)."""
+    """Bit 7 out from this period, as a train while these drives are in FAULT (drive_recovery)."""
     s.fault_resetting, s.fault_reset_pulse = faulted, True
-    s.fault_reset_wait = max(1, round(config.drives.fault_reset_timeout_s / PERIOD_S))
+    s.fault_reset_wait = _fault_reset_periods(config)
 
 
 def _status(inp: CycleInputs, axis: str):

@@ -151,6 +151,20 @@ def test_one_fault_reset_clears_a_drive_in_fault_once_it_has_left_it():
     assert rec.truth[press - 2]["drive_y"] == "fault"  # (in FAULT until the press)
 
 
+def test_one_press_clears_a_drive_whose_fault_cause_goes_while_the_press_is_held():
+    """The cause still there at the press, gone 0.05 s later (within fault_reset_timeout_s):
+    the next rising edge of the bit-7 train resets the drive, and the press applies (a break
+    test: with the bit held high the drive saw no new edge and a second press was needed)."""
+    ls, rec = _run([{"kind": "drive_fault", "source": "Y", "start_s": FAULT_AT, "duration_s": 1.05}], 5.0,
+                   events=[{"at_s": 4.0, "fault_reset": "on"}, {"at_s": 4.1, "fault_reset": "off"}])
+    told = _first(rec, "fault reset: drive Y told to reset its fault (control word bit 7)")
+    left = _first(rec, "drive Y left its fault: the fault reset applies")
+    assert told is not None and 4.0 <= told <= 4.0 + 2 * PERIOD_S, rec.events
+    assert left is not None and FAULT_AT + 1.05 < left <= FAULT_AT + 1.05 + 0.03, rec.events
+    assert _first(rec, "still in fault") is None, rec.events
+    assert ls.state.faults == 0 and ls.state.mode != FirmwareMode.FAULT, rec.events
+
+
 def test_a_fault_reset_during_the_controlled_stop_is_not_held_and_a_later_one_clears():
     """During the controlled stop the drives are enabled (the stop's ramp): the control
     word carries no fault-reset bit, so the press is not held for the drive (nor said to

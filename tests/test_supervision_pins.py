@@ -13,7 +13,7 @@ from firmware.config import Config
 from firmware.cycle import initial_state
 from firmware.inputs import SOURCES, CycleInputs
 from firmware.safety import F
-from firmware.supervision import drive_faults, source_faults
+from firmware.supervision import FAULT_RESET_ON_PERIODS, FAULT_RESET_TRAIN, drive_faults, source_faults
 
 CONFIG = Config()
 RUNNING = int(StatusWord.OPERATION_ENABLED | StatusWord.SWITCHED_ON | StatusWord.READY_TO_SWITCH_ON
@@ -409,6 +409,26 @@ def test_a_fault_reset_of_two_drives_in_fault_applies_once_both_have_left_it_and
     assert s.fault_resetting == () and not s.fault_reset_pulse
 
 
+def test_the_fault_reset_bit_is_a_train_while_the_drive_is_in_fault_and_never_set_while_enabled():
+    """Held high, bit 7 gave a drive whose cause went while the press was held no new edge (CiA
+    402 resets on the rising edge): a second press was needed. As a train it has an edge every
+    FAULT_RESET_TRAIN periods; in a mode whose drives are enabled it is never set."""
+    from firmware.supervision import drive_recovery
+    s = _state(FirmwareMode.FAULT)
+    drive_recovery(s, _faulted("X"), True, CONFIG)
+    bits = [s.fault_reset_pulse]
+    for _ in range(3 * FAULT_RESET_TRAIN):
+        drive_recovery(s, _faulted("X"), False, CONFIG)
+        bits.append(s.fault_reset_pulse)
+    edges = [k for k in range(1, len(bits)) if bits[k] and not bits[k - 1]]
+    assert edges == [FAULT_RESET_TRAIN, 2 * FAULT_RESET_TRAIN, 3 * FAULT_RESET_TRAIN]
+    assert all(bits[k] for k in range(FAULT_RESET_ON_PERIODS))  # (from the press's period on)
+    s.mode = FirmwareMode.COOPERATION
+    for _ in range(FAULT_RESET_TRAIN):
+        drive_recovery(s, _faulted("X"), False, CONFIG)
+        assert not s.fault_reset_pulse
+
+
 def test_a_drive_whose_status_is_missing_while_the_reset_is_held_has_not_left_its_fault():
     """A lost TPDO1 is no news of the drive: the held reset waits (bit 7 still set) rather
     than read the drive as out of FAULT and apply (a break test: 50 ms of lost status frames
@@ -416,9 +436,9 @@ def test_a_drive_whose_status_is_missing_while_the_reset_is_held_has_not_left_it
     from firmware.supervision import drive_recovery
     s = _state(FirmwareMode.FAULT)
     drive_recovery(s, _faulted("X"), True, CONFIG)
-    for _ in range(5):
+    for k in range(1, 6):
         assert drive_recovery(s, _present(drive_x=None), False, CONFIG) == (False, [])
-        assert s.fault_reset_pulse and s.fault_resetting == ("X",)
+        assert s.fault_resetting == ("X",) and s.fault_reset_pulse == (k < FAULT_RESET_ON_PERIODS)
     assert drive_recovery(s, _faulted(), False, CONFIG) == (True, ["drive X left its fault: the fault reset applies"])
 
 
@@ -428,9 +448,13 @@ def test_a_fault_reset_lapses_exactly_fault_reset_timeout_s_after_the_press_with
     n = round(t / 0.002)
     s = _state(FirmwareMode.FAULT)
     drive_recovery(s, _faulted("Y", "Z"), True, CONFIG)
+    bits = [True]
     for _ in range(n - 1):
         assert drive_recovery(s, _faulted("Y", "Z"), False, CONFIG) == (False, [])
-        assert s.fault_reset_pulse
+        bits.append(s.fault_reset_pulse)
+    # a train until it lapses: set FAULT_RESET_ON_PERIODS, clear as many, a rising edge each time
+    assert bits == [k % FAULT_RESET_TRAIN < FAULT_RESET_ON_PERIODS for k in range(n)]
+    assert FAULT_RESET_ON_PERIODS >= 3  # (each set phase spans several SYNCs: a lost frame loses no edge)
     assert drive_recovery(s, _faulted("Y", "Z"), False, CONFIG) == (False, [
         f"drive Y, Z still in fault {t:g} s after the fault reset: the reset lapsed (the drive fault stays)"])
     assert s.fault_resetting == () and not s.fault_reset_pulse
