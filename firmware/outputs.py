@@ -119,7 +119,9 @@ def _signals(est: Estimates, ctl: Control, nis1: float, nis2: float, mode: int, 
 def outputs(s, inp: CycleInputs, est: Estimates, ctl: Control, req: PendantRequest,
             events: list[str]) -> CycleOutputs:
     """The outputs phase: commands as applied, status, signals, events."""
-    word = control_word(s.mode, inp.shutdown, req.reset or s.fault_reset_pulse)
+    # (bit 7 from the fault reset's train alone: the press itself, in the period a stop ends or
+    # in a train's clear phase, gave a stray one-period pulse)
+    word = control_word(s.mode, inp.shutdown, s.fault_reset_pulse)
     x, y, z = s.axes
     commands = (DriveCommand(word, x.commanded), DriveCommand(word, y.commanded), DriveCommand(word, z.commanded))
     return CycleOutputs(commands, status(s, est, req), tuple(events), _snapshot(s, est, ctl),

@@ -221,12 +221,18 @@ def drive_recovery(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bo
     before its SYNC, would lose a one-period pulse; a bit held high would give a drive whose
     cause goes meanwhile no new edge), so the press is held until every such drive has left
     FAULT, then applies (one press), or lapses after ``[drives] fault_reset_timeout_s`` with
-    the drive still in it (its fault is not gone).
+    the drive still in it (its fault is not gone). A press meanwhile (a train or a
+    configuration under way) is the same press: its time starts again, and nothing is reset
+    before the drives are back (a second press cleared the other faults with a drive still in
+    FAULT). Bit 7 goes out from the train alone (``fault_reset_pulse``), not from the press: in
+    a controlled stop a drive in FAULT is not told, and that is said (press again at rest).
     Returns this period's reset and the events."""
     s.reconfigure, events = (), []
     s.fault_reset_pulse = False
     if s.fault_resetting:
         names = ", ".join(s.fault_resetting)
+        if reset:  # pressed again meanwhile: still one press, its time from now (not applied to the rest)
+            s.fault_reset_wait, reset = _fault_reset_periods(config) + 1, False
         # (a drive whose status word is not here this period has not shown it left FAULT)
         still = [a for a in s.fault_resetting if _in_fault(inp, a) or _status(inp, a) is None]
         s.fault_reset_wait -= 1
@@ -242,8 +248,8 @@ def drive_recovery(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bo
             since = _fault_reset_periods(config) - s.fault_reset_wait
             s.fault_reset_pulse = not drives_enabled(s.mode) and since % FAULT_RESET_TRAIN < FAULT_RESET_ON_PERIODS
         return reset, events
-    if s.reconfiguring:
-        return _reconfiguring(s, inp, reset, config)
+    if s.reconfiguring:  # (a press meanwhile is the one under way: applied when they are back)
+        return _reconfiguring(s, inp, False, config)
     if reset:
         need = tuple(a for a, state, restarted in zip("XYZ", s.nmt_states, s.drive_restarted)
                      if restarted or state not in (None, NMT_OPERATIONAL))
@@ -256,7 +262,11 @@ def drive_recovery(s, inp: CycleInputs, reset: bool, config: Config) -> tuple[bo
             return reset, events
         # (the control word carries bit 7 only while the drives are not enabled: in a
         # controlled stop the press acts as before, on what is gone)
-        faulted = () if drives_enabled(s.mode) else tuple(a for a in "XYZ" if _in_fault(inp, a))
+        faulted = tuple(a for a in "XYZ" if _in_fault(inp, a))
+        if faulted and drives_enabled(s.mode):
+            events.append(f"fault reset during the controlled stop: drive {', '.join(faulted)} is in FAULT, "
+                          "which a press resets once the crane is at rest (press again then)")
+            return reset, events
         if faulted:
             _start_fault_reset(s, faulted, config)
             events.append(f"fault reset: drive {', '.join(faulted)} told to reset its fault (control word bit 7); "

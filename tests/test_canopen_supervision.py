@@ -165,6 +165,22 @@ def test_one_press_clears_a_drive_whose_fault_cause_goes_while_the_press_is_held
     assert ls.state.faults == 0 and ls.state.mode != FirmwareMode.FAULT, rec.events
 
 
+def test_a_second_press_while_a_drive_is_still_in_fault_resets_nothing_before_it_has_left():
+    """A load cell timeout latched beside drive Y's FAULT, two presses 0.1 s apart, Y's cause
+    gone at 4.2 s: the second press is the one under way, not a reset of the load cell's fault
+    while Y is still in FAULT (a break test: it reset it at 4.102, Y left at 4.204); both are
+    reset together once Y has left its fault."""
+    ls, rec = _run([{"kind": "drive_fault", "source": "Y", "start_s": FAULT_AT, "duration_s": 1.2},
+                    {"kind": "drop", "source": "LOAD_CELL", "start_s": 3.5, "duration_s": 0.1}], 5.0,
+                   events=[{"at_s": 4.0, "fault_reset": "on"}, {"at_s": 4.05, "fault_reset": "off"},
+                           {"at_s": 4.1, "fault_reset": "on"}, {"at_s": 4.15, "fault_reset": "off"}])
+    left = _first(rec, "drive Y left its fault: the fault reset applies")
+    assert _first(rec, "fault: load_cell_timeout") is not None, rec.events
+    assert left is not None and FAULT_AT + 1.2 < left <= FAULT_AT + 1.2 + 0.03, rec.events
+    assert _first(rec, "reset: load_cell_timeout") == left, rec.events
+    assert _first(rec, "still in fault") is None and ls.state.faults == 0, rec.events
+
+
 def test_a_fault_reset_during_the_controlled_stop_is_not_held_and_a_later_one_clears():
     """During the controlled stop the drives are enabled (the stop's ramp): the control
     word carries no fault-reset bit, so the press is not held for the drive (nor said to

@@ -429,6 +429,22 @@ def test_the_fault_reset_bit_is_a_train_while_the_drive_is_in_fault_and_never_se
         assert not s.fault_reset_pulse
 
 
+def test_a_second_press_during_the_train_restarts_its_time_and_applies_nothing_meanwhile():
+    """Pressed again while a drive is still in FAULT: not applied to the other faults (a break
+    test: a second press cleared a load cell timeout with drive Y still in FAULT); the train's
+    time starts again from it, and the one press applies once the drive has left FAULT."""
+    from firmware.supervision import drive_recovery
+    n = round(CONFIG.drives.fault_reset_timeout_s / 0.002)
+    s = _state(FirmwareMode.FAULT)
+    drive_recovery(s, _faulted("X"), True, CONFIG)
+    for _ in range(n - 10):
+        drive_recovery(s, _faulted("X"), False, CONFIG)
+    assert drive_recovery(s, _faulted("X"), True, CONFIG) == (False, []) and s.fault_reset_pulse
+    for _ in range(n - 2):  # (past the first press's time: the second's runs)
+        assert drive_recovery(s, _faulted("X"), False, CONFIG) == (False, [])
+    assert drive_recovery(s, _faulted(), False, CONFIG) == (True, ["drive X left its fault: the fault reset applies"])
+
+
 def test_a_drive_whose_status_is_missing_while_the_reset_is_held_has_not_left_its_fault():
     """A lost TPDO1 is no news of the drive: the held reset waits (bit 7 still set) rather
     than read the drive as out of FAULT and apply (a break test: 50 ms of lost status frames
@@ -496,8 +512,10 @@ def test_a_press_with_every_drive_operational_asks_for_nothing():
     s.nmt_states[2] = None  # never heard: nothing to configure
     assert drive_recovery(s, _present(), True, CONFIG) == (True, [])
     assert s.reconfigure == () and s.reconfiguring == ()
-    s = _recovering(mode=FirmwareMode.CONTROLLED_STOP)  # drives enabled: a drive in FAULT is not told
-    assert drive_recovery(s, _faulted("X"), True, CONFIG) == (True, []) and s.fault_resetting == ()
+    s = _recovering(mode=FirmwareMode.CONTROLLED_STOP)  # drives enabled: a drive in FAULT is not told (said)
+    assert drive_recovery(s, _faulted("X"), True, CONFIG) == (True, [
+        "fault reset during the controlled stop: drive X is in FAULT, which a press resets once the crane is at "
+        "rest (press again then)"]) and s.fault_resetting == () and not s.fault_reset_pulse
 
 
 def test_the_reset_applies_once_the_drive_is_configured_operational_and_its_tpdo1_back():
@@ -528,7 +546,8 @@ def test_a_drive_that_could_not_be_configured_lapses_the_reset_at_once():
     s = _recovering()
     s.drive_restarted[1] = s.drive_restarted[2] = True
     drive_recovery(s, _present(), True, CONFIG)
-    assert drive_recovery(s, _present(drives_not_configured=frozenset({"Z", "Y"})), True, CONFIG) == (True, [
+    # (pressed again in that period: the press under way, not applied to the rest)
+    assert drive_recovery(s, _present(drives_not_configured=frozenset({"Z", "Y"})), True, CONFIG) == (False, [
         "drive Y, Z could not be configured again: the fault reset lapsed (the drive fault stays; press it again "
         "to retry)"])
     assert s.reconfiguring == () and s.reconfigure_wait == 0 and s.reconfigure_done == set()
