@@ -181,6 +181,18 @@ def test_a_second_press_while_a_drive_is_still_in_fault_resets_nothing_before_it
     assert _first(rec, "still in fault") is None and ls.state.faults == 0, rec.events
 
 
+def test_a_press_while_a_faulted_drive_is_silent_does_not_say_its_fault_is_gone():
+    """Drive Y in FAULT (its cause until 4.5 s), its status frames lost from 3.9 to 4.01 s (its
+    timeout latched), the press at 4.0 s: the drive fault is not reset while Y is in FAULT (a
+    break test: "reset: drive_fault" at 4.002, "fault: drive_fault" again at 4.010)."""
+    ls, rec = _run([{"kind": "drive_fault", "source": "Y", "start_s": FAULT_AT, "duration_s": 1.5},
+                    {"kind": "drop", "source": "DRIVE_Y_STATUS", "start_s": 3.9, "duration_s": 0.11}], 4.4,
+                   events=[{"at_s": 4.0, "fault_reset": "on"}, {"at_s": 4.1, "fault_reset": "off"}])
+    assert _first(rec, "fault: drive_y_timeout") is not None, rec.events
+    assert not any(e.startswith("reset: ") and "drive_fault" in e for _, e in rec.events), rec.events
+    assert ls.state.faults & F.DRIVE_FAULT and ls.state.mode == FirmwareMode.FAULT
+
+
 def test_a_fault_reset_during_the_controlled_stop_is_not_held_and_a_later_one_clears():
     """During the controlled stop the drives are enabled (the stop's ramp): the control
     word carries no fault-reset bit, so the press is not held for the drive (nor said to

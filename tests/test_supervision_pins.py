@@ -81,6 +81,24 @@ def test_a_persistent_low_error_rate_trips_the_slow_bucket_at_its_limit():
 
 
 # -- drive_faults ----------------------------------------------------------------------------
+@pytest.mark.parametrize("axis", "XYZ")
+def test_a_latched_drive_fault_of_a_drive_gone_silent_is_not_taken_as_gone(axis):
+    """Its status missing and its timeout latched: the drive fault stays (it may be in FAULT);
+    with no timeout latched (a drive not seen yet, or one frame late) or no drive fault
+    latched, a missing status is no drive fault."""
+    inp = _present(**{f"drive_{axis.lower()}": None})
+    timeout = {"X": F.DRIVE_X_TIMEOUT, "Y": F.DRIVE_Y_TIMEOUT, "Z": F.DRIVE_Z_TIMEOUT}[axis]
+    s = _state(FirmwareMode.FAULT)
+    s.faults = F.DRIVE_FAULT | timeout
+    assert drive_faults(s, inp, CONFIG) == F.DRIVE_FAULT
+    s.faults = F.DRIVE_FAULT
+    assert drive_faults(s, inp, CONFIG) == 0
+    s.faults = timeout
+    assert drive_faults(s, inp, CONFIG) == 0
+    s.faults = F.DRIVE_FAULT | timeout
+    assert drive_faults(s, _present(), CONFIG) == 0  # (its status back and not in FAULT: gone)
+
+
 @pytest.mark.parametrize("silent", ["drive_x", "drive_y"])
 def test_a_drive_in_fault_behind_a_silent_drive_is_still_a_drive_fault(silent):
     """The drive before it has sent nothing this period (its timeout is another fault):
