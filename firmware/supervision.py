@@ -90,7 +90,8 @@ def source_faults(s, inp: CycleInputs) -> int:
     return active
 
 
-_DRIVE_TIMEOUTS = (F.DRIVE_X_TIMEOUT, F.DRIVE_Y_TIMEOUT, F.DRIVE_Z_TIMEOUT)
+#: the timeout fault of each CycleInputs field's source (a drive's TPDO1 among them)
+_TIMEOUT_OF = {src.field: src.fault for src in SOURCES}
 
 
 def drive_faults(s, inp: CycleInputs, config: Config) -> int:
@@ -98,13 +99,13 @@ def drive_faults(s, inp: CycleInputs, config: Config) -> int:
     quick stop) while the firmware believes it is moving the crane."""
     enabled_wanted = s.mode in ACTIVE_MODES or s.mode == FirmwareMode.CONTROLLED_STOP
     active = 0
-    for ax, timeout in zip(s.axes, _DRIVE_TIMEOUTS):
+    for ax in s.axes:
         d = getattr(inp, ax.drive_field)
         if d is None:
             # a drive gone silent (its timeout latched): its fault, latched too, is not known to be
             # gone (a press with its status missing said "reset: drive_fault" with the drive still
             # in FAULT, and the fault came again when its status was back; helper-26)
-            if s.faults & timeout and s.faults & F.DRIVE_FAULT:
+            if s.faults & _TIMEOUT_OF[ax.drive_field] and s.faults & F.DRIVE_FAULT:
                 active |= F.DRIVE_FAULT
             continue
         if d.status_word & _DRIVE_FAULT_BIT:
