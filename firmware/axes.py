@@ -72,6 +72,7 @@ class CartAxis:
         self._lag_alpha = 1.0 - math.exp(-dt / (config.plausibility.drive_lag_s + dt))
         self.accel_seen = 0.0
         self.observer_input = c.observer_input
+        self.observer_on_encoder = c.observer_angle == "encoder"
         #: blend: the fused input's share, and its change per period
         self.fused_share, self._share_step = 1.0, (1.0 if c.observer_blend_s <= 0 else dt / c.observer_blend_s)
         self.admittance = CooperationAdmittance(c.damping_Nspm, c.brake_decel_mps2, c.stop_time_ratio,
@@ -146,21 +147,21 @@ class CartAxis:
         kf.step(encoder, hall, cart_accel_mps2, length_m)
         self.accel_seen += self._lag_alpha * (self.commanded_accel - self.accel_seen)
         accel = self._observer_accel(cart_accel_mps2)
+        # the encoder itself (None without a fresh frame: the observers run on their model), or the filter's angle
+        measured = encoder if self.observer_on_encoder else kf.angle_rad
         for obs in self._force_observers:
-            obs.step(kf.angle_rad, accel, length_m)
+            obs.step(measured, accel, length_m)
         return kf.angle_rad, kf.rate_radps, disagreement, tripped
 
     def _observer_accel(self, fused_mps2: float) -> float:
         """The cart acceleration the force observers are fed (``observer_input``): the commanded
         one through the drive's lag, the fused one (the angle filter's input, ``fused_mps2``), or
         (blend) the fused one while the admittance is at rest and the commanded one while it
-        moves. The observer reads any difference between its input and the angle filter's as
-        force: at rest, the lean following that force closed a loop that rang on light payloads
-        (the angle filter's input, the commanded acceleration with the measured correction, is
-        ahead of the drive's lag); in a push and its stop the commanded one (what the cart does)
-        leaves the least transient in the estimate. At rest both are near 0 (the cart still), so
-        the change-over is seamless; it takes ``observer_blend_s`` (a noise kick of the
-        admittance at rest is no change)."""
+        moves. On the filter's angle (``observer_angle`` filtered) the commanded input let the
+        loop the lean closes ring at rest on light payloads, the fused one did not; in a push and
+        its stop the commanded one (what the cart does) leaves the least transient in the
+        estimate. At rest both are near 0 (the cart still), so the change-over is seamless; it
+        takes ``observer_blend_s`` (a noise kick of the admittance at rest is no change)."""
         if self.observer_input != "blend":
             return self.accel_seen if self.observer_input == "command" else fused_mps2
         adm = self.admittance

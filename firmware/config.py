@@ -120,15 +120,21 @@ class CooperationConfig:
     observer_speedup_max: float = num(3.0, 1.0, 10.0, doc="see observer_mass_kg")
     prefilter_hz: float = num(0.0, 0.0, 50.0, doc="two first-order low-passes on the angle before the observer "
                               "(the cable's fast vibration); 0: none")
+    observer_angle: str = choice("encoder", ("encoder", "filtered"), doc="the angle the force observers are fed: "
+                                 "the homed encoder (the precise sensor; its zero follows the Hall), or the angle "
+                                 "filter's output. The filter has no force in its model and a response of its own "
+                                 "(18 % overshoot to a step, about 15 Hz): fed it, the observer read that response "
+                                 "as force, and with the lean following the force the loop rang at rest on light "
+                                 "payloads (10 kg on 2.8 m, cable vibration off: 37 mm/s rms against 3 on the encoder)")
     observer_input: str = choice("command", ("command", "blend", "fused"), doc="the cart acceleration the observer is "
                                  "fed: the commanded one through the drive's lag, the fused one (commanded corrected by "
                                  "the measured: the angle filter's own input), or blend: the fused one while the "
                                  "admittance is at rest, the commanded one while it moves, each taken over in "
-                                 "observer_blend_s. The commanded one differs from the angle filter's input, and the "
-                                 "observer reads the difference as force: at rest, with an observer of 2.5 Hz or more, "
-                                 "that loop rings (10 kg on 2.8 m, cable vibration off, 37 mm/s rms; fused and blend "
-                                 "0.6); the fused one walked light payloads on long cables back up to 11 mm after 8 N for 1.5 s "
-                                 "(command and blend up to 2.9); blend is not shipped: on the vibration's noise at rest it let 10 kg "
+                                 "observer_blend_s. On the filter's angle (observer_angle filtered) the commanded one "
+                                 "let the loop ring at rest with an observer of 2.5 Hz or more (10 kg on 2.8 m, cable "
+                                 "vibration off, 37 mm/s rms; fused and blend 0.6; on the encoder, shipped, 3); the "
+                                 "fused one walked light payloads on long cables back up to 11 mm after 8 N for 1.5 s "
+                                 "(command and blend up to 2.9); blend on the vibration's noise at rest let 10 kg "
                                  "on 2.8 m creep 8 mm at 5 mm/s 3 s after a shove (seed 2; command at rest 1.2 s after)")
     observer_blend_s: float = num(0.3, 0.0, 5.0, doc="see observer_input: the time blend takes to go from one "
                                   "input to the other (0: at once; a noise kick of the admittance at rest then "

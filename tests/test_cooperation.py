@@ -52,6 +52,36 @@ def test_observer_sees_a_push_and_not_a_free_swing():
     assert f == pytest.approx(f_push, rel=0.01)
 
 
+def test_without_an_angle_the_observer_runs_on_its_model():
+    """A period with no fresh angle (the encoder's frame late or lost): the observer is not
+    corrected, it runs on its model, so a free swing goes on as the pendulum does and the force
+    it holds stays (fed a held angle instead, the swing's speed would read as a force)."""
+    L, obs = 2.0, IntentObserver(2.0, DT, 2.0)
+    th, rate = 2 * math.pi / 180, 0.0
+    for _ in range(int(8 / DT)):  # a free swing, with a steady push of 0.1 m/s^2 on it
+        rate += DT * (-G * th + 0.1) / L
+        th += DT * rate
+        obs.step(th, 0.0, L)
+    f_before = obs.force_mps2
+    assert f_before == pytest.approx(0.1, abs=0.01)
+    for _ in range(25):  # 50 ms without an angle
+        rate += DT * (-G * th + 0.1) / L
+        th += DT * rate
+        obs.step(None, 0.0, L)
+    assert obs.force_mps2 == f_before
+    assert obs.theta == pytest.approx(th, abs=2e-4)  # the swing at up to 0.1 rad/s: 5 mrad in 50 ms
+    held = IntentObserver(2.0, DT, 2.0)
+    th2, rate2 = 2 * math.pi / 180, 0.0
+    for _ in range(int(8 / DT)):
+        rate2 += DT * (-G * th2 + 0.1) / L
+        th2 += DT * rate2
+        held.step(th2, 0.0, L)
+    frozen = th2
+    for _ in range(25):
+        held.step(frozen, 0.0, L)
+    assert abs(held.force_mps2 - 0.1) > 5 * abs(obs.force_mps2 - 0.1)
+
+
 @pytest.mark.parametrize("prefilter_hz", [4.0, 0.0])
 def test_a_prefiltered_observer_reads_no_force_into_the_carts_acceleration(prefilter_hz):
     """The prefilter takes the cart acceleration as it takes the angle: the filtered signals obey
@@ -840,36 +870,46 @@ def test_in_a_stop_the_lean_brakes_the_payloads_speed_error():
     assert _lean(ax, 0.2, -0.1, 0.19, 2.0) == pytest.approx((0.02 + 0.1 - k * 0.01) / G)
 
 
-def test_untouched_with_a_noisy_hall_the_encoder_zero_is_refined_and_it_stays():
+@pytest.mark.parametrize("seed", [1, 2])
+def test_untouched_with_a_noisy_hall_the_encoder_zero_is_refined_and_it_stays(seed):
     """1 deg of Hall noise and 0.2 deg of 9 Hz vibration (three and four times the datasheet's):
-    the homing's 0.5 s average left the encoders' zero 0.56 mrad off on this seed, 0.25 N on
-    45 kg, past the deadband with the estimate's noise: 11 mm/s, beyond the rest hold's
-    release, 125 mm in 13 s. The zero follows the Hall after homing (zero_track_time_s)."""
-    scn = common.scenario("coop", 2.8, 14.0, 2, payload={"mass_kg": 45.0}, gantry={"x_m": 0.6}, operator=[],
+    the homing's 0.5 s average left the encoders' zero 0.5-0.6 mrad off on these seeds, 0.25 N
+    on 45 kg, past the deadband with the estimate's noise: with the zero kept from homing
+    (zero_track_time_s 0) 132-136 mm in 13 s, still 12 mm/s at the end. The zero follows the
+    Hall after homing: 12.2 / -12.6 mm (seeds 1 / 2; seeds 1-6 -12.6 to 16.8 mm, the observer
+    on the filter's angle -1.1 to 23.7), below 0.4 mm/s over the last 4 s."""
+    scn = common.scenario("coop", 2.8, 14.0, seed, payload={"mass_kg": 45.0}, gantry={"x_m": 0.6}, operator=[],
                           pendant_events=[{"at_s": 0.8, "mode": "cooperation"}],
                           angle_sensor={"hall_noise_deg": 1.0, "vibration_deg": 0.2})
     tr = common.run(scn, common.config(INTENT))
     x = tr.truth["x_m"]
-    assert abs(x[-1] - x[int(1.0 / DT)]) < 0.01
-    assert abs(x[-1] - x[-2000]) / 4.0 < 0.0005
+    assert abs(x[-1] - x[int(1.0 / DT)]) < 0.02
+    assert abs(x[-1] - x[-2000]) / 4.0 < 0.001
 
 
-@pytest.mark.parametrize("observer_input", ["blend", "fused"])
+@pytest.mark.parametrize("observer_angle,observer_input", [("encoder", "command"), ("filtered", "blend"),
+                                                           ("filtered", "fused")])
 @pytest.mark.parametrize("mass_kg,length_m,observer_hz,seed", [
     (10.0, 2.8, 1.0, 1), (10.0, 2.8, 1.0, 2), (10.0, 1.5, 1.0, 1), (45.0, 2.8, 3.0, 1)])
-def test_untouched_the_force_loop_does_not_ring_at_rest(mass_kg, length_m, observer_hz, seed, observer_input):
-    """The observer fed the commanded acceleration (through a first-order model of the drive's
-    lag) differs from the angle filter's input, reads the difference as force, and with the lean
-    on that force the loop rings once the observer is 2.5 Hz or more (a light payload's speedup:
-    3 Hz on 10 kg): untouched, 10 kg on 2.8 m ran the cart at 37 mm/s rms, 17 on 1.5 m, 45 kg
-    with a 3 Hz observer 38 (all four cases fail with ``observer_input = "command"``). Fed the
-    fused acceleration (the angle filter's own input) at rest, as the shipped blend does, or
-    always (fused), it does not (0.6 mm/s). (The cable's vibration is off here: the loop's own
-    ringing.)"""
+def test_untouched_the_force_loop_does_not_ring_at_rest(mass_kg, length_m, observer_hz, seed, observer_angle,
+                                                        observer_input):
+    """Fed the angle filter's output and the commanded acceleration (through a first-order model
+    of the drive's lag), the observer, with the lean following its force, rang once it was 2.5
+    Hz or more (a light payload's speedup: 3 Hz on 10 kg): untouched, 10 kg on 2.8 m ran the cart
+    at 37 mm/s rms, 17 on 1.5 m, 45 kg with a 3 Hz observer 38 (all four cases fail with
+    ``observer_angle = "filtered"`` and ``observer_input = "command"``; with the filter also fed
+    that commanded input it rang as much, so it is not the two inputs' difference). Fed the
+    encoder (shipped), or the filter's output with the fused acceleration at rest (blend) or
+    always (fused), it does not (3 / 0.6 mm/s). (The cable's vibration is off here: the loop's
+    own ringing.)"""
     scn = common.scenario("coop", length_m, 10.0, seed, payload={"mass_kg": mass_kg}, gantry={"x_m": 0.6},
                           operator=[], pendant_events=[{"at_s": 0.8, "mode": "cooperation"}],
                           angle_sensor={"vibration_deg": 0.0})
     tr = common.run(scn, common.config({"cooperation": {"law": "intent", "observer_hz": observer_hz,
+                                                        "observer_angle": observer_angle,
                                                         "observer_input": observer_input}}))
     v = tr.truth["vx_mps"][_after(tr, 4.0)]
-    assert 1e-5 < np.std(v) < 0.003  # (it does move: the drive's jitter, the sensors' noise)
+    # (it does move: the drive's jitter, the sensors' noise; on the encoder, 2.9-3.0 mm/s on 10 kg at
+    # 2.8 m, 96 % of it a 4.5 Hz limit cycle of the encoder's count, the cart 0.15 mm either way:
+    # the cable's vibration, larger than half a count, dithers it when on)
+    assert 1e-5 < np.std(v) < (0.005 if observer_angle == "encoder" else 0.003)

@@ -75,18 +75,21 @@ class IntentObserver:
         self._lp = [theta_rad, theta_rad]
         self._lp_u = [0.0, 0.0]
 
-    def step(self, theta_meas_rad: float, cart_accel_mps2: float, length_m: float) -> float:
-        """One period; returns f^ (m/s^2, the operator's force per kg of payload)."""
+    def step(self, theta_meas_rad: float | None, cart_accel_mps2: float, length_m: float) -> float:
+        """One period; returns f^ (m/s^2, the operator's force per kg of payload). ``theta_meas_rad``
+        None: no angle this period, the states run on the model uncorrected (the angle's
+        prefilter holds)."""
         self.set_length(length_m)
         lp, lu, a = self._lp, self._lp_u, self._alpha
-        lp[0] += a * (theta_meas_rad - lp[0])
-        lp[1] += a * (lp[0] - lp[1])
+        if theta_meas_rad is not None:
+            lp[0] += a * (theta_meas_rad - lp[0])
+            lp[1] += a * (lp[0] - lp[1])
         if a < 1.0:
             lu[0] += a * (cart_accel_mps2 - lu[0])
             lu[1] += a * (lu[0] - lu[1])
         else:
             lu[1] = cart_accel_mps2
-        dt, e = self.dt_s, lp[1] - self.theta
+        dt, e = self.dt_s, (lp[1] - self.theta if theta_meas_rad is not None else 0.0)
         th, rate, f = self.theta, self.rate, self.force_mps2
         self.theta = th + dt * (rate + self.l1 * e)
         self.rate = rate + dt * ((f - G * th - lu[1]) * self._inv_l + self.l2 * e)
