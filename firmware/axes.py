@@ -49,6 +49,9 @@ class CartAxis:
         self.calibration = calibration
         self.homing = EncoderHoming(homing_cycles(config), a.homing_max_motion_deg * DEG)
         self._zero_alpha = PERIOD_S / a.zero_track_time_s if a.zero_track_time_s > 0.0 else 0.0
+        #: the zero follows the Hall only while no fault is latched (a sensor found wrong is not
+        #: learned from: after the Hall's fault had gone, the zero it had dragged held the reset)
+        self.zero_tracking = True
         self.kalman = angle_filter(k.model, dt, k.encoder_noise_deg * DEG, k.hall_noise_deg * DEG,
                                   k.pendulum_accel_noise_radps2, k.kinematic_jerk_noise_radps3,
                                   nominal_length_m(config))
@@ -138,7 +141,7 @@ class CartAxis:
                 encoder = raw + homing.zero_rad
                 disagreement = encoder - hall
                 tripped = self.monitor.step(encoder, hall)
-                homing.track(raw, hall, self._zero_alpha, self.monitor.limit)
+                homing.track(raw, hall, self._zero_alpha if self.zero_tracking else 0.0, self.monitor.limit)
         if not self.homing.done:
             for obs in self._force_observers:
                 obs.reset(0.0)

@@ -315,6 +315,16 @@ class PlausibilityConfig:
                            "does not know the hand), lost encoder counts or a jump far more")
     pair_limit: float = num(20.0, 1.0, 1e6, doc="mean (encoder - Hall)^2 over their noise variance (expected 1) "
                             "beyond this is a sensor fault: a Hall offset step, a noisy or a stuck sensor")
+    pair_offset_limit_deg: float = num(0.2, 0.01, 10.0, doc="the encoder less the Hall, averaged over "
+                                       "pair_offset_time_s, beyond this is a sensor fault: counts lost or gained "
+                                       "by the encoder (its zero then follows the Hall only over zero_track_time_s, "
+                                       "and 4 counts, 0.36 deg, read as 2.8 N on 45 kg walked an untouched payload "
+                                       "230 mm), a slip, a small Hall offset step. Its noise, averaged, is about 0.014 "
+                                       "deg with the datasheet's Hall; at least 10 times that is taken (hall_noise_deg)")
+    pair_offset_time_s: float = num(0.5, 0.01, 10.0, doc="see pair_offset_limit_deg")
+    pair_offset_share: float = num(0.015, 0.0, 0.5, doc="pair_offset_limit_deg is raised by this share of the "
+                                   "cable angle: the Hall's nonlinearity the calibration leaves (the simulator's "
+                                   "cubic term is 1.3 % at 30 deg: 0.38 deg, pushed into a wall at 29 deg)")
     nis_window_s: float = num(0.1, 0.004, 10.0, doc="averaging time of the innovation ratio")
     position_error_m: float = num(0.01, 0.0005, 1.0, doc="a drive's position against its integrated velocity "
                                   "(a leaky sum over position_window_s)")

@@ -71,6 +71,11 @@ class FirmwareState:
     #: periods a cooperation request has waited for the force estimate to fall below
     #: [cooperation] start_force_N (0: none waiting)
     coop_wait: int = 0
+    #: the force estimate on the payload per axis (N), averaged over modes.START_FORCE_TIME_S:
+    #: what a cooperation request is judged on (the estimate's noise on a light payload
+    #: on a long cable, +-3 N, passed below start_force_N for a moment, and an uncommissioned
+    #: Hall offset reading 2 N was let in)
+    start_force_N: tuple[float, float] = (0.0, 0.0)
     previous_reset: bool = False
     previous_request: int = 0
     #: the controller gains and the length they were computed for

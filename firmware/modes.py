@@ -65,8 +65,20 @@ def lift_inhibited(s, est: Estimates) -> bool:
     return bool(s.faults & INHIBIT_LIFT) or not est.mass_valid
 
 
+#: a cooperation request is judged on the force estimate averaged over this while idle
+START_FORCE_TIME_S = 0.05
+
+
+def _start_force(s, est: Estimates) -> None:
+    """The force estimate on the payload per axis, averaged over START_FORCE_TIME_S (every
+    period, so that a request as soon as the crane is idle has it; it reads 0 until homed)."""
+    a = PERIOD_S / START_FORCE_TIME_S
+    s.start_force_N = tuple(m + a * (f - m) for m, f in zip(s.start_force_N, est.operator_force_xy_N))
+
+
 def _next_mode(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config: Config) -> FirmwareMode:
     mode, stop, saf = s.mode, stopping(s), config.safety
+    _start_force(s, est)
     if mode == FirmwareMode.STARTUP:
         if stop:
             return FirmwareMode.FAULT
@@ -89,7 +101,7 @@ def _next_mode(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config:
             return mode
         c = config.cooperation
         if req.mode == ModeRequest.COOPERATION or (s.coop_wait and req.mode == ModeRequest.NONE):
-            push = max(abs(f) for f in est.operator_force_xy_N)
+            push = max(abs(f) for f in s.start_force_N)
             if c.law != "intent" or push <= c.start_force_N:
                 s.coop_wait = 0
                 return FirmwareMode.COOPERATION

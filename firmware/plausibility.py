@@ -164,6 +164,13 @@ class Plausibility:
         k = config.kalman
         self.pair_sigma_rad = math.hypot(k.encoder_noise_deg, k.hall_noise_deg) * math.pi / 180
         self.pair_mean = (LeakyMean(window), LeakyMean(window))
+        # the encoder less the Hall, signed, averaged: a count jump is 1.2 of their noise on a
+        # sample (the mean square above hardly moves) but 25 times the noise of this mean
+        offset = p.pair_offset_time_s / PERIOD_S
+        self.pair_offset = (LeakyMean(offset), LeakyMean(offset))
+        a = self.pair_offset[0].alpha
+        self.pair_offset_limit_rad = max(p.pair_offset_limit_deg * math.pi / 180,
+                                         10.0 * self.pair_sigma_rad * math.sqrt(a / (2.0 - a)))
         #: X, Y, Z as the state's axes: each drive's status frame and its check
         self.drives = tuple((f"DRIVE_{axis}_STATUS", DriveCheck(p, _cycles(p.position_window_s),
                                                                 _cycles(p.follow_time_s), frozen))
@@ -188,7 +195,8 @@ class Plausibility:
         for _, d in self.drives:
             d.reset()
         self.winch_reference_m = math.nan
-        for mean in (*self.nis_mean, *self.pair_mean, self.tension_ms, self.accelerometer_ms, self.hall_length_ms):
+        for mean in (*self.nis_mean, *self.pair_mean, *self.pair_offset, self.tension_ms, self.accelerometer_ms,
+                     self.hall_length_ms):
             mean.step(None)
 
     def _frozen(self, inp: CycleInputs) -> list[str]:
@@ -227,6 +235,10 @@ class Plausibility:
             c = self.pair_mean[i].step(d * d)
             if c > p.pair_limit:
                 out.append(f"theta{i + 1} encoder against Hall: {c:.0f} times their noise")
+            o = self.pair_offset[i].step(est.enc_hall_rad[i])
+            if abs(o) > self.pair_offset_limit_rad + p.pair_offset_share * abs(est.theta_rad[i]):
+                out.append(f"theta{i + 1} encoder {math.degrees(o):+.2f} deg off the Hall on average "
+                           f"(counts lost or gained, or a Hall step)")
         return out
 
     def _drives(self, s, inp: CycleInputs, enabled: bool) -> tuple[list[str], list[str]]:

@@ -257,7 +257,7 @@ FRAME_SOURCES = SOURCE_NAMES
 class FaultAction:
     kind: str = choice("drop", ("drop", "delay", "repeat", "corrupt", "stuck", "drift", "offset", "noise",
                                 "rail", "old", "drive_fault", "drive_stall", "forge", "overload", "slack",
-                                "sim_crash", "drive_reboot", "heartbeat_loss"),
+                                "sim_crash", "drive_reboot", "heartbeat_loss", "encoder_counts", "encoder_slip"),
                        doc="stuck: the frame's values frozen, its counter live; offset, noise, rail: a step, a "
                            "noise burst or the DBC rail on the source's analogue value (a drive: its position); "
                            "old: after each of the source's frames, its frame of delay_cycles ago once more; drive_stall: "
@@ -267,7 +267,9 @@ class FaultAction:
                            "the simulator process dies on the spot (SIGKILL) at start_s; drive_reboot: the "
                            "drive resets at start_s (boot-up, then NMT pre-operational: no PDOs, its position "
                            "counted from 0 again) until an NMT start; heartbeat_loss: the drive sends no "
-                           "heartbeat while active (its PDOs go on)")
+                           "heartbeat while active (its PDOs go on); encoder_counts: the theta1 encoder "
+                           "jumps by offset (rad, in whole counts) and stays there (counts lost or gained); "
+                           "encoder_slip: it loses drift_per_s (rad/s, in whole counts) from start_s on")
     start_s: float = num(0.0, 0.0, 1e6)
     duration_s: float = num(INF, 0.0, INF)
     source: str = choice("CABLE_ANGLE", (*FRAME_SOURCES, "X", "Y", "Z"))
@@ -332,6 +334,8 @@ def from_dict(data: dict[str, Any], source: str = "scenario") -> Scenario:
             problems.append(f"faults[{i}].source = {f.source!r}: a drift acts on {', '.join(DRIFT_SOURCES)}")
         if f.kind in ("offset", "noise", "rail") and f.source not in ANALOGUE:
             problems.append(f"faults[{i}].source = {f.source!r}: {f.kind} acts on {', '.join(ANALOGUE)}")
+        if f.kind in ("encoder_counts", "encoder_slip") and f.source != "CABLE_ANGLE":
+            problems.append(f"faults[{i}].source = {f.source!r}: a {f.kind} acts on CABLE_ANGLE's theta1 encoder")
         if f.kind in ("drive_fault", "drive_stall", "forge", "drive_reboot", "heartbeat_loss") \
                 and f.source not in ("X", "Y", "Z"):
             problems.append(f"faults[{i}].source = {f.source!r}: a {f.kind} needs X, Y or Z")

@@ -47,7 +47,7 @@ from .drives import Feedback, VelocityLoop
 from .operator_model import Operator
 from .plant import Plant
 from .scenario import ANALOGUE, Scenario
-from .sensors import LOAD_CELL_RATING_N, Sensors
+from .sensors import COUNT_RAD, LOAD_CELL_RATING_N, Sensors
 
 #: CiA 301 NMT heartbeat states
 BOOT_UP, STOPPED, OPERATIONAL, PRE_OPERATIONAL = STATE_INITIALISING, STATE_STOPPED, STATE_OPERATIONAL, \
@@ -440,8 +440,14 @@ class Simulator:
 
     def _analogue_faults(self, frames: dict[str, object]) -> None:
         """Offset steps, noise bursts and rails on a source's analogue value, kept
-        inside the DBC's range of that signal."""
+        inside the DBC's range of that signal; counts lost by the theta1 encoder."""
         for f in self.sc.faults:
+            if f.kind in ("encoder_counts", "encoder_slip") and "CABLE_ANGLE" in frames and self._scripted(f):
+                lost = f.offset if f.kind == "encoder_counts" else f.drift_per_s * (self.script_t_s - f.start_s)
+                a = frames["CABLE_ANGLE"]
+                frames["CABLE_ANGLE"] = dataclasses.replace(
+                    a, theta1_enc_rad=a.theta1_enc_rad + round(lost / COUNT_RAD) * COUNT_RAD)
+                continue
             if f.kind not in ("offset", "noise", "rail") or not self._scripted(f) or f.source not in frames:
                 continue
             name = ANALOGUE[f.source]

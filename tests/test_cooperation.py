@@ -529,6 +529,22 @@ def test_uncommissioned_angle_zero_refuses_cooperation(mass_kg):
     assert np.ptp(x) < 0.001
 
 
+def test_a_light_payloads_noisy_force_estimate_does_not_let_an_uncommissioned_zero_in():
+    """10 kg on 2.8 m: the force estimate's noise after homing (the 3 Hz observer settling, the
+    cable's vibration) is +-3 N, and judged on one period it passed below start_force_N for a
+    moment: a Hall offset of 1.15 deg (2 N) was let in and walked the untouched payload 407 mm
+    in 14 s (helper-27). The request is judged on the estimate averaged over 0.05 s (the
+    longer the average, the later a request waiting for a hand taken off goes)."""
+    scn = common.scenario("uncommissioned", 2.8, 4.0, 3, payload={"mass_kg": 10.0}, gantry={"x_m": 1.65},
+                          pendant_events=[{"at_s": 0.8, "mode": "cooperation"}],
+                          angle_sensor={"hall_offset1_rad": 0.02})
+    rec = Lockstep(scn, common.config(INTENT, calibrated=False)).run(4.0)
+    events = [e for _, e in rec.events]
+    assert any(e.startswith("cooperation refused") for e in events), events
+    assert not any("-> COOPERATION" in e for e in events)
+    assert np.ptp([r["px_m"] for r in rec.truth]) < 0.002
+
+
 def _hand_case(pendant_events, hand_until_s=4.0, seconds=4.0, over=None):
     scn = common.scenario("hand", 1.25, seconds, 5,
                           operator=[{"kind": "steady", "start_s": 0.0, "duration_s": hand_until_s, "force_x_N": 3.0}],

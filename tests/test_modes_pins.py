@@ -109,11 +109,29 @@ def test_releasing_the_dead_man_cancels_a_waiting_cooperation_request():
 def test_a_cooperation_request_waits_for_the_hand_off_then_goes():
     start = CONFIG.cooperation.start_force_N
     s = _state(M.IDLE)
+    s.start_force_N = (start + 0.1, 0.0)  # (the estimate's average: a hand held there a while)
     assert _next_mode(s, _inp(), _est(push=start + 0.1), _req(mode=ModeRequest.COOPERATION), CONFIG) == M.IDLE
     assert s.coop_wait == 1
     # the button is not pressed again: the request goes on waiting, and goes once the force is low
     assert _next_mode(s, _inp(), _est(push=start + 0.1), _req(), CONFIG) == M.IDLE and s.coop_wait == 2
-    assert _next_mode(s, _inp(), _est(push=start), _req(), CONFIG) == M.COOPERATION and s.coop_wait == 0
+    periods = 0
+    while _next_mode(s, _inp(), _est(push=0.0), _req(), CONFIG) == M.IDLE:
+        periods += 1
+    assert s.mode == M.IDLE and s.coop_wait == 0  # (_next_mode decides, update_mode enters it)
+    # the average over START_FORCE_TIME_S (25 periods): 0.7 N to 0.6 N in ln(7 / 6) of it, 3.9 periods
+    assert 3 <= periods <= 5
+
+
+def test_a_cooperation_request_is_judged_on_the_force_averaged_not_one_period():
+    """On a light payload the estimate's noise is +-3 N: one period below start_force_N while a
+    2 N offset is read (an uncommissioned Hall) is no hand off."""
+    from firmware.modes import START_FORCE_TIME_S
+    s = _state(M.IDLE)
+    s.start_force_N = (2.0, 0.0)
+    assert _next_mode(s, _inp(), _est(push=0.0), _req(mode=ModeRequest.COOPERATION), CONFIG) == M.IDLE
+    assert _next_mode(s, _inp(), _est(push=2.0), _req(), CONFIG) == M.IDLE
+    n = round(3 * START_FORCE_TIME_S / PERIOD_S)  # nobody there for three of its time constants
+    assert any(_next_mode(s, _inp(), _est(push=0.0), _req(), CONFIG) == M.COOPERATION for _ in range(n))
 
 
 def test_the_paper_law_does_not_wait_for_the_force():
@@ -126,6 +144,7 @@ def test_a_cooperation_request_is_refused_after_its_wait():
     s = _state(M.IDLE)
     limit = round(CONFIG.cooperation.start_wait_s / PERIOD_S)
     s.coop_wait = limit - 1
+    s.start_force_N = (5.0, 0.0)  # (5 N held while it waited)
     _next_mode(s, _inp(), _est(push=5.0), _req(), CONFIG)
     assert s.coop_wait == limit and s.refusal is None
     _next_mode(s, _inp(), _est(push=5.0), _req(), CONFIG)
@@ -137,6 +156,7 @@ def test_a_cooperation_request_is_refused_after_its_wait():
 def test_update_mode_says_a_refusal_in_its_period():
     s = _state(M.IDLE)
     s.coop_wait = round(CONFIG.cooperation.start_wait_s / PERIOD_S)
+    s.start_force_N = (5.0, 0.0)  # (5 N held while it waited)
     assert update_mode(s, _inp(), _est(push=5.0), _req(), CONFIG)[0].startswith("cooperation refused")
 
 

@@ -53,6 +53,11 @@ def detection_limit_s(failure: str, source: str) -> float:
         return P.follow_time_s + 0.05
     if failure == "drift":
         return 1.2
+    if failure in ("encoder counts lost", "encoder slipping"):
+        # the encoder less the Hall averaged over pair_offset_time_s past its limit: 4 counts
+        # (0.36 deg) against 0.2 deg, ln(1 / (1 - 0.2 / 0.36)) = 0.81 time constants; a slip of
+        # 4 counts a second reaches the limit in about 0.56 s plus a time constant
+        return 1.2 * P.pair_offset_time_s + (0.56 if failure == "encoder slipping" else 0.0)
     return P.residual_time_s + 0.05  # rail, offset step, noise burst: within a residual time
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -50,6 +51,9 @@ MODES = {
     },
 }
 
+#: one count of the cable angle encoders (4000 a revolution)
+ENCODER_COUNT_RAD = 2 * math.pi / 4000
+
 SENSORS = ("CABLE_ANGLE", "WINCH_SENSOR", "LOAD_CELL", "ACCELEROMETER")
 DRIVES = ("DRIVE_X_STATUS", "DRIVE_Y_STATUS", "DRIVE_Z_STATUS")
 ALL_SOURCES = (*SENSORS, *DRIVES, "PENDANT")
@@ -64,6 +68,9 @@ FAILURES = {
     "noise burst": ({"kind": "noise"}, (*SENSORS, *DRIVES)),
     "old frames": ({"kind": "old", "delay_cycles": 5}, ALL_SOURCES),
     "drive not following": ({"kind": "drive_stall"}, ("X", "Y", "Z")),
+    # the theta1 encoder losing 4 counts at once (0.36 deg, 2.8 N on 45 kg), or 4 a second
+    "encoder counts lost": ({"kind": "encoder_counts", "offset": -4 * ENCODER_COUNT_RAD}, ("CABLE_ANGLE",)),
+    "encoder slipping": ({"kind": "encoder_slip", "drift_per_s": -4 * ENCODER_COUNT_RAD}, ("CABLE_ANGLE",)),
 }
 
 #: failure sizes by source: what a broken sensor does (far beyond its noise,
@@ -104,7 +111,8 @@ class Outcome:
 def case_scenario(failure: str, source: str, mode: str, seed: int = 21):
     entry, _ = FAILURES[failure]
     fault = {**entry, "source": source, "start_s": FAULT_AT_S}
-    fault.update({k: v for k, v in SIZES.get(source, {}).items() if k in ("drift_per_s", "offset", "noise")})
+    fault.update({k: v for k, v in SIZES.get(source, {}).items()
+                  if k in ("drift_per_s", "offset", "noise") and k not in entry})
     return scenario(f"{failure} {source} {mode}", PAYLOAD_LENGTH_M, FAULT_AT_S + RUN_AFTER_S, seed,
                     faults=[fault], **MODES[mode])
 
