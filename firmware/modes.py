@@ -65,7 +65,7 @@ def lift_inhibited(s, est: Estimates) -> bool:
     return bool(s.faults & INHIBIT_LIFT) or not est.mass_valid
 
 
-#: a cooperation request is judged on the force estimate averaged over this while idle
+#: a cooperation request is judged on the force estimate averaged over this (every period)
 START_FORCE_TIME_S = 0.05
 
 
