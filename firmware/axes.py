@@ -49,9 +49,6 @@ class CartAxis:
         self.calibration = calibration
         self.homing = EncoderHoming(homing_cycles(config), a.homing_max_motion_deg * DEG)
         self._zero_alpha = PERIOD_S / a.zero_track_time_s if a.zero_track_time_s > 0.0 else 0.0
-        #: the zero follows the Hall only while no fault is latched (a sensor found wrong is not
-        #: learned from: after the Hall's fault had gone, the zero it had dragged held the reset)
-        self.zero_tracking = True
         self.kalman = angle_filter(k.model, dt, k.encoder_noise_deg * DEG, k.hall_noise_deg * DEG,
                                   k.pendulum_accel_noise_radps2, k.kinematic_jerk_noise_radps3,
                                   nominal_length_m(config))
@@ -118,11 +115,13 @@ class CartAxis:
         self.homing.reset()
         self.monitor.count = 0
 
-    def estimate_angle(self, frame: CableAngle | None, cart_accel_mps2: float,
-                       length_m: float) -> tuple[float, float, float, bool]:
+    def estimate_angle(self, frame: CableAngle | None, cart_accel_mps2: float, length_m: float,
+                       track_zero: bool = True) -> tuple[float, float, float, bool]:
         """One period of the angle: homing, cross-check and the Kalman filter.
 
-        ``frame`` is this period's fresh angle frame, or None. Returns (angle rad,
+        ``frame`` is this period's fresh angle frame, or None. ``track_zero``: the encoder's zero
+        follows the Hall (not while a fault is latched: a sensor found wrong is not learned from;
+        after the Hall's fault had gone, the zero it had dragged held the reset). Returns (angle rad,
         rate rad/s, encoder less Hall rad, disagreement lasted past its limit)."""
         encoder = hall = None
         disagreement, tripped = 0.0, False
@@ -141,7 +140,7 @@ class CartAxis:
                 encoder = raw + homing.zero_rad
                 disagreement = encoder - hall
                 tripped = self.monitor.step(encoder, hall)
-                homing.track(raw, hall, self._zero_alpha if self.zero_tracking else 0.0, self.monitor.limit)
+                homing.track(raw, hall, self._zero_alpha if track_zero else 0.0, self.monitor.limit)
         if not self.homing.done:
             for obs in self._force_observers:
                 obs.reset(0.0)

@@ -73,7 +73,8 @@ def _start_force(s, est: Estimates) -> None:
     """The force estimate on the payload per axis, averaged over START_FORCE_TIME_S (every
     period, so that a request as soon as the crane is idle has it; it reads 0 until homed)."""
     a = PERIOD_S / START_FORCE_TIME_S
-    s.start_force_N = tuple(m + a * (f - m) for m, f in zip(s.start_force_N, est.operator_force_xy_N))
+    (mx, my), (fx, fy) = s.start_force_N, est.operator_force_xy_N
+    s.start_force_N = (mx + a * (fx - mx), my + a * (fy - my))
 
 
 def _next_mode(s, inp: CycleInputs, est: Estimates, req: PendantRequest, config: Config) -> FirmwareMode:

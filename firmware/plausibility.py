@@ -223,7 +223,8 @@ class Plausibility:
     def _innovation(self, s, inp: CycleInputs, est: Estimates) -> list[str]:
         """The Kalman innovation ratio (a push the model does not know raises it too:
         its limit is set above what pushes give), and the encoder against the Hall
-        normalised by their noise (both see the same angle: only a sensor moves it)."""
+        normalised by their noise (both see the same angle: only a sensor moves it), and
+        their difference averaged (counts lost or gained, a small Hall step)."""
         if "CABLE_ANGLE" not in inp.fresh or not est.angle_ready:
             return []
         out, p = [], self.config

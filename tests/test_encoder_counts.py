@@ -9,8 +9,8 @@ import pytest
 
 from hil_sim.experiments import common
 from hil_sim.lockstep import Lockstep
+from hil_sim.sensors import COUNT_RAD as COUNT
 
-COUNT = 2 * math.pi / 4000
 DT = 0.002
 
 

@@ -141,9 +141,9 @@ def estimate(s, inp: CycleInputs, config: Config) -> Estimates:
     winch_acc = s.winch.accel.step(_velocity(inp.drive_z), s.winch.commanded_accel)
     angle_ready = x.homed and y.homed  # before this period's homing steps
     fresh = inp.cable_angle if "CABLE_ANGLE" in inp.fresh else None
-    x.zero_tracking = y.zero_tracking = not s.faults
-    th1, rate1, enc_hall1, tripped1 = x.estimate_angle(fresh, cart_acc[0], L_ctl)
-    th2, rate2, enc_hall2, tripped2 = y.estimate_angle(fresh, cart_acc[1], L_ctl)
+    track_zero = not s.faults
+    th1, rate1, enc_hall1, tripped1 = x.estimate_angle(fresh, cart_acc[0], L_ctl, track_zero)
+    th2, rate2, enc_hall2, tripped2 = y.estimate_angle(fresh, cart_acc[1], L_ctl, track_zero)
     thetas, rates = (th1, th2), (rate1, rate2)
     homed = x.homed and y.homed  # (after this period's homing steps)
     for ax, p, th in ((x, positions[0], th1), (y, positions[1], th2)):

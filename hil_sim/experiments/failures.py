@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -27,6 +26,7 @@ import numpy as np
 from drivers.dbc import PERIOD_S
 from drivers.frames import FirmwareMode
 from hil_sim.lockstep import Lockstep
+from hil_sim.sensors import COUNT_RAD
 
 from .cases import COOPERATION_AT_S, person
 from .common import config, scenario
@@ -51,9 +51,6 @@ MODES = {
     },
 }
 
-#: one count of the cable angle encoders (4000 a revolution)
-ENCODER_COUNT_RAD = 2 * math.pi / 4000
-
 SENSORS = ("CABLE_ANGLE", "WINCH_SENSOR", "LOAD_CELL", "ACCELEROMETER")
 DRIVES = ("DRIVE_X_STATUS", "DRIVE_Y_STATUS", "DRIVE_Z_STATUS")
 ALL_SOURCES = (*SENSORS, *DRIVES, "PENDANT")
@@ -69,8 +66,8 @@ FAILURES = {
     "old frames": ({"kind": "old", "delay_cycles": 5}, ALL_SOURCES),
     "drive not following": ({"kind": "drive_stall"}, ("X", "Y", "Z")),
     # the theta1 encoder losing 4 counts at once (0.36 deg, 2.8 N on 45 kg), or 4 a second
-    "encoder counts lost": ({"kind": "encoder_counts", "offset": -4 * ENCODER_COUNT_RAD}, ("CABLE_ANGLE",)),
-    "encoder slipping": ({"kind": "encoder_slip", "drift_per_s": -4 * ENCODER_COUNT_RAD}, ("CABLE_ANGLE",)),
+    "encoder counts lost": ({"kind": "encoder_counts", "offset": -4 * COUNT_RAD}, ("CABLE_ANGLE",)),
+    "encoder slipping": ({"kind": "encoder_slip", "drift_per_s": -4 * COUNT_RAD}, ("CABLE_ANGLE",)),
 }
 
 #: failure sizes by source: what a broken sensor does (far beyond its noise,
