@@ -36,17 +36,22 @@ run: setup sysdeps
 # The suite in two passes: what runs simulations in one process (lockstep, deterministic) on
 # $(WORKERS) pytest-xdist workers; then, one at a time, what starts the programs as deployed
 # (real-time loops, namespaces, user-mode Linux, the benches, the command lines), which want the
-# cores (the real-time HIL runs last: the user-mode Linux lockstep batch, started at collection,
-# runs on the second core beside the rest of this pass). WORKERS=0: the first pass in one process.
+# cores (the real-time HIL runs last). The user-mode Linux lockstep batch (deterministic, about
+# six minutes) starts before the first pass, beside it (tests/early.py), and the second pass
+# takes its result from $(EARLY_DIR). WORKERS=0: the first pass in one process.
 WORKERS ?= 2
 SERIAL_TESTS := tests/test_back2back.py tests/test_benches.py tests/test_cli_bad_input.py tests/test_live_loop.py \
                 tests/test_sim_process.py tests/test_hil.py
 
+EARLY_DIR := build/test/early
+
 test: setup sysdeps
 	$(BIN)/ruff check .
-	@rc=0; \
+	@rc=0; rm -rf $(EARLY_DIR); mkdir -p $(EARLY_DIR); \
+	$(BIN)/python tests/early.py --out $(EARLY_DIR) tests/test_hil.py >$(EARLY_DIR)/log 2>&1 & early=$$!; \
 	$(BIN)/python -m pytest -q --durations=15 -n $(WORKERS) $(addprefix --ignore=,$(SERIAL_TESTS)) || rc=$$?; \
-	$(BIN)/python -m pytest -q --durations=10 $(SERIAL_TESTS) || rc=$$?; \
+	CRANE_EARLY_DIR=$(EARLY_DIR) $(BIN)/python -m pytest -q --durations=10 $(SERIAL_TESTS) || rc=$$?; \
+	kill $$early 2>/dev/null; wait; \
 	exit $$rc
 
 # The fusion method's confidences from data: each vertical term against the simulator's truth

@@ -15,6 +15,21 @@ test of the suite checks the invariants, not only the tests written for them.
                 length homed
     wall        at or beyond a virtual wall, no command further out
     stop        a controlled stop never commands more speed than it had
+    intent      no motion without intent, judged on the simulator's truth (per axis,
+                the payload's position and the operator's force on it): while the drives
+                are enabled outside the autonomous mode and nobody touches the payload
+                along an axis, once it has been still for STILL_S (its speed below
+                STILL_MPS), it is no further than INTENT_M back from the furthest point it
+                reached along the way it was carried when he let go (walk-back: payload
+                and cart moving the same way; let go swinging about a cart at rest, or
+                leaning on a wall, its swing back under the cart is not judged), and
+                from then on no further than INTENT_M from where it first came to rest (a
+                sensor offset, a slow drift, a payload added or removed, a hand on the load
+                when float started). Vertically it is the cable's length that is judged
+                (the winch: a lean lifts the payload by L theta^2 / 2, a payload added
+                stretches the rope), untouched meaning no force on the payload at all (a
+                push along a leaning cable is one in float). A touch, a disabled drive or
+                an autonomous move starts the judgement again.
 """
 from __future__ import annotations
 
@@ -24,6 +39,51 @@ from firmware.config import Config
 
 #: rounding of the commands on the wire (0.1 mm/s) and of float arithmetic
 _EPS = 1.5e-4
+
+#: intent: "beyond a few mm" (SPEC 14.1; issue 14's walk-back target is 5 mm)
+INTENT_M = 0.005
+#: intent: the payload counts as still after this long below STILL_MPS (a swing left of
+#: more than about 3 mm on the longest cable keeps it moving faster)
+STILL_S = 0.5
+STILL_MPS = 0.005
+#: intent: below this the operator's force along an axis is no touch (N)
+TOUCH_N = 0.01
+#: intent: the payload's speed along an axis when he lets go, below which it had no way
+MOVING_MPS = 0.002
+_JUDGED_MODES = frozenset((FirmwareMode.IDLE, FirmwareMode.COOPERATION, FirmwareMode.CONTROLLED_STOP,
+                           FirmwareMode.FLOAT_ONLY))
+
+
+class _Untouched:
+    """The judgement of one axis since the operator last let go (SPEC 14.1)."""
+
+    __slots__ = ("way", "furthest", "rest", "still", "told")
+
+    def __init__(self, position: float, speed: float, cart_speed: float):
+        # carried (the cart moving too, the same way), not a swing about a cart at rest
+        carried = abs(speed) > MOVING_MPS and abs(cart_speed) > MOVING_MPS and speed * cart_speed > 0
+        self.way = (1.0 if speed > 0 else -1.0) if carried else 0.0
+        self.furthest = self.way * position
+        self.rest: float | None = None
+        self.still = 0
+        self.told = False
+
+    def step(self, position: float, speed: float, still_periods: int) -> str | None:
+        """One period; a violation's text, once per judgement."""
+        self.furthest = max(self.furthest, self.way * position)
+        self.still = self.still + 1 if abs(speed) < STILL_MPS else 0
+        if self.still < still_periods or self.told:
+            return None
+        if self.rest is None:  # come to rest after the let-go
+            self.rest = position
+        back = self.furthest - self.way * position  # (at rest, or walking back slower than STILL_MPS)
+        if self.way != 0.0 and back > INTENT_M:
+            self.told = True
+            return f"walked back {back * 1000:.1f} mm after the let-go"
+        if abs(position - self.rest) > INTENT_M:
+            self.told = True
+            return f"moved {(position - self.rest) * 1000:+.1f} mm by itself from rest"
+        return None
 
 
 class InvariantChecker:
@@ -41,14 +101,20 @@ class InvariantChecker:
         self._was_stopping = False
         self.violations: list[tuple[int, str]] = []
         self.periods = 0
+        self._untouched: list[_Untouched | None] = [None, None, None]
+        self._still_periods = round(STILL_S / PERIOD_S)
 
     def _bad(self, cycle: int, what: str) -> None:
         if len(self.violations) < 100:
             self.violations.append((cycle, what))
 
-    def observe(self, cycle: int, state, outputs, positions: tuple[float, float, float]) -> None:
+    def observe(self, cycle: int, state, outputs, positions: tuple[float, float, float],
+                payload=None) -> None:
         """One period: the state after ``step``, its outputs, and the axes' positions
-        as the firmware saw them (carts, cable length)."""
+        as the firmware saw them (carts, cable length); ``payload``: the simulator's truth,
+        per axis (x, y: the payload's position, its speed, the operator's force on it, the
+        cart's speed; z: minus the cable's length, minus its rate twice, the operator's whole
+        force), for the intent check (None: not judged)."""
         self.periods += 1
         cmds = tuple(c.target_velocity_mps for c in outputs.commands)
         enabled = outputs.commands[0].control_word == int(CW_ENABLE_OPERATION)
@@ -72,6 +138,21 @@ class InvariantChecker:
                 self._bad(cycle, f"stop: {axis} sped up during a controlled stop ({v:+.4f} m/s)")
         if enabled and not all(ax.homed for ax in state.axes):
             self._bad(cycle, "homing: drives enabled with the angle or the cable length unhomed")
+        if payload is not None:
+            self._intent(cycle, state, enabled, payload)
         self._previous = cmds
         self._was_enabled = enabled
         self._was_stopping = state.mode == FirmwareMode.CONTROLLED_STOP
+
+    def _intent(self, cycle: int, state, enabled: bool, payload) -> None:
+        judged = enabled and state.mode in _JUDGED_MODES
+        for i, (position, speed, force, cart_speed) in enumerate(payload):
+            u = self._untouched[i]
+            if not judged or abs(force) > TOUCH_N:
+                self._untouched[i] = None
+                continue
+            if u is None:
+                self._untouched[i] = u = _Untouched(position, speed, cart_speed)
+            what = u.step(position, speed, self._still_periods)
+            if what is not None:
+                self._bad(cycle, f"intent: {'XYZ'[i]} untouched {what} (mode {FirmwareMode(state.mode).name})")

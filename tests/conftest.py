@@ -73,8 +73,55 @@ def register_early(name: str, nodeid_prefix: str, fn) -> None:
     """``fn(out, on_start)`` (``on_start(pid)`` with its subprocess's process group, so
     that the session's end can kill it) runs in the background from the end of collection on when a selected
     test's node ID starts with ``nodeid_prefix`` (the user-mode Linux lockstep batch: its
-    own kernel on the second core while the rest of the suite runs on the first)."""
+    own kernel on the second core while the rest of the suite runs on the first). With
+    CRANE_EARLY_DIR set and a folder of the batch's name in it, the batch was started before
+    this pytest (tests/early.py, by make test) and its result is waited for there."""
     EARLY[name] = (nodeid_prefix, fn)
+
+
+class _Handed:
+    """An early batch that ``make test`` started before this pytest (tests/early.py, its
+    folder in CRANE_EARLY_DIR): waited for by its result file."""
+
+    def __init__(self, folder: Path):
+        self.out = folder
+
+    def cancel(self) -> None:  # (make test stops it)
+        pass
+
+    def result(self, timeout_s: float):
+        import time
+
+        from drivers.uml import UmlResult
+
+        end = time.monotonic() + timeout_s
+        done, error = self.out / "result.json", self.out / "error"
+        while not done.exists():
+            if error.exists():
+                raise RuntimeError(f"the early batch in {self.out}: {error.read_text()}")
+            if time.monotonic() > end or not _alive(self.out / "pid"):
+                if done.exists():
+                    break
+                raise TimeoutError(f"the early batch in {self.out} ended without a result, or still runs "
+                                   f"after {timeout_s:g} s")
+            time.sleep(0.5)
+        data = json.loads(done.read_text())
+        return None if data.get("none") else UmlResult(**data)
+
+
+def _alive(pid_file: Path) -> bool:
+    """The process named in ``pid_file`` still runs (no file yet: the launcher is starting)."""
+    try:
+        pid = int(pid_file.read_text())
+    except (OSError, ValueError):
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass
+    return True
 
 
 def early(name: str, timeout_s: float):
@@ -94,9 +141,14 @@ def wait_for_early_batches(timeout_s: float) -> None:
 
 
 def pytest_collection_finish(session):
+    handed = os.environ.get("CRANE_EARLY_DIR", "")
     for name, (prefix, fn) in EARLY.items():
         if name not in _started and any(item.nodeid.startswith(prefix) for item in session.items):
-            _started[name] = _Background(fn, session.config._tmp_path_factory.mktemp(name))
+            folder = Path(handed) / name if handed else None
+            if folder is not None and folder.is_dir():
+                _started[name] = _Handed(folder)
+            else:
+                _started[name] = _Background(fn, session.config._tmp_path_factory.mktemp(name))
 
 
 def pytest_sessionfinish(session, exitstatus):
@@ -120,6 +172,10 @@ def pytest_collection_modifyitems(config, items):
 def pytest_configure(config):
     config.addinivalue_line("markers", "breaks_invariants: the test makes the firmware's commands break a SPEC 14 "
                                        "invariant on purpose (the shared checker does not fail it)")
+    config.addinivalue_line("markers", "known_violation(kind, why): the run breaks the invariant ``kind`` (its "
+                                       "violations' prefix, e.g. intent) in a way the README lists as not met; the "
+                                       "checker still fails every other kind, and fails the test if ``kind`` is not "
+                                       "broken any more (the mark is then to go)")
 
 
 @pytest.fixture(autouse=True)
@@ -140,4 +196,10 @@ def _invariants_hold_on_every_lockstep_run(request, monkeypatch):
     if request.node.get_closest_marker("breaks_invariants"):
         return
     broken = [v for ls in made for v in ls.violations]
+    known = request.node.get_closest_marker("known_violation")
+    if known is not None:
+        kind = known.args[0] + ":"
+        assert any(what.startswith(kind) for _, what in broken), \
+            f"marked known_violation({known.args[0]!r}) but no such violation any more: {known.args[1]}"
+        broken = [v for v in broken if not v[1].startswith(kind)]
     assert not broken, f"SPEC 14 invariants broken in a lockstep run: {broken[:5]}"

@@ -886,6 +886,8 @@ def test_in_a_stop_the_lean_brakes_the_payloads_speed_error():
     assert _lean(ax, 0.2, -0.1, 0.19, 2.0) == pytest.approx((0.02 + 0.1 - k * 0.01) / G)
 
 
+@pytest.mark.known_violation("intent", "a Hall noise of 3 times and a vibration of 4 times the"
+                                       " datasheet's walk 45 kg on 2.8 m 12-18 mm: README")
 @pytest.mark.parametrize("seed", [1, 2])
 def test_untouched_with_a_noisy_hall_the_encoder_zero_is_refined_and_it_stays(seed):
     """1 deg of Hall noise and 0.2 deg of 9 Hz vibration (three and four times the datasheet's):

@@ -45,6 +45,7 @@ def test_a_slipping_encoder_is_a_fault():
     assert moved < 0.015  # (816 mm without the check, a count every 0.5 s)
 
 
+@pytest.mark.known_violation("intent", "2 counts are below the encoder check and walk 45 kg 7.9 mm: README")
 def test_two_counts_are_below_the_check_and_move_a_few_millimetres():
     """The limit (0.2 deg) is above 2 counts (0.18): they read as 1.4 N on 45 kg, past the 1 N
     deadband, until the encoder's zero has followed the Hall back; the payload moves a few

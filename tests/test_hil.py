@@ -42,8 +42,9 @@ def _lockstep_batch(out: Path, on_start=None):
                    timeout_s=900, on_start=on_start)
 
 
-# lockstep is deterministic, so it needs no quiet machine: its batch (about three minutes)
-# starts at the end of collection and runs on the second core beside the rest of the suite
+# lockstep is deterministic, so it needs no quiet machine: its batch (about six minutes) starts
+# at the end of collection and runs on the second core beside the rest of the suite, or under
+# make test before the first pass, beside it (tests/early.py; this pass finds it in CRANE_EARLY_DIR)
 register_early("hil-lockstep", "tests/test_hil.py::test_lockstep_over_socketcan_in_uml", _lockstep_batch)
 
 

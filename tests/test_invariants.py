@@ -59,3 +59,73 @@ def test_further_out_at_a_wall_is_caught(x, v, bad):
 def test_speeding_up_in_a_stop_is_caught():
     s = _state(FirmwareMode.CONTROLLED_STOP)
     assert any(x.startswith("stop") for x in _run([_out(0.5), _out(0.5 + A / 2)], state=s))
+
+
+# -- intent (SPEC 14.1): the payload's truth, per axis (position, speed, operator force, cart speed)
+
+def _payload_run(xs, vs, forces=None, carts=None, word=CW_ENABLE_OPERATION, mode=FirmwareMode.COOPERATION,
+                 axis=0):
+    """A run of ``len(xs)`` periods along one axis (the others still and untouched)."""
+    c = InvariantChecker(CFG)
+    forces = forces if forces is not None else [0.0] * len(xs)
+    carts = carts if carts is not None else vs
+    for k, (x, v, f, vc) in enumerate(zip(xs, vs, forces, carts)):
+        row = [(0.0, 0.0, 0.0, 0.0)] * 3
+        row[axis] = (x, v, f, vc)
+        c.observe(k, _state(mode), _out(0.0, word=word), MID, tuple(row))
+    return [w for _, w in c.violations if w.startswith("intent")]
+
+
+def _profile(segments):
+    """Positions and speeds of constant-speed segments [(seconds, m/s), ...] from 0."""
+    xs, vs, x = [], [], 0.0
+    for seconds, v in segments:
+        for _ in range(round(seconds / PERIOD_S)):
+            x += v * PERIOD_S
+            xs.append(x)
+            vs.append(v)
+    return xs, vs
+
+
+STILL = 1.0  # s at rest, past STILL_S
+
+
+@pytest.mark.parametrize("back_mps,bad", [(-0.003, True), (-0.0008, False)])
+def test_a_walk_back_after_the_let_go_is_caught(back_mps, bad):
+    """Let go at 0.2 m/s, coasting on 0.1 m, then back 6 mm (2 s at 3 mm/s, below the still
+    speed) or 1.6 mm: more than INTENT_M back from the furthest point is a violation."""
+    xs, vs = _profile([(0.5, 0.2), (2.0, back_mps), (STILL, 0.0)])
+    out = _payload_run(xs, vs)
+    assert bool(out) == bad and all("walked back" in o and "X" in o for o in out), out
+
+
+def test_a_creep_from_rest_is_caught_and_a_rest_is_not():
+    xs, vs = _profile([(STILL, 0.0), (4.0, 0.002)])  # 8 mm at 2 mm/s, every period "still"
+    out = _payload_run(xs, vs)
+    assert len(out) == 1 and "moved +" in out[0]
+    xs, vs = _profile([(STILL, 0.0), (4.0, 0.001)])  # 4 mm
+    assert _payload_run(xs, vs) == []
+
+
+def test_a_swing_about_a_cart_at_rest_is_not_a_walk_back():
+    """Let go leaning on a wall, or swinging about a cart the IDLE mode holds: the payload
+    comes back under the cart, which is physics, not the firmware; judged from its rest on."""
+    xs, vs = _profile([(0.5, -0.1), (0.2, 0.05), (STILL, 0.0)])  # 10 mm back
+    assert _payload_run(xs, vs, carts=[0.0] * len(xs)) == []
+    assert _payload_run(xs, vs) != []  # carried (the cart moving with it): a walk-back
+
+
+def test_a_touch_a_disabled_drive_or_an_autonomous_move_starts_the_judgement_again():
+    xs, vs = _profile([(STILL, 0.0), (1.0, 0.01), (STILL, 0.0)])  # 10 mm between two rests
+    assert _payload_run(xs, vs) != []
+    n = round(STILL / PERIOD_S)
+    pushed = [0.0] * n + [1.0] * (len(xs) - 2 * n) + [0.0] * n
+    assert _payload_run(xs, vs, forces=pushed) == []
+    assert _payload_run(xs, vs, word=CW_SHUTDOWN) == []
+    assert _payload_run(xs, vs, mode=FirmwareMode.AUTONOMOUS) == []
+
+
+def test_the_winch_is_judged_too():
+    xs, vs = _profile([(STILL, 0.0), (2.0, 0.004)])  # the cable shortened 8 mm, untouched
+    out = _payload_run(xs, vs, axis=2)
+    assert len(out) == 1 and out[0].startswith("intent: Z")

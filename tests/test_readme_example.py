@@ -4,6 +4,8 @@ import io
 import re
 from pathlib import Path
 
+import pytest
+
 README = Path(__file__).resolve().parent.parent / "README.md"
 
 
@@ -13,6 +15,8 @@ def _example() -> str:
     return re.search(r"```python\n(.*?)```", section, re.S).group(1)
 
 
+@pytest.mark.known_violation("intent", "the paper's law (its experiment reproduced) walks the cart back"
+                                       " after a push: README, issue 14")
 def test_the_readme_example_runs_and_settles_within_the_papers_times():
     code = _example()
     assert len(code.strip().splitlines()) <= 14  # a short example, as promised
