@@ -2,6 +2,7 @@ import json
 import os
 import signal
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -90,8 +91,6 @@ class _Handed:
         pass
 
     def result(self, timeout_s: float):
-        import time
-
         from drivers.uml import UmlResult
 
         end = time.monotonic() + timeout_s
