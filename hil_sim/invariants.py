@@ -101,8 +101,7 @@ class InvariantChecker:
         self._was_stopping = False
         self.violations: list[tuple[int, str]] = []
         self.periods = 0
-        self._untouched: list[_Untouched | None] = [None, None, None]
-        self._still_periods = round(STILL_S / PERIOD_S)
+        self._intent = IntentCheck()
 
     def _bad(self, cycle: int, what: str) -> None:
         if len(self.violations) < 100:
@@ -139,20 +138,55 @@ class InvariantChecker:
         if enabled and not all(ax.homed for ax in state.axes):
             self._bad(cycle, "homing: drives enabled with the angle or the cable length unhomed")
         if payload is not None:
-            self._intent(cycle, state, enabled, payload)
+            for what in self._intent.step(state.mode, enabled, payload):
+                self._bad(cycle, what)
         self._previous = cmds
         self._was_enabled = enabled
         self._was_stopping = state.mode == FirmwareMode.CONTROLLED_STOP
 
-    def _intent(self, cycle: int, state, enabled: bool, payload) -> None:
-        judged = enabled and state.mode in _JUDGED_MODES
+
+
+class IntentCheck:
+    """SPEC 14.1 over a run, one period (or one recorded row ``dt_s`` apart) at a time: the
+    checker's ``intent`` (the module's docstring); also run on the two-process HIL runs'
+    records (``intent_of_record``)."""
+
+    def __init__(self, dt_s: float = PERIOD_S):
+        self._untouched: list[_Untouched | None] = [None, None, None]
+        self._still_periods = max(1, round(STILL_S / dt_s))
+
+    def step(self, mode, enabled: bool, payload) -> list[str]:
+        """``payload`` as InvariantChecker.observe takes it; the violations' texts."""
+        judged = enabled and mode in _JUDGED_MODES
+        found = []
         for i, (position, speed, force, cart_speed) in enumerate(payload):
             u = self._untouched[i]
-            if not judged or abs(force) > TOUCH_N:
+            if not judged or not abs(force) <= TOUCH_N:  # (a NaN force: no judgement)
                 self._untouched[i] = None
                 continue
             if u is None:
                 self._untouched[i] = u = _Untouched(position, speed, cart_speed)
             what = u.step(position, speed, self._still_periods)
             if what is not None:
-                self._bad(cycle, f"intent: {'XYZ'[i]} untouched {what} (mode {FirmwareMode(state.mode).name})")
+                found.append(f"intent: {'XYZ'[i]} untouched {what} (mode {FirmwareMode(mode).name})")
+        return found
+
+
+def intent_of_record(truth: list[dict], modes: list[tuple[float, float]]) -> list[tuple[float, str]]:
+    """The intent check over a recorded run (hil_sim.bench's truth.csv rows, every period,
+    and the firmware's mode at times ``modes`` [(t_s, mode)], sorted, as its signals.csv
+    has it): [(t_s, violation)]. A drive is enabled when the truth says operation_enabled."""
+    if len(truth) < 2:
+        return []
+    check = IntentCheck(truth[1]["t_s"] - truth[0]["t_s"])
+    found, k, mode = [], 0, FirmwareMode.STARTUP
+    for r in truth:
+        while k < len(modes) and modes[k][0] <= r["t_s"] + 1e-9:
+            mode = FirmwareMode(int(modes[k][1]))
+            k += 1
+        enabled = r["drive_x"] == "operation_enabled"
+        fx, fy, fz = r["force_x_N"], r["force_y_N"], r["force_z_N"]
+        payload = ((r["px_m"], r["vpx_mps"], fx, r["vx_mps"]), (r["py_m"], r["vpy_mps"], fy, r["vy_mps"]),
+                   (-r["length_m"], -r["length_rate_mps"], abs(fx) + abs(fy) + abs(fz), -r["length_rate_mps"]))
+        found += [(r["t_s"], what) for what in check.step(mode, enabled, payload)]
+    return found

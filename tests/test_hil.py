@@ -23,6 +23,7 @@ from drivers.dbc import PERIOD_S
 from drivers.tracelog import read_trace
 from firmware.config import load as load_config
 from firmware.outputs import command_of_pdo
+from hil_sim.invariants import intent_of_record
 
 HERE = Path(__file__).resolve().parent
 BATCH = HERE / "hil_batch.py"
@@ -125,6 +126,13 @@ def _commands_within_limits(rec: Record):
             # advanced by the time that passed); 2e-4 leaves room for the wire's resolution
             elapsed = max(PERIOD_S, tb - ta + PERIOD_S / 2)
             assert abs(b.target_velocity_mps - a.target_velocity_mps) <= a_max * elapsed + 2e-4, axis
+
+
+def _no_motion_without_intent(rec: Record):
+    """SPEC 14.1 on the two-process run, as on every lockstep run in one process (the
+    shared checker's intent, on the simulator's truth and the firmware's modes)."""
+    found = intent_of_record(rec.truth, [(r["t_s"], r["mode"]) for r in rec.signals])
+    assert not found, found[:5]
 
 
 def _stopped_under_control(rec: Record, fault: str, first: tuple[str, ...] = ()):
@@ -302,6 +310,7 @@ def test_realtime_over_udp_multicast(realtime_runs, case):
     rec = Record(realtime_runs / case)
     CHECKS[case](rec)
     _commands_within_limits(rec)
+    _no_motion_without_intent(rec)
 
 
 @pytest.mark.parametrize("case", LOCKSTEP_CASES)
@@ -312,3 +321,4 @@ def test_lockstep_over_socketcan_in_uml(lockstep_runs, case):
     assert rec.summary["bus"] == "socketcan:vcan0" and rec.summary["clock"] == "lockstep"
     CHECKS[case](rec)
     _commands_within_limits(rec)
+    _no_motion_without_intent(rec)

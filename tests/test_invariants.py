@@ -6,7 +6,7 @@ import pytest
 from drivers.dbc import PERIOD_S
 from drivers.frames import CW_ENABLE_OPERATION, CW_SHUTDOWN, DriveCommand, FirmwareMode
 from firmware.config import Config
-from hil_sim.invariants import InvariantChecker
+from hil_sim.invariants import InvariantChecker, intent_of_record
 
 CFG = Config()
 A = CFG.limits.acceleration_max_mps2 * PERIOD_S
@@ -129,3 +129,22 @@ def test_the_winch_is_judged_too():
     xs, vs = _profile([(STILL, 0.0), (2.0, 0.004)])  # the cable shortened 8 mm, untouched
     out = _payload_run(xs, vs, axis=2)
     assert len(out) == 1 and out[0].startswith("intent: Z")
+
+
+def _record(xs, vs, drive="operation_enabled"):
+    rows = []
+    for k, (x, v) in enumerate(zip(xs, vs)):
+        rows.append({"t_s": (k + 1) * PERIOD_S, "px_m": x, "vpx_mps": v, "vx_mps": v, "py_m": 1.0, "vpy_mps": 0.0,
+                     "vy_mps": 0.0, "length_m": 1.2, "length_rate_mps": 0.0, "force_x_N": 0.0, "force_y_N": 0.0,
+                     "force_z_N": 0.0, "drive_x": drive})
+    return rows
+
+
+def test_a_recorded_two_process_run_is_judged_as_a_lockstep_run():
+    """The HIL runs' records (truth every period, the firmware's mode every 10 ms)."""
+    xs, vs = _profile([(STILL, 0.0), (4.0, 0.002)])
+    modes = [(k * 0.01, float(FirmwareMode.IDLE if k < 20 else FirmwareMode.COOPERATION)) for k in range(500)]
+    found = intent_of_record(_record(xs, vs), modes)
+    assert len(found) == 1 and "X untouched moved +" in found[0][1] and found[0][0] > STILL
+    assert intent_of_record(_record(xs, vs, drive="switch_on_disabled"), modes) == []
+    assert intent_of_record(_record(xs, vs), [(0.0, float(FirmwareMode.AUTONOMOUS))]) == []
