@@ -18,36 +18,48 @@ test of the suite checks the invariants, not only the tests written for them.
     intent      no motion without intent, judged on the simulator's truth (per axis,
                 the payload's position and the operator's force on it): while the drives
                 are enabled outside the autonomous mode and nobody touches the payload
-                along an axis, once it has been still for STILL_S (its speed below
-                STILL_MPS), it is no further than INTENT_M back from the furthest point it
-                reached along the way it was carried when he let go (walk-back: payload
-                and cart moving the same way; let go swinging about a cart at rest, or
-                leaning on a wall, its swing back under the cart is not judged), and
-                from then on no further than INTENT_M from where it first came to rest (a
-                sensor offset, a slow drift, a payload added or removed, a hand on the load
-                when float started). Vertically it is the cable's length that is judged
-                (the winch: a lean lifts the payload by L theta^2 / 2, a payload added
-                stretches the rope), untouched meaning no force on the payload at all (a
-                push along a leaning cable is one in float). A touch, a disabled drive or
-                an autonomous move starts the judgement again.
+                along an axis (below TOUCH_N), whenever it hangs settled under the cart
+                (its swing about the cart below SWING_M) it is no further than INTENT_M
+                back from the furthest point it reached (inside the walls) along the way
+                it was carried when he let go (payload and cart moving the same way), and
+                no further than INTENT_M from where it came to rest: where he let go of it
+                if it was settled then, else where it first settled (let go swinging about a
+                cart at rest, or leaning on a wall), or, let go while carried, where it was
+                first settled and below STILL_MPS for STILL_S. Vertically the cable's length
+                is judged (the winch has no swing; a lean lifts the payload by L theta^2 / 2,
+                a payload added stretches the rope), untouched meaning no force on the
+                payload at all (a push along a leaning cable is one in float). A touch, a
+                disabled drive or an autonomous move starts the judgement again. Not judged:
+                motion that a fault's stop and disabled drives end before it settles.
 """
 from __future__ import annotations
+
+import math
 
 from drivers.dbc import PERIOD_S
 from drivers.frames import CW_ENABLE_OPERATION, FirmwareMode
 from firmware.config import Config
+from firmware.units import G
 
 #: rounding of the commands on the wire (0.1 mm/s) and of float arithmetic
 _EPS = 1.5e-4
 
 #: intent: "beyond a few mm" (SPEC 14.1; issue 14's walk-back target is 5 mm)
 INTENT_M = 0.005
-#: intent: the payload counts as still after this long below STILL_MPS (a swing left of
-#: more than about 3 mm on the longest cable keeps it moving faster)
+#: intent: the payload hangs settled under the cart when its swing about it (the amplitude
+#: from its offset and its speed against the cart's, sqrt(d^2 + (v / omega)^2)) is below this
+#: (helper-28: a swing of 3-6 mm passed below 5 mm/s for 0.5 s at each turning point, which
+#: an earlier speed-only rest took for rest, and the next turning point for 5 mm of motion)
+SWING_M = 0.002
+#: intent: the cart's speed in that swing is its mean over this (a light payload's cart
+#: jitters at the cable vibration's 9 Hz, +-20 mm/s, which the payload does not follow)
+CART_SPEED_TAU_S = 0.2
+#: intent: settled and below STILL_MPS for STILL_S, a payload let go while carried is at rest
 STILL_S = 0.5
 STILL_MPS = 0.005
-#: intent: below this the operator's force along an axis is no touch (N)
-TOUCH_N = 0.01
+#: intent: below this the operator's force is no intent (N; half the cooperation's deadband:
+#: helper-28's 0.02 N touch let a 65 mm walk-back pass)
+TOUCH_N = 0.5
 #: intent: the payload's speed along an axis when he lets go, below which it had no way
 MOVING_MPS = 0.002
 _JUDGED_MODES = frozenset((FirmwareMode.IDLE, FirmwareMode.COOPERATION, FirmwareMode.CONTROLLED_STOP,
@@ -57,30 +69,40 @@ _JUDGED_MODES = frozenset((FirmwareMode.IDLE, FirmwareMode.COOPERATION, Firmware
 class _Untouched:
     """The judgement of one axis since the operator last let go (SPEC 14.1)."""
 
-    __slots__ = ("way", "furthest", "rest", "still", "told")
+    __slots__ = ("way", "furthest", "rest", "still", "told", "lo", "hi")
 
-    def __init__(self, position: float, speed: float, cart_speed: float):
+    def __init__(self, position: float, speed: float, cart_speed: float, lo: float, hi: float,
+                 settled: bool):
         # carried (the cart moving too, the same way), not a swing about a cart at rest
         carried = abs(speed) > MOVING_MPS and abs(cart_speed) > MOVING_MPS and speed * cart_speed > 0
         self.way = (1.0 if speed > 0 else -1.0) if carried else 0.0
-        self.furthest = self.way * position
-        self.rest: float | None = None
+        self.lo, self.hi = lo, hi
+        self.furthest = self.way * self._inside(position)
+        # no way and settled: at rest where he let go (a winch has no swing: always)
+        self.rest: float | None = position if self.way == 0.0 and settled else None
         self.still = 0
         self.told = False
 
-    def step(self, position: float, speed: float, still_periods: int) -> str | None:
+    def _inside(self, position: float) -> float:
+        """Clipped to the walls: a payload let go leaning past a wall swings back under the
+        cart held at it (physics, not a walk-back)."""
+        return min(max(position, self.lo), self.hi)
+
+    def step(self, position: float, speed: float, settled: bool, still_periods: int) -> str | None:
         """One period; a violation's text, once per judgement."""
-        self.furthest = max(self.furthest, self.way * position)
-        self.still = self.still + 1 if abs(speed) < STILL_MPS else 0
-        if self.still < still_periods or self.told:
+        inside = self._inside(position)
+        self.furthest = max(self.furthest, self.way * inside)
+        if not settled or self.told:
+            self.still = 0
             return None
-        if self.rest is None:  # come to rest after the let-go
-            self.rest = position
-        back = self.furthest - self.way * position  # (at rest, or walking back slower than STILL_MPS)
+        self.still = self.still + 1 if abs(speed) < STILL_MPS else 0
+        if self.rest is None and (self.way == 0.0 or self.still >= still_periods):
+            self.rest = position  # (let go swinging about a cart at rest: from where it settles)
+        back = self.furthest - self.way * inside
         if self.way != 0.0 and back > INTENT_M:
             self.told = True
             return f"walked back {back * 1000:.1f} mm after the let-go"
-        if abs(position - self.rest) > INTENT_M:
+        if self.rest is not None and abs(position - self.rest) > INTENT_M:
             self.told = True
             return f"moved {(position - self.rest) * 1000:+.1f} mm by itself from rest"
         return None
@@ -101,19 +123,20 @@ class InvariantChecker:
         self._was_stopping = False
         self.violations: list[tuple[int, str]] = []
         self.periods = 0
-        self._intent = IntentCheck()
+        self._intent = IntentCheck(config)
 
     def _bad(self, cycle: int, what: str) -> None:
         if len(self.violations) < 100:
             self.violations.append((cycle, what))
 
     def observe(self, cycle: int, state, outputs, positions: tuple[float, float, float],
-                payload=None) -> None:
+                payload=None, carts=None, length_m: float = math.nan) -> None:
         """One period: the state after ``step``, its outputs, and the axes' positions
         as the firmware saw them (carts, cable length); ``payload``: the simulator's truth,
         per axis (x, y: the payload's position, its speed, the operator's force on it, the
         cart's speed; z: minus the cable's length, minus its rate twice, the operator's whole
-        force), for the intent check (None: not judged)."""
+        force), for the intent check (None: not judged), with the carts' true positions
+        ``carts`` and the cable's true length (the payload's swing about the carts)."""
         self.periods += 1
         cmds = tuple(c.target_velocity_mps for c in outputs.commands)
         enabled = outputs.commands[0].control_word == int(CW_ENABLE_OPERATION)
@@ -138,7 +161,7 @@ class InvariantChecker:
         if enabled and not all(ax.homed for ax in state.axes):
             self._bad(cycle, "homing: drives enabled with the angle or the cable length unhomed")
         if payload is not None:
-            for what in self._intent.step(state.mode, enabled, payload):
+            for what in self._intent.step(state.mode, enabled, payload, carts, length_m):
                 self._bad(cycle, what)
         self._previous = cmds
         self._was_enabled = enabled
@@ -151,34 +174,57 @@ class IntentCheck:
     checker's ``intent`` (the module's docstring); also run on the two-process HIL runs'
     records (``intent_of_record``)."""
 
-    def __init__(self, dt_s: float = PERIOD_S):
+    def __init__(self, config: Config, dt_s: float = PERIOD_S):
+        lim, g = config.limits, config.geometry
+        self._walls = ((lim.wall_margin_m, g.workspace_x_m - lim.wall_margin_m),
+                       (lim.wall_margin_m, g.workspace_y_m - lim.wall_margin_m), (-math.inf, math.inf))
         self._untouched: list[_Untouched | None] = [None, None, None]
         self._still_periods = max(1, round(STILL_S / dt_s))
+        self._alpha = min(1.0, dt_s / CART_SPEED_TAU_S)
+        self._cart_speed = [0.0, 0.0]
+        self._bad_truth = False
 
-    def step(self, mode, enabled: bool, payload) -> list[str]:
-        """``payload`` as InvariantChecker.observe takes it; the violations' texts."""
+    def step(self, mode, enabled: bool, payload, carts=None, length_m: float = math.nan) -> list[str]:
+        """``payload`` as InvariantChecker.observe takes it, ``carts`` the carts' positions
+        (x, y) and ``length_m`` the cable's (their swing: None, no swing judged); the
+        violations' texts."""
         judged = enabled and mode in _JUDGED_MODES
         found = []
+        omega = math.sqrt(G / length_m) if length_m > 0.0 else math.nan
         for i, (position, speed, force, cart_speed) in enumerate(payload):
+            if not all(map(math.isfinite, (position, speed, force, cart_speed))):
+                if not self._bad_truth:
+                    self._bad_truth = True
+                    found.append(f"intent: {'XYZ'[i]} not judged: the truth is not finite")
+                self._untouched[i] = None
+                continue
+            settled = True
+            if i < 2:
+                self._cart_speed[i] += self._alpha * (cart_speed - self._cart_speed[i])
+                if carts is not None:
+                    lean, swing = position - carts[i], (speed - self._cart_speed[i]) / omega
+                    settled = lean * lean + swing * swing < SWING_M * SWING_M
             u = self._untouched[i]
-            if not judged or not abs(force) <= TOUCH_N:  # (a NaN force: no judgement)
+            if not judged or abs(force) > TOUCH_N:
                 self._untouched[i] = None
                 continue
             if u is None:
-                self._untouched[i] = u = _Untouched(position, speed, cart_speed)
-            what = u.step(position, speed, self._still_periods)
+                lo, hi = self._walls[i]
+                self._untouched[i] = u = _Untouched(position, speed, cart_speed, lo, hi, settled)
+            what = u.step(position, speed, settled, self._still_periods)
             if what is not None:
                 found.append(f"intent: {'XYZ'[i]} untouched {what} (mode {FirmwareMode(mode).name})")
         return found
 
 
-def intent_of_record(truth: list[dict], modes: list[tuple[float, float]]) -> list[tuple[float, str]]:
+def intent_of_record(truth: list[dict], modes: list[tuple[float, float]],
+                     config: Config | None = None) -> list[tuple[float, str]]:
     """The intent check over a recorded run (hil_sim.bench's truth.csv rows, every period,
     and the firmware's mode at times ``modes`` [(t_s, mode)], sorted, as its signals.csv
     has it): [(t_s, violation)]. A drive is enabled when the truth says operation_enabled."""
     if len(truth) < 2:
         return []
-    check = IntentCheck(truth[1]["t_s"] - truth[0]["t_s"])
+    check = IntentCheck(config or Config(), truth[1]["t_s"] - truth[0]["t_s"])
     found, k, mode = [], 0, FirmwareMode.STARTUP
     for r in truth:
         while k < len(modes) and modes[k][0] <= r["t_s"] + 1e-9:
@@ -188,5 +234,6 @@ def intent_of_record(truth: list[dict], modes: list[tuple[float, float]]) -> lis
         fx, fy, fz = r["force_x_N"], r["force_y_N"], r["force_z_N"]
         payload = ((r["px_m"], r["vpx_mps"], fx, r["vx_mps"]), (r["py_m"], r["vpy_mps"], fy, r["vy_mps"]),
                    (-r["length_m"], -r["length_rate_mps"], abs(fx) + abs(fy) + abs(fz), -r["length_rate_mps"]))
-        found += [(r["t_s"], what) for what in check.step(mode, enabled, payload)]
+        found += [(r["t_s"], what) for what in check.step(mode, enabled, payload, (r["x_m"], r["y_m"]),
+                                                          r["length_m"])]
     return found

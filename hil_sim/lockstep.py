@@ -96,7 +96,7 @@ class Lockstep:
                                                              if est.length_ok else float("nan")),
                                 ((ps.px, ps.vpx, fx, ps.vcx), (ps.py, ps.vpy, fy, ps.vcy),
                                  (-ps.length_m, -ps.length_rate_mps, abs(fx) + abs(fy) + abs(fz),
-                                  -ps.length_rate_mps)))
+                                  -ps.length_rate_mps)), (ps.cx, ps.cy), ps.length_m)
         for name, pdo in zip(DRIVE_COMMANDS, drive_pdos(out.commands, self.config.drives)):
             self.sim.on_frame(self.packer.pack(name, pdo))
         if self._heartbeat_spec.schedule.due(self.cycle):  # as the service sends it

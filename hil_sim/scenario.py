@@ -108,6 +108,9 @@ class AngleSensorSection:
                                "its peak rate is 2 pi f A: 0.2 deg at 9 Hz gives 11.3 deg/s, beyond an 8 deg/s "
                                "rate limiter; tests/data/scenarios/vibration_rate.toml)")
     vibration_hz: float = num(9.0, 0.1, 200.0)
+    vibration_phase_deg: float = num(-1.0, -1.0, 360.0, doc="the vibration's phase at t = 0; -1: drawn from "
+                                     "the run's seed (one phase for all would meet a let-go at the same "
+                                     "point of the vibration on every seed)")
 
 
 @dataclass(frozen=True)

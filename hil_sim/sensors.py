@@ -57,13 +57,16 @@ class Sensors:
         self._enc0 = (th1, th2)
         self._winch0 = plant.s.length_m
         self.vibration_rad = 0.0
+        phase = scenario.angle_sensor.vibration_phase_deg
+        self._vibration_phase = (random.Random(scenario.run.seed * 104729 + 3).uniform(0.0, 2 * math.pi)
+                                 if phase < 0.0 else math.radians(phase))
 
     # -- one frame per node ----------------------------------------------------------------
     def cable_angle(self, t_s: float, hall_drift_rad: float = 0.0) -> CableAngle:
         s = self.sc.angle_sensor
         rng = self.rng
         th1, th2 = self.plant.angles()
-        vib = s.vibration_deg * DEG * math.sin(2 * math.pi * s.vibration_hz * t_s)
+        vib = s.vibration_deg * DEG * math.sin(2 * math.pi * s.vibration_hz * t_s + self._vibration_phase)
         self.vibration_rad = vib
         th1 += vib
         th2 += 0.7 * vib

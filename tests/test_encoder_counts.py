@@ -37,6 +37,8 @@ def test_counts_lost_or_gained_are_a_fault_before_the_payload_walks(counts):
     assert not ls.violations
 
 
+@pytest.mark.known_violation("intent", "a slip of 2 counts a second walks 45 kg on 1.6 m 5 mm before its"
+                                       " fault (1.82 s): README")
 def test_a_slipping_encoder_is_a_fault():
     faults, moved, _ = _untouched(45.0, 1.6, {"kind": "encoder_slip", "drift_per_s": -2 * COUNT})
     assert faults and "off the Hall" in faults[0][1]

@@ -1,4 +1,5 @@
 """The shared SPEC 14 checker catches what it is there to catch (break it on purpose)."""
+import math
 from types import SimpleNamespace
 
 import pytest
@@ -107,12 +108,42 @@ def test_a_creep_from_rest_is_caught_and_a_rest_is_not():
     assert _payload_run(xs, vs) == []
 
 
-def test_a_swing_about_a_cart_at_rest_is_not_a_walk_back():
-    """Let go leaning on a wall, or swinging about a cart the IDLE mode holds: the payload
-    comes back under the cart, which is physics, not the firmware; judged from its rest on."""
-    xs, vs = _profile([(0.5, -0.1), (0.2, 0.05), (STILL, 0.0)])  # 10 mm back
-    assert _payload_run(xs, vs, carts=[0.0] * len(xs)) == []
-    assert _payload_run(xs, vs) != []  # carried (the cart moving with it): a walk-back
+def _swing_run(amplitude_m, cart_speed=0.0, seconds=12.0, length_m=2.8, decay_s=3.0, drift_mps=0.0):
+    """A payload swinging about a cart (at rest, or carried at ``cart_speed`` that stops at
+    0.5 s), its swing decaying over ``decay_s``, untouched; the cart drifting at ``drift_mps``."""
+    c = InvariantChecker(CFG)
+    w = math.sqrt(9.81 / length_m)
+    cart, n = 1.0, round(seconds / PERIOD_S)
+    for k in range(n):
+        t = k * PERIOD_S
+        vc = (cart_speed if t < 0.5 else 0.0) + drift_mps
+        cart += vc * PERIOD_S
+        a = amplitude_m * math.exp(-t / decay_s)
+        x = cart + a * math.sin(w * t)
+        v = vc + a * (w * math.cos(w * t) - math.sin(w * t) / decay_s)
+        row = ((x, v, 0.0, vc), (1.0, 0.0, 0.0, 0.0), (-length_m, 0.0, 0.0, 0.0))
+        c.observe(k, _state(), _out(0.0), MID, row, (cart, 1.0), length_m)
+    return [w_ for _, w_ in c.violations if w_.startswith("intent")]
+
+
+@pytest.mark.parametrize("amplitude_m", [0.003, 0.006, 0.02])
+def test_a_swing_about_a_cart_at_rest_is_not_motion(amplitude_m):
+    """Let go swinging about a cart at rest (the IDLE mode's, a wall's): the payload's
+    turning points are below 5 mm/s for 0.5 s on a long cable (helper-28: a 3-6 mm swing was
+    taken for two rests 5 mm apart); it is judged from where it settles under the cart."""
+    assert _swing_run(amplitude_m) == []
+
+
+def test_a_cart_drifting_under_its_settled_payload_is_caught():
+    out = _swing_run(0.003, drift_mps=0.002)  # 2 mm/s for 12 s
+    assert len(out) == 1 and "X untouched moved +" in out[0]
+
+
+def test_a_swing_that_walks_the_payload_back_is_caught_when_carried_only():
+    """Carried at 0.1 m/s, the cart stops under a swing it has left: the payload's furthest
+    point is the swing's; it settles under the cart, back from it by about the amplitude."""
+    assert _swing_run(0.01, cart_speed=0.1) != []
+    assert _swing_run(0.01) == []
 
 
 def test_a_touch_a_disabled_drive_or_an_autonomous_move_starts_the_judgement_again():
@@ -134,7 +165,8 @@ def test_the_winch_is_judged_too():
 def _record(xs, vs, drive="operation_enabled"):
     rows = []
     for k, (x, v) in enumerate(zip(xs, vs)):
-        rows.append({"t_s": (k + 1) * PERIOD_S, "px_m": x, "vpx_mps": v, "vx_mps": v, "py_m": 1.0, "vpy_mps": 0.0,
+        rows.append({"t_s": (k + 1) * PERIOD_S, "px_m": x, "x_m": x, "y_m": 1.0, "vpx_mps": v, "vx_mps": v, "py_m": 1.0,
+                     "vpy_mps": 0.0,
                      "vy_mps": 0.0, "length_m": 1.2, "length_rate_mps": 0.0, "force_x_N": 0.0, "force_y_N": 0.0,
                      "force_z_N": 0.0, "drive_x": drive})
     return rows
@@ -148,3 +180,23 @@ def test_a_recorded_two_process_run_is_judged_as_a_lockstep_run():
     assert len(found) == 1 and "X untouched moved +" in found[0][1] and found[0][0] > STILL
     assert intent_of_record(_record(xs, vs, drive="switch_on_disabled"), modes) == []
     assert intent_of_record(_record(xs, vs), [(0.0, float(FirmwareMode.AUTONOMOUS))]) == []
+
+
+def test_a_let_go_towards_a_wall_is_judged_inside_it():
+    """Carried towards the +X wall and let go leaning 30 mm past it: the payload swings back
+    under the cart held at the wall (helper-28: taken for a 92 mm walk-back); ending 11 mm
+    short of the wall, the same return is a walk-back."""
+    wall = CFG.geometry.workspace_x_m - CFG.limits.wall_margin_m
+    for short, bad in ((0.0, False), (0.011, True)):
+        xs, vs = _profile([(1.3, 0.1), (1.0, -(0.03 + short)), (STILL, 0.0)])
+        xs = [wall - 0.1 + x for x in xs]  # 30 mm past the wall, back to 0 or 11 mm short of it
+        assert abs(xs[-1] - (wall - short)) < 1e-6
+        assert bool(_payload_run(xs, vs)) == bad
+
+
+def test_a_light_touch_is_no_intent():
+    """0.02 N resting on the payload does not switch the judgement off (helper-28: a walk-back
+    of 65 mm passed under it); 1 N does."""
+    xs, vs = _profile([(STILL, 0.0), (4.0, 0.002)])
+    assert _payload_run(xs, vs, forces=[0.02] * len(xs)) != []
+    assert _payload_run(xs, vs, forces=[1.0] * len(xs)) == []

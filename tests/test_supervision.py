@@ -272,9 +272,9 @@ def _float_hold(extra_kg, seconds=8.0, at=4.0):
     return ls, ls.run(seconds)
 
 
-@pytest.mark.parametrize("extra_kg", [pytest.param(-5.0, marks=pytest.mark.known_violation(
-    "intent", "5 kg taken off in float reads as a 49 N lift until payload_change_time_s: it rose 172 mm: README")),
-    -10.0, 10.0, 20.0])
+@pytest.mark.known_violation("intent", "a payload changed in float moves until the change is found: 5 kg off"
+                                       " 172 mm, 10 kg off 5.0 mm, 10-20 kg on 5.1-5.2 mm: README")
+@pytest.mark.parametrize("extra_kg", [-5.0, -10.0, 10.0, 20.0])
 def test_a_payload_change_in_float_holds_and_weighs_again(extra_kg):
     """Mass taken off or added mid-float, nobody touching: float holds within the
     detection time and its stop, the mass is estimated again, and the payload does

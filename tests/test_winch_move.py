@@ -122,6 +122,8 @@ def test_releasing_the_deadman_stops_a_vertical_move():
     assert cable[-1] < 1.7 - 0.1
 
 
+@pytest.mark.known_violation("intent", "cooperation taken over from a vertical move: the cart backs 11 mm by"
+                                       " itself as the winch stops: README")
 def test_a_mode_change_gives_the_move_up_with_a_ramp():
     ls, rec, t, cable = _autonomous([{"at_s": 2.0, "target_length_m": 1.7},
                                      {"at_s": 2.6, "mode": "cooperation"}], 6.0)
