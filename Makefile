@@ -49,7 +49,7 @@ test: setup sysdeps
 	$(BIN)/ruff check .
 	@rc=0; rm -rf $(EARLY_DIR); mkdir -p $(EARLY_DIR); \
 	$(BIN)/python tests/early.py --out $(EARLY_DIR) tests/test_hil.py >$(EARLY_DIR)/log 2>&1 & early=$$!; \
-	$(BIN)/python -m pytest -q --durations=15 -n $(WORKERS) $(addprefix --ignore=,$(SERIAL_TESTS)) || rc=$$?; \
+	$(BIN)/python -m pytest -q --durations=15 -n $(WORKERS) --dist loadgroup $(addprefix --ignore=,$(SERIAL_TESTS)) || rc=$$?; \
 	CRANE_EARLY_DIR=$(EARLY_DIR) $(BIN)/python -m pytest -q --durations=10 $(SERIAL_TESTS) || rc=$$?; \
 	kill $$early 2>/dev/null; wait; \
 	exit $$rc

@@ -155,14 +155,26 @@ def pytest_sessionfinish(session, exitstatus):
         batch.cancel()
 
 
+#: the first pass's longest tests (and module fixtures), started first so that its two
+#: workers do not end with one of them alone on them (ci80: the failure matrix's fixture,
+#: 184 s, and the experiments' ran wherever the order put them)
+LONG_FIRST = ("tests/test_supervision.py::test_every_failure", "tests/test_supervision.py::test_the_harmless",
+              "tests/test_supervision.py::test_after_detection", "tests/test_experiments.py",
+              "tests/test_fusion_tuning.py")
+
+
 def pytest_collection_modifyitems(config, items):
-    """Under ``make mutants`` only (mutmut names the mutant in MUTANT_UNDER_TEST and runs
-    in mutants/, beside its stats): the mutant's tests fastest first, so a killed mutant
-    ends at its cheapest failing test rather than wherever the set's order put it (the
-    verdicts are the same; the run over the six modules takes a fraction of the time)."""
+    """The longest tests first (LONG_FIRST; the failure matrix's three on one worker, by
+    their xdist group). Under ``make mutants`` (mutmut names the mutant in
+    MUTANT_UNDER_TEST and runs in mutants/, beside its stats): the mutant's tests fastest
+    first instead, so a killed mutant ends at its cheapest failing test rather than
+    wherever the set's order put it (the verdicts are the same; the run over the six
+    modules takes a fraction of the time)."""
     mutant = os.environ.get("MUTANT_UNDER_TEST", "")
     stats = Path("mutmut-stats.json")
     if "__mutmut_" not in mutant or not stats.exists():
+        items.sort(key=lambda item: next((k for k, p in enumerate(LONG_FIRST) if item.nodeid.startswith(p)),
+                                         len(LONG_FIRST)))
         return
     durations = json.loads(stats.read_text()).get("duration_by_test", {})
     items.sort(key=lambda item: (durations.get(item.nodeid, 0.0), item.nodeid))

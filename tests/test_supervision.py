@@ -73,6 +73,7 @@ def matrix():
         return list(pool.map(_run, cases, chunksize=4))
 
 
+@pytest.mark.xdist_group("failure_matrix")  # (its fixture once, on one worker)
 def test_every_failure_of_every_source_is_detected_in_its_time_and_ends_at_rest(matrix):
     assert len(matrix) == len(fm.all_cases()) > 150
     slow, missed, moving, broken = [], [], [], []
@@ -99,6 +100,7 @@ def test_every_failure_of_every_source_is_detected_in_its_time_and_ends_at_rest(
     assert not broken, broken
 
 
+@pytest.mark.xdist_group("failure_matrix")  # (its fixture once, on one worker)
 def test_the_harmless_cases_stay_harmless(matrix):
     """Undetectable because the axis is at rest: and it stays at rest (the drive of
     an axis at rest, frozen or jammed, moves nothing)."""
@@ -107,6 +109,7 @@ def test_the_harmless_cases_stay_harmless(matrix):
             assert o.mode_at_end == o.mode.upper() or o.mode == "float", o
 
 
+@pytest.mark.xdist_group("failure_matrix")  # (its fixture once, on one worker)
 def test_after_detection_the_payload_travels_no_more_than_a_stop_and_its_swing(matrix):
     """From the detection on, the crane brakes at the stop deceleration: the payload
     travels the carts' stopping distance plus its swing (the cable at the stop
