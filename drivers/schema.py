@@ -26,7 +26,11 @@ class ConfigError(ValueError):
 
     def __init__(self, problems: list[str], source: str = "configuration"):
         self.problems = problems
+        self.source = source
         super().__init__(f"{source}: " + "; ".join(problems))
+
+    def __reduce__(self):  # (raised in a worker process: its problems, not its message's letters)
+        return type(self), (self.problems, self.source)
 
 
 def num(default: float, lo: float = -math.inf, hi: float = math.inf, *, lo_open: bool = False,

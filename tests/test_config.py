@@ -78,3 +78,15 @@ def test_with_validates():
     assert Config().with_(horizontal={"zeta": 0.4}).horizontal.zeta == 0.4
     with pytest.raises(ConfigError):
         Config().with_(horizontal={"zeta": -1})
+
+
+def test_a_config_error_keeps_its_problems_across_processes():
+    """Raised in a worker process (a ProcessPoolExecutor's), it arrived as one problem per
+    letter of its message ("configuration: c; o; m; ...")."""
+    import pickle
+
+    from drivers.schema import ConfigError
+
+    err = pickle.loads(pickle.dumps(ConfigError(["a.b = 2: must be in [0, 1]"], "site.toml")))
+    assert err.problems == ["a.b = 2: must be in [0, 1]"] and err.source == "site.toml"
+    assert str(err) == "site.toml: a.b = 2: must be in [0, 1]"
