@@ -108,16 +108,32 @@ class _Untouched:
         return None
 
 
+def _cart_walls(config: Config) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The carts' virtual walls (x, y): the workspace less the wall margin."""
+    lim, g = config.limits, config.geometry
+    return ((lim.wall_margin_m, g.workspace_x_m - lim.wall_margin_m),
+            (lim.wall_margin_m, g.workspace_y_m - lim.wall_margin_m))
+
+
+def intent_inputs(s, force_N: tuple[float, float, float]):
+    """What the intent check takes of the simulator's truth (``s`` with hil_sim.plant's
+    PlantState names: px, vpx, cx, vcx, ..., length_m, length_rate_mps; ``force_N`` the
+    operator's): per axis (position, speed, the operator's force, the cart's speed), with
+    the winch as minus the cable's length (up positive) touched by any force; the carts'
+    positions; the cable's length. As InvariantChecker.observe and IntentCheck.step take them."""
+    fx, fy, fz = force_N
+    payload = ((s.px, s.vpx, fx, s.vcx), (s.py, s.vpy, fy, s.vcy),
+               (-s.length_m, -s.length_rate_mps, abs(fx) + abs(fy) + abs(fz), -s.length_rate_mps))
+    return payload, (s.cx, s.cy), s.length_m
+
+
 class InvariantChecker:
     def __init__(self, config: Config):
         lim, f = config.limits, config.float
         self.v_max = (lim.velocity_max_mps, lim.velocity_max_mps, lim.winch_velocity_max_mps)
         self.dv_max = (lim.acceleration_max_mps2 * PERIOD_S, lim.acceleration_max_mps2 * PERIOD_S,
                        lim.winch_acceleration_max_mps2 * PERIOD_S)
-        g = config.geometry
-        self.walls = ((lim.wall_margin_m, g.workspace_x_m - lim.wall_margin_m),
-                      (lim.wall_margin_m, g.workspace_y_m - lim.wall_margin_m),
-                      (f.min_length_m, f.max_length_m))
+        self.walls = (*_cart_walls(config), (f.min_length_m, f.max_length_m))
         self._previous: tuple[float, float, float] | None = None
         self._was_enabled = False
         self._was_stopping = False
@@ -168,16 +184,13 @@ class InvariantChecker:
         self._was_stopping = state.mode == FirmwareMode.CONTROLLED_STOP
 
 
-
 class IntentCheck:
     """SPEC 14.1 over a run, one period (or one recorded row ``dt_s`` apart) at a time: the
     checker's ``intent`` (the module's docstring); also run on the two-process HIL runs'
     records (``intent_of_record``)."""
 
     def __init__(self, config: Config, dt_s: float = PERIOD_S):
-        lim, g = config.limits, config.geometry
-        self._walls = ((lim.wall_margin_m, g.workspace_x_m - lim.wall_margin_m),
-                       (lim.wall_margin_m, g.workspace_y_m - lim.wall_margin_m), (-math.inf, math.inf))
+        self._walls = (*_cart_walls(config), (-math.inf, math.inf))
         self._untouched: list[_Untouched | None] = [None, None, None]
         self._still_periods = max(1, round(STILL_S / dt_s))
         self._alpha = min(1.0, dt_s / CART_SPEED_TAU_S)
@@ -231,9 +244,17 @@ def intent_of_record(truth: list[dict], modes: list[tuple[float, float]],
             mode = FirmwareMode(int(modes[k][1]))
             k += 1
         enabled = r["drive_x"] == "operation_enabled"
-        fx, fy, fz = r["force_x_N"], r["force_y_N"], r["force_z_N"]
-        payload = ((r["px_m"], r["vpx_mps"], fx, r["vx_mps"]), (r["py_m"], r["vpy_mps"], fy, r["vy_mps"]),
-                   (-r["length_m"], -r["length_rate_mps"], abs(fx) + abs(fy) + abs(fz), -r["length_rate_mps"]))
-        found += [(r["t_s"], what) for what in check.step(mode, enabled, payload, (r["x_m"], r["y_m"]),
-                                                          r["length_m"])]
+        inputs = intent_inputs(_RecordedState(r), (r["force_x_N"], r["force_y_N"], r["force_z_N"]))
+        found += [(r["t_s"], what) for what in check.step(mode, enabled, *inputs)]
     return found
+
+
+class _RecordedState:
+    """A truth.csv row under the PlantState names intent_inputs reads."""
+
+    __slots__ = ("px", "vpx", "cx", "vcx", "py", "vpy", "cy", "vcy", "length_m", "length_rate_mps")
+
+    def __init__(self, r: dict):
+        self.px, self.vpx, self.cx, self.vcx = r["px_m"], r["vpx_mps"], r["x_m"], r["vx_mps"]
+        self.py, self.vpy, self.cy, self.vcy = r["py_m"], r["vpy_mps"], r["y_m"], r["vy_mps"]
+        self.length_m, self.length_rate_mps = r["length_m"], r["length_rate_mps"]

@@ -21,7 +21,7 @@ from firmware.inputs import receiver as make_receiver
 from firmware.outputs import CycleOutputs, drive_pdos
 from firmware.supervision import NMT_OPERATIONAL
 
-from .invariants import InvariantChecker
+from .invariants import InvariantChecker, intent_inputs
 from .scenario import Scenario
 from .sim import Simulator
 
@@ -91,12 +91,9 @@ class Lockstep:
         self.receiver.tick()
         self.state, out = step(self.state, inputs, self.config)
         est = out.snapshot[0]
-        ps, (fx, fy, fz) = self.sim.plant.s, self.sim.operator_force
         self.invariants.observe(self.cycle, self.state, out, (*est.cart_position_m, est.cable_length_m
                                                              if est.length_ok else float("nan")),
-                                ((ps.px, ps.vpx, fx, ps.vcx), (ps.py, ps.vpy, fy, ps.vcy),
-                                 (-ps.length_m, -ps.length_rate_mps, abs(fx) + abs(fy) + abs(fz),
-                                  -ps.length_rate_mps)), (ps.cx, ps.cy), ps.length_m)
+                                *intent_inputs(self.sim.plant.s, self.sim.operator_force))
         for name, pdo in zip(DRIVE_COMMANDS, drive_pdos(out.commands, self.config.drives)):
             self.sim.on_frame(self.packer.pack(name, pdo))
         if self._heartbeat_spec.schedule.due(self.cycle):  # as the service sends it
