@@ -122,17 +122,21 @@ def test_releasing_the_deadman_stops_a_vertical_move():
     assert cable[-1] < 1.7 - 0.1
 
 
-@pytest.mark.known_violation("intent", "cooperation taken over from a vertical move: the cart backs 11 mm by"
-                                       " itself as the winch stops: README")
-def test_a_mode_change_gives_the_move_up_with_a_ramp():
+@pytest.mark.parametrize("mass_kg", [45.0, 10.0])
+def test_a_mode_change_gives_the_move_up_with_a_ramp(mass_kg):
+    """Cooperation asked for during a vertical move: the winch ramps to rest, and the carts,
+    untouched, stay (the controller's blend out of autonomous held one sample of its jittering
+    acceleration: the cart backed 8-12 mm by itself as the winch stopped)."""
     ls, rec, t, cable = _autonomous([{"at_s": 2.0, "target_length_m": 1.7},
-                                     {"at_s": 2.6, "mode": "cooperation"}], 6.0)
+                                     {"at_s": 2.6, "mode": "cooperation"}], 6.0, mass_kg=mass_kg)
     z = np.array([c[2] for c in rec.commands])
     k = np.searchsorted(t, 2.65)
     assert np.max(np.abs(z[k - 60:k])) > 0.3
     ramp = round((0.05 + W.move_speed_mps / CFG.safety.stop_deceleration_mps2) / PERIOD_S) + 10
     assert np.all(z[k + ramp:] == 0.0)
     assert np.max(np.abs(np.diff(z))) <= CFG.limits.winch_acceleration_max_mps2 * PERIOD_S + 1e-4
+    cart = np.array([[r["x_m"], r["y_m"]] for r in rec.truth])[np.searchsorted(t, 2.6):]
+    assert np.ptp(cart, axis=0).max() < 0.004
 
 
 def test_no_lifting_while_the_lift_is_inhibited():

@@ -188,7 +188,8 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                 lean = _lean(ax, v_a, a_a, payload[0], L)
                 lean_rate, lean_acc = -adm.jerk_mps3 / G, -adm.snap_mps4 / G
                 cmd[i] = ctl.step(COOPERATION, coop, auto, theta - lean, rate - lean_rate, positions[i],
-                                  speeds[i], targets[i], L, v_a - L * lean_rate + hold, a_a - L * lean_acc)
+                                  speeds[i], targets[i], L, v_a - L * lean_rate + hold, a_a - L * lean_acc,
+                                  (theta_ctl[i], est.theta_dot_radps[i]))
                 cmd[i] = _pinned(ax, cmd[i], at_wall, push, positions[i], config)
             else:
                 law = AUTONOMOUS if mode == FirmwareMode.AUTONOMOUS else COOPERATION
@@ -196,7 +197,10 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                 cmd[i] = ctl.step(law, coop, auto, theta_ctl[i], est.theta_dot_radps[i], positions[i],
                                   speeds[i], targets[i], est.control_length_m, intent)
             if not (mode == FirmwareMode.COOPERATION and config.cooperation.law == "intent"):
-                ax.admittance.reset(speeds[i])
+                # (cooperation taken over from autonomous starts at the speed the move carried the
+                # payload at: the cart's measured speed at rest is the vibration's jitter, +-20 mm/s
+                # on 30 kg, which the admittance followed away for a second)
+                ax.admittance.reset(ctl.reference_mps if mode == FirmwareMode.AUTONOMOUS else speeds[i])
                 ax.release_holds()
         elif mode == FirmwareMode.CONTROLLED_STOP or (mode in ACTIVE_MODES and drive is None):
             decel = config.safety.stop_deceleration_mps2

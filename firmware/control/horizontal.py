@@ -18,6 +18,15 @@ from .shaping import ReferenceShaper
 COOPERATION = "cooperation"
 AUTONOMOUS = "autonomous"
 BLEND_TIME_S = 0.3
+#: the acceleration a law left is blended out from, where it cannot be evaluated any more: its
+#: mean over about the blend's time (a first-order low-pass of this time constant, s), not its
+#: last sample (on 10 kg at 2.8 m at rest the cooperation law asks +-1 m/s^2 rms at the cable
+#: vibration's 9 Hz, 0.2 between 3 and 8 Hz, 0.007 below 1 Hz) ...
+BLEND_FROM_TAU_S = BLEND_TIME_S
+#: ... which the last sample decays to with this time constant (s): no step of the acceleration
+#: at the switch (a sway being damped changes it by 0.3 m/s^2 within 0.3 s), and of a jitter's
+#: sample at most this many times it of speed (10 mm/s from 1 m/s^2)
+BLEND_SAMPLE_TAU_S = 0.01
 
 
 class AxisController:
@@ -40,17 +49,23 @@ class AxisController:
         self.law: str | None = None
         self._law_from: str | None = None
         self._u_from = 0.0
+        self._u_sample = 0.0  # the last sample's difference from the mean, decaying in the blend
+        self._sample_decay = math.exp(-dt_s / BLEND_SAMPLE_TAU_S)
+        self._a_mean = 0.0
+        self._a_mean_alpha = dt_s / (BLEND_FROM_TAU_S + dt_s)
         self._blend = 1.0
         self.reference_m = 0.0
+        self.reference_mps = 0.0
         self.reset(0.0, 0.0)
 
     def reset(self, position_m: float, velocity_mps: float) -> None:
         """Take over from the current state (entering an active mode, after a stop)."""
         self.x_d = position_m
         self.v_d = velocity_mps
-        self.a_d = 0.0
+        self.a_d = self._a_mean = 0.0
         self.v_cmd = velocity_mps
         self.reference_m = position_m
+        self.reference_mps = 0.0
         self._lowpassed_m = position_m
         self.shaper.reset(position_m)
         self._baseline_lp = [0.0, 0.0]
@@ -62,8 +77,9 @@ class AxisController:
         self.x_d = position_m
         self.v_d = v_cmd_mps
         self.v_cmd = v_cmd_mps
-        self.a_d = 0.0
+        self.a_d = self._a_mean = 0.0
         self.reference_m = position_m
+        self.reference_mps = 0.0
         self._lowpassed_m = position_m
         self.shaper.reset(position_m)
         self.law = None
@@ -77,32 +93,52 @@ class AxisController:
 
     def step(self, law: str, coop: Gains, auto: Gains, theta_rad: float, theta_dot_radps: float,
              position_m: float, velocity_mps: float, target_m: float, length_m: float = 1.25,
-             intent_mps: float = 0.0, feedforward_mps2: float = 0.0) -> float:
+             intent_mps: float = 0.0, feedforward_mps2: float = 0.0,
+             autonomous_angle: tuple[float, float] | None = None) -> float:
         """One cycle of the adaptive controller; returns the limited velocity command.
 
         ``intent_mps``: in cooperation, the speed the operator asks for (0 in the
         paper's law, where the cart speed is damped towards zero), and
-        ``feedforward_mps2`` its acceleration."""
+        ``feedforward_mps2`` its acceleration. ``autonomous_angle``: the angle and rate the
+        autonomous law sees, where the law given sees others (the law by intent; the paper's
+        sees the same): while autonomous is blended out it is still evaluated, on them."""
         self.intent_mps = intent_mps
         self.feedforward_mps2 = feedforward_mps2
         if self.law is None:
             self.law, self._blend = law, 1.0
         elif law != self.law:
-            self._law_from, self.law, self._blend, self._u_from = self.law, law, 0.0, self.a_d
+            self._law_from, self.law, self._blend, self._u_from = self.law, law, 0.0, self._a_mean
+            self._u_sample = self.a_d - self._a_mean
         if law == AUTONOMOUS or (self._blend < 1.0 and self._law_from == AUTONOMOUS):
             # (the autonomous law is still blended out on its own reference)
             self._lowpassed_m += self.ref_alpha * (target_m - self._lowpassed_m)
-            self.reference_m = self.shaper.step(self._lowpassed_m, length_m)
+            reference = self.shaper.step(self._lowpassed_m, length_m)
+            self.reference_mps, self.reference_m = (reference - self.reference_m) / self.dt_s, reference
         else:
             self.reference_m = position_m  # ready for a bumpless start of autonomous
+            self.reference_mps = 0.0
             self._lowpassed_m = position_m
             self.shaper.reset(position_m)
         u = self._law_accel(self.law, coop, auto, theta_rad, theta_dot_radps, position_m, velocity_mps)
         if self._blend < 1.0:
             self._blend = min(1.0, self._blend + self.dt_s / BLEND_TIME_S)
-            # the law left is not evaluated on the new law's inputs (the two see different
-            # angles): the blend starts from the acceleration it last asked for
-            u_from = self._u_from
+            if self._law_from == AUTONOMOUS:
+                # the autonomous law blended out on its own reference and angles: held at the
+                # one acceleration it last asked for, a cart at rest that jitters with the cable's
+                # vibration (+-0.8 m/s^2 from one period to the next) kept one sample of it for
+                # the blend, 0.13 m/s of speed nobody asked for at the hand-off to cooperation
+                # (30 kg on 1.3 m: 15 mm)
+                angle = autonomous_angle or (theta_rad, theta_dot_radps)
+                u_from = self._law_accel(AUTONOMOUS, coop, auto, *angle, position_m, velocity_mps)
+            else:
+                # the law left is not evaluated on the new law's inputs (the two see different
+                # angles, and cooperation's admittance is gone): the blend starts from the
+                # acceleration it last asked for and goes on from its mean of late (held at the
+                # last sample, a jitter of about 1 m/s^2 at rest on a light payload, it moved the
+                # cart 11-12 mm and the payload 5-8 mm as autonomous took over from cooperation
+                # on 10 kg at 2.8 m)
+                self._u_sample *= self._sample_decay
+                u_from = self._u_from + self._u_sample
             u = (1.0 - self._blend) * u_from + self._blend * u
         a_max = self.limits.a_max_mps2
         a_d = min(max(u, -a_max), a_max) if math.isfinite(u) else 0.0
@@ -110,6 +146,7 @@ class AxisController:
         self.x_d += self.v_d * dt + 0.5 * a_d * dt * dt  # eq. 16
         self.v_d += a_d * dt                              # eq. 15
         self.a_d = a_d
+        self._a_mean += self._a_mean_alpha * (a_d - self._a_mean)
         self._v_prev_cmd = self.v_cmd
         return self._command(self.v_d + self.k_p * (self.x_d - position_m), position_m)
 

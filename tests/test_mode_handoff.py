@@ -1,0 +1,139 @@
+"""Hand-offs between the horizontal laws: nobody touches the payload, so a change of mode moves
+nothing. The controller blends the law it leaves out over BLEND_TIME_S; what it blends from must
+be what that law asks for, not one period's jitter of it (at rest the cart jitters at the cable
+vibration's 9 Hz by up to about 1 m/s^2 on a light payload)."""
+import math
+
+import numpy as np
+import pytest
+
+from firmware.config import Config
+from firmware.control import gains
+from firmware.control.horizontal import AUTONOMOUS, BLEND_TIME_S, COOPERATION, AxisController
+from firmware.control.limits import AxisLimits
+from hil_sim.experiments import common
+from hil_sim.lockstep import Lockstep
+
+DT = 0.002
+CFG = Config()
+JITTER_HZ = 9.0
+
+
+def _controller() -> AxisController:
+    lim, h = CFG.limits, CFG.horizontal
+    limits = AxisLimits(lim.velocity_max_mps, lim.acceleration_max_mps2, 0.1, 3.0,
+                        CFG.safety.stop_deceleration_mps2, lim.reaction_time_s)
+    return AxisController(limits, DT, h.cart_position_gain_per_s, h.reference_tau_s, h.reference_shaper,
+                          CFG.geometry.cable_length_max_m, h.baseline_lowpass_hz)
+
+
+def _switch(first: str, phase: float, settle_s: float = 2.0, jitter_rad: float = 0.004,
+            coop_feedforward=lambda t: 0.0):
+    """A cart at rest at x = 1 m under a law that jitters (its angle a 9 Hz tone, as the cable's
+    vibration is), switched to the other law at ``phase`` of the tone; the other law sees a
+    still cable. Returns (the demanded accelerations before the switch, the cart's speed
+    BLEND_TIME_S after it, the accelerations across the switch, the cart's furthest from where
+    it was at the switch during the blend)."""
+    L = 1.3
+    coop, auto = gains(L, CFG)
+    ctl = _controller()
+    x, v = 1.0, 0.0
+    ctl.reset(x, v)
+    n0 = round(settle_s / DT) + round(phase / JITTER_HZ / DT)
+    accels, speeds, x_switch, excursion = [], [], x, 0.0
+    for k in range(n0 + round(BLEND_TIME_S / DT)):
+        t = k * DT
+        th = jitter_rad * math.sin(2 * math.pi * JITTER_HZ * t)
+        rate = jitter_rad * 2 * math.pi * JITTER_HZ * math.cos(2 * math.pi * JITTER_HZ * t)
+        before = k < n0
+        law = first if before else (COOPERATION if first == AUTONOMOUS else AUTONOMOUS)
+        if law == AUTONOMOUS:
+            # autonomous sees the jitter while it runs; cooperation (by intent) sees a still cable
+            cmd = ctl.step(AUTONOMOUS, coop, auto, th if before else 0.0, rate if before else 0.0, x, v, 1.0, L)
+        else:
+            ff = coop_feedforward(t) if before else 0.0
+            ang = (th, rate) if before else (0.0, 0.0)
+            cmd = ctl.step(COOPERATION, coop, auto, *ang, x, v, 1.0, L, v if before else 0.0, ff,
+                           autonomous_angle=(th, rate))
+        v, x = cmd, x + cmd * DT
+        if before:
+            x_switch = x
+        else:
+            excursion = max(excursion, abs(x - x_switch))
+        accels.append(ctl.a_d)
+        speeds.append(v)
+    return np.array(accels[:n0]), speeds[-1], np.array(accels[n0 - 5:n0 + 5]), excursion
+
+
+def test_leaving_autonomous_its_law_is_blended_out_as_it_is_now_not_as_it_was_last():
+    """From autonomous to cooperation at rest: whatever the phase of the jitter at the switch,
+    the cart is at rest after the blend. Held at the last sample of autonomous' acceleration, the
+    blend added up to BLEND_TIME_S / 2 times that sample of speed (30 kg on 1.3 m after a move:
+    the cart lurched 15 mm)."""
+    ends = []
+    for phase in np.linspace(0.0, 1.0, 8, endpoint=False):
+        before, end, _, excursion = _switch(AUTONOMOUS, phase)
+        assert np.ptp(before[-200:]) > 0.5  # the jitter is there: up to 1 m/s^2 between periods
+        ends.append(end)
+        assert excursion < 0.002
+    assert np.max(np.abs(ends)) < 0.01, ends
+
+
+def test_leaving_cooperation_the_blend_starts_from_its_mean_acceleration():
+    """From cooperation to autonomous at rest: the blend starts from what cooperation asked on
+    average, so the jitter's phase at the switch does not set the cart moving."""
+    worst = 0.0
+    for phase in np.linspace(0.0, 1.0, 8, endpoint=False):
+        before, _, _, excursion = _switch(COOPERATION, phase, jitter_rad=0.0,
+                                          coop_feedforward=lambda t: 1.0 * math.sin(2 * math.pi * JITTER_HZ * t))
+        assert np.ptp(before[-200:]) > 1.5
+        worst = max(worst, excursion)
+    # (the cart jitters +-18 mm/s at the switch, which autonomous brakes: 1.2-3.7 mm; held at
+    # cooperation's last acceleration, up to 9.3 mm)
+    assert worst < 0.005, worst
+
+
+def test_leaving_cooperation_while_it_accelerates_the_acceleration_does_not_step():
+    """The blend is still a blend: a sustained acceleration is carried on and faded out, not
+    dropped in one period (the mean follows it). (The autonomous law it blends into brakes the
+    moving cart hard, its reference the cart's position at the switch: from the first period
+    after it, 1/150 of that law's demand comes in a period.)"""
+    _, _, across, _ = _switch(COOPERATION, 0.0, settle_s=1.0, jitter_rad=0.0,
+                           coop_feedforward=lambda t: 0.5 if t > 0.2 else 0.0)
+    assert across[4] == pytest.approx(0.5, abs=0.01)  # it was accelerating
+    assert across[5] > 0.3  # and the switch starts from that (the mean over 0.8 s at 0.5: 0.47)
+    assert np.max(np.abs(np.diff(across))) < 0.2
+
+
+def _handoff(mass_kg, length_m, seed, first, second, x0, target_x, seconds=9.0, at_s=7.0):
+    scn = common.scenario("handoff", length_m, seconds, seed, payload={"mass_kg": mass_kg}, gantry={"x_m": x0, "y_m": 1.5},
+                          pendant_events=[{"at_s": 0.8, "mode": first, "target_x_m": target_x, "target_y_m": 1.5},
+                                          {"at_s": at_s, "mode": second, "target_x_m": target_x, "target_y_m": 1.5}])
+    ls = Lockstep(scn, common.config())
+    rec = ls.run(seconds)
+    t = np.array([r["t_s"] for r in rec.truth])
+    k = np.searchsorted(t, at_s)
+    cart = np.array([[r["x_m"], r["y_m"]] for r in rec.truth])[k:]
+    payload = np.array([[r["px_m"], r["py_m"]] for r in rec.truth])[k:]
+    return np.ptp(cart, axis=0).max(), np.ptp(payload, axis=0).max()
+
+
+@pytest.mark.parametrize("mass_kg,length_m,seed", [(30, 1.3, 2), (30, 1.3, 3), (30, 1.3, 5), (10, 2.8, 1),
+                                                   (45, 0.8, 2), (20, 2.0, 4), (10, 0.8, 3), (45, 2.8, 1)])
+def test_cooperation_taken_over_after_an_autonomous_move_moves_nothing(mass_kg, length_m, seed):
+    """Moved to x = 2.4 m, at rest, then cooperation, untouched (helper-29's case: 30 kg on 1.3 m
+    lurched 5-15 mm within 0.2 s, up to 74 mm/s): the cart and the payload stay. The intent check
+    judges every run of the suite; this also bounds the cart. (Cooperation's admittance started
+    at the cart's measured speed, the jitter's: 10 kg on 2.8 m then moved 5.9 mm.)"""
+    cart, payload = _handoff(mass_kg, length_m, seed, "autonomous", "cooperation", 1.6, 2.4)
+    assert cart < 0.005 and payload < 0.0045, (cart, payload)
+
+
+@pytest.mark.parametrize("mass_kg,length_m,seed", [(10, 2.8, 1), (10, 2.8, 2), (45, 2.5, 1), (30, 1.3, 3)])
+def test_autonomous_taken_over_from_cooperation_at_rest_holds_the_payload(mass_kg, length_m, seed):
+    """Cooperation at rest, then autonomous to where the cart is: the payload stays (10 kg on
+    2.8 m moved 5-8 mm, the cart 11-12, when the blend started from one sample of cooperation's
+    jitter)."""
+    cart, payload = _handoff(mass_kg, length_m, seed, "cooperation", "autonomous", 1.6, 1.6,
+                                seconds=8.0, at_s=5.0)
+    assert payload < 0.0045 and cart < 0.008, (cart, payload)
