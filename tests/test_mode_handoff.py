@@ -119,21 +119,24 @@ def _handoff(mass_kg, length_m, seed, first, second, x0, target_x, seconds=9.0, 
 
 
 @pytest.mark.parametrize("mass_kg,length_m,seed", [(30, 1.3, 2), (30, 1.3, 3), (30, 1.3, 5), (10, 2.8, 1),
-                                                   (45, 0.8, 2), (20, 2.0, 4), (10, 0.8, 3), (45, 2.8, 1)])
+                                                   (45, 0.8, 2), (20, 2.0, 4), (10, 0.8, 3), (45, 2.8, 1),
+                                                   (10, 1.85, 4)])
 def test_cooperation_taken_over_after_an_autonomous_move_moves_nothing(mass_kg, length_m, seed):
     """Moved to x = 2.4 m, at rest, then cooperation, untouched (helper-29's case: 30 kg on 1.3 m
-    lurched 5-15 mm within 0.2 s, up to 74 mm/s): the cart and the payload stay. The intent check
-    judges every run of the suite; this also bounds the cart. (Cooperation's admittance started
-    at the cart's measured speed, the jitter's: 10 kg on 2.8 m then moved 5.9 mm.)"""
-    cart, payload = _handoff(mass_kg, length_m, seed, "autonomous", "cooperation", 1.6, 2.4)
-    assert cart < 0.005 and payload < 0.0045, (cart, payload)
+    lurched 5-15 mm within 0.2 s, up to 74 mm/s): the payload stays, and the cart within the
+    jitter it has at rest (on 10 kg at 2.8 m a range of 4-5 mm in cooperation). The intent check
+    judges every run of the suite; this also bounds the cart. (The move's tail at 2.8 m lasts
+    past 7 s: the payload at 4.6 mm/s, carried on; the hand-off is at 9 s.)"""
+    cart, payload = _handoff(mass_kg, length_m, seed, "autonomous", "cooperation", 1.6, 2.4, seconds=11.0, at_s=9.0)
+    assert cart < (0.008 if mass_kg < 15 else 0.005) and payload < 0.004, (cart, payload)
 
 
-@pytest.mark.parametrize("mass_kg,length_m,seed", [(10, 2.8, 1), (10, 2.8, 2), (45, 2.5, 1), (30, 1.3, 3)])
+@pytest.mark.parametrize("mass_kg,length_m,seed", [(10, 2.8, 1), (10, 2.8, 2), (45, 2.5, 1), (30, 1.3, 3),
+                                                   (10, 1.85, 4), (20, 2.8, 3)])
 def test_autonomous_taken_over_from_cooperation_at_rest_holds_the_payload(mass_kg, length_m, seed):
     """Cooperation at rest, then autonomous to where the cart is: the payload stays (10 kg on
     2.8 m moved 5-8 mm, the cart 11-12, when the blend started from one sample of cooperation's
     jitter)."""
     cart, payload = _handoff(mass_kg, length_m, seed, "cooperation", "autonomous", 1.6, 1.6,
                                 seconds=8.0, at_s=5.0)
-    assert payload < 0.0045 and cart < 0.008, (cart, payload)
+    assert payload < 0.0045 and cart < (0.008 if mass_kg < 15 else 0.005), (cart, payload)

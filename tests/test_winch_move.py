@@ -77,6 +77,35 @@ def test_a_target_outside_the_vertical_range_is_its_end_and_none_holds():
     assert np.all(length == 1.3) and np.all(speed == 0.0)
 
 
+@pytest.mark.parametrize("start,speed", [(F.max_length_m + 0.95, 0.0), (F.min_length_m - 0.1, 0.0),
+                                         (F.max_length_m + 0.5, 0.2), (F.max_length_m + 0.5, -0.2),
+                                         (F.min_length_m - 0.05, -0.1)])
+def test_with_no_target_a_cable_outside_the_vertical_range_is_not_taken_into_it(start, speed):
+    """The pendant asks for no height (0): the winch holds the length it has, or, taken over
+    moving, stops where it can, even outside the vertical range, and never further out than
+    it was taken over at plus its stop. (Clamped into the range, a 2.7 m cable was wound up
+    0.95 m at up to 0.45 m/s as autonomous began.)"""
+    move = _move()
+    move.reset(start, speed)
+    length = []
+    for _ in range(round(4.0 / PERIOD_S)):
+        move.step(0.0, move.length_m)
+        length.append(move.length_m)
+    length = np.array(length)
+    stop = speed * abs(speed) / (2.0 * W.move_acceleration_mps2)
+    assert length[-1] == pytest.approx(start + stop, abs=0.02 + 2.2 * abs(speed) * move.tau_s)
+    # one way only: it does not turn back towards the range
+    d = np.diff(length) * (1.0 if speed >= 0.0 else -1.0)
+    assert np.min(d) >= -1e-6  # (a micrometre: the lags' rounding)
+
+
+def test_autonomous_on_a_cable_beyond_the_vertical_range_holds_it():
+    """Lockstep: autonomous on a 2.7 m cable with no height asked for leaves the winch still."""
+    ls, rec, t, cable, z = _cable_run(F.max_length_m + 0.95, 4.0, [], auto_at=0.8)
+    assert np.max(np.abs(z)) < 0.001  # (the length's error fed back: micrometres a second)
+    assert np.ptp(cable) < 0.002
+
+
 def test_the_length_error_is_fed_back():
     move = WinchMove(_move().limits, W.move_speed_mps, W.move_acceleration_mps2, W.move_jerk_mps3,
                      W.move_position_gain_per_s, PERIOD_S)

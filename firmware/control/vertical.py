@@ -104,7 +104,7 @@ class WinchMove:
     reference fed back, never faster than ``speed``; the wall curve of the vertical range
     then applies as to every winch command. The target is kept inside the range; with
     no target (taken over moving, or the target withdrawn, 0) it stops where it can and
-    holds there. Positive speeds
+    holds there, outside the range if the cable is (it is not taken into it). Positive speeds
     pay cable out (lower), as everywhere on the winch.
     """
 
@@ -134,9 +134,15 @@ class WinchMove:
 
     def _stopping_point(self) -> float:
         """Where the trapezoid comes to rest braking now: held there when no target is
-        asked for (taken over moving, or the pendant's target withdrawn mid-move)."""
+        asked for (taken over moving, or the pendant's target withdrawn mid-move). Inside the
+        vertical range, or no further outside it than the cable is: with no target the cable is
+        not taken into the range (clamped into it, a cable of 2.7 m was wound up 0.95 m at up to
+        0.45 m/s the moment autonomous began, the pendant asking for no height)."""
         r, v = self._trapezoid
-        return self.limits.clamp_target(r + v * abs(v) / (2.0 * self.accel)) if r == r else r
+        if r != r:
+            return r
+        lim = self.limits
+        return min(max(r + v * abs(v) / (2.0 * self.accel), min(lim.lower_m, r)), max(lim.upper_m, r))
 
     def step(self, target_m: float, cable_length_m: float) -> float:
         """One period: the winch speed for ``target_m`` (0: none, hold)."""
