@@ -20,7 +20,7 @@ from .control.cooperation import CooperationAdmittance
 from .control.horizontal import AxisController
 from .control.limits import AxisLimits
 from .control.vertical import FloatAdmittance, WinchMove
-from .estimation.cable_angle import ControlAngle, DisagreementMonitor, EncoderHoming, angle_filter, hall_angle
+from .estimation.cable_angle import ControlAngle, DisagreementMonitor, EncoderHoming, SwingAmplitude, angle_filter, hall_angle
 from .estimation.intent import IntentObserver, PayloadTrack
 from .estimation.motion import AccelerationFusion, CableLength
 from .units import DEG
@@ -34,6 +34,11 @@ def nominal_length_m(config: Config) -> float:
 
 def homing_cycles(config: Config) -> int:
     return max(1, round(config.angle_sensor.homing_time_s / PERIOD_S))
+
+
+#: the swing's amplitude is of the angle low-passed at this corner (two sections; Hz): above the
+#: pendulum's 0.3-0.6 Hz, below the cable's vibration
+SWING_CORNER_HZ = 2.0
 
 
 class CartAxis:
@@ -53,6 +58,7 @@ class CartAxis:
                                   k.pendulum_accel_noise_radps2, k.kinematic_jerk_noise_radps3,
                                   nominal_length_m(config))
         self.monitor = DisagreementMonitor(a.disagreement_limit_deg * DEG, round(a.disagreement_time_s / dt))
+        self.swing = SwingAmplitude(SWING_CORNER_HZ, dt)  # how far the payload swings about the cart
         self.control_angle = ControlAngle(p.deadband_deg * DEG, p.rate_rise_degps * DEG,
                                           p.rate_fall_degps * DEG, p.sway_path, p.sway_highpass_hz, dt)
         self.accel = AccelerationFusion(config.cart.accel_blend_hz, dt)
@@ -62,6 +68,12 @@ class CartAxis:
         self.rest_force_mps2 = 0.0  # the force estimate's average at rest, untouched (the lean while it stops)
         self.pinned = 0  # pushed into a wall (+1 upper, -1 lower): the cart does not back away
         self.rest_hold_m: float | None = None  # at rest in cooperation: the cart's position held here
+        self.entering = True  # the next period of the law by intent is its first (from another mode)
+        self.swing_hold = False  # the hold at wall_hold_m is of a swing cooperation was taken over with
+        self.swing_quiet = 0  # periods that swing has stayed below SWING_DONE_M
+        #: where the autonomous law last ran in a hold at wall_hold_m (on the angle and the observer's
+        #: rate), None where it last ran in its mode
+        self.held: float | None = None
         self.intent = IntentObserver(c.observer_hz, dt, nominal_length_m(config), c.prefilter_hz)
         # the let-go's own, faster observer (None: the one above decides it)
         self.release = (IntentObserver(c.release_observer_hz, dt, nominal_length_m(config), c.release_prefilter_hz)
@@ -109,6 +121,7 @@ class CartAxis:
     def release_holds(self) -> None:
         """Out of the cooperation law by intent: no wall hold, no pinning, no rest hold."""
         self.wall_hold_m, self.pinned, self.rest_hold_m = None, 0, None
+        self.entering, self.swing_hold, self.swing_quiet, self.held = True, False, 0, None
 
     def rehome(self) -> None:
         """Forget the encoder's zero (after a fault reset): it is homed again from the Hall."""
@@ -144,9 +157,11 @@ class CartAxis:
         if not self.homing.done:
             for obs in self._force_observers:
                 obs.reset(0.0)
+            self.swing.reset()
             return 0.0, 0.0, disagreement, tripped
         kf = self.kalman
         kf.step(encoder, hall, cart_accel_mps2, length_m)
+        self.swing.step(kf.angle_rad, length_m)
         self.accel_seen += self._lag_alpha * (self.commanded_accel - self.accel_seen)
         accel = self._observer_accel(cart_accel_mps2)
         # the encoder itself (None without a fresh frame: the observers run on their model), or the filter's angle

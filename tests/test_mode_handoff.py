@@ -140,3 +140,46 @@ def test_autonomous_taken_over_from_cooperation_at_rest_holds_the_payload(mass_k
     cart, payload = _handoff(mass_kg, length_m, seed, "cooperation", "autonomous", 1.6, 1.6,
                                 seconds=8.0, at_s=5.0)
     assert payload < 0.0045 and cart < (0.008 if mass_kg < 15 else 0.005), (cart, payload)
+
+
+def _after_a_stopped_move(mass_kg, length_m, seed, operator=(), seconds=12.0):
+    """An autonomous move stopped by the dead-man (the payload left swinging 150-200 mm about the
+    stopped cart), then cooperation at 3.5 s: the cart's position at the switch and the record."""
+    scn = common.scenario("swinging", length_m, seconds, seed, payload={"mass_kg": mass_kg},
+                          gantry={"x_m": 1.6, "y_m": 1.5}, operator=list(operator),
+                          pendant_events=[{"at_s": 0.8, "mode": "autonomous", "target_x_m": 2.5, "target_y_m": 1.5},
+                                          {"at_s": 2.0, "deadman": "off"},
+                                          {"at_s": 3.0, "deadman": "on", "mode": "idle"},
+                                          {"at_s": 3.5, "mode": "cooperation"}])
+    ls = Lockstep(scn, common.config())
+    rec = ls.run(seconds)
+    t = np.array([r["t_s"] for r in rec.truth])
+    x = np.array([r["x_m"] for r in rec.truth])
+    px = np.array([r["px_m"] for r in rec.truth])
+    k = np.searchsorted(t, 3.5)
+    return t, x, px, k, rec
+
+
+@pytest.mark.parametrize("mass_kg,length_m,seed", [(25, 1.6, 4), (15, 1.0, 4), (45, 1.85, 4), (45, 1.2, 1),
+                                                   (10, 2.8, 2)])
+def test_cooperation_taken_over_with_the_payload_swinging_brings_it_to_rest_where_it_swung(mass_kg, length_m, seed):
+    """helper-30: cooperation pressed while the payload swings (an autonomous move's dead-man
+    stop left it swinging 150-200 mm): the law by intent has no position, and its sway loop alone
+    brought the payload to rest 170-310 mm from where it swung about, the crane travelling as far
+    by itself. Now the cart is held at the swing's centre while the swing dies out: the payload
+    ends within millimetres of it, at rest."""
+    t, x, px, k, rec = _after_a_stopped_move(mass_kg, length_m, seed)
+    swing = np.max(np.abs(px[k - 800:k] - x[k - 800:k]))
+    assert swing > 0.1  # it did swing
+    assert abs(px[-1] - x[k]) < 0.008, (px[-1], x[k])
+    assert np.ptp(px[-500:]) < 0.002 and abs(px[-1] - x[-1]) < 0.002  # at rest, under the cart
+    assert not [e for _, e in rec.events if "fault" in e]
+
+
+def test_a_push_during_the_swing_hold_is_followed():
+    """While the cart is held at the swing's centre, a clear push hands it back to him: the
+    payload goes his way (as at the wall hold: repush_force_N for 0.5 s)."""
+    push = [{"kind": "steady", "start_s": 4.5, "duration_s": 2.5, "force_x_N": 12.0}]
+    t, x, px, k, _ = _after_a_stopped_move(45, 1.6, 4, operator=push)
+    t2, x2, px2, k2, _ = _after_a_stopped_move(45, 1.6, 4)
+    assert px[-1] - px2[-1] > 0.3  # followed, where untouched it stays

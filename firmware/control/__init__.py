@@ -111,6 +111,16 @@ def _pinned(ax, cmd: float, at_wall: bool, push: float, x: float, config: Config
     return cmd
 
 
+#: cooperation taken over at rest with the payload swinging about the cart by more than this (m,
+#: the swing's amplitude) holds the cart at the swing's centre on the autonomous law until the
+#: swing is below SWING_DONE_M for SWING_DONE_S (or he pushes): the law by intent has no position,
+#: and its sway loop alone brought a 150-200 mm swing (an autonomous move's stop left it) to rest
+#: 170-310 mm from where it swung about, the cart travelling as far by itself
+SWING_HOLD_M = 0.02
+SWING_DONE_M = 0.004
+SWING_DONE_S = 0.5
+
+
 #: in a stop and while held after it, the lean also brakes the payload's speed error against
 #: the reference at this times sqrt(g/L) per second
 STOP_SPEED_RATIO = 0.5
@@ -138,6 +148,35 @@ def _lean(ax, v_a: float, a_a: float, payload_mps: float, length_m: float) -> fl
     return (f - a_a) / G
 
 
+def _holds(ax, push: float, x: float, config: Config) -> None:
+    """The holds of the law by intent on the autonomous law at ``wall_hold_m``: taken over at
+    rest with the payload swinging, the cart is held at the swing's centre until it has died
+    out; let go at a wall, at the wall. Either ends on a clear push (his again, for a while: not
+    the swing's reading as a force)."""
+    if ax.entering:
+        ax.entering = False
+        if ax.admittance.velocity_mps == 0.0 and ax.swing.amplitude_m > SWING_HOLD_M:
+            # held where it swings about: under the cart (a hand on it is refused at the start)
+            ax.wall_hold_m, ax.swing_hold, ax.swing_quiet = x, True, 0
+    if ax.swing_hold:  # until the swing has died out
+        ax.swing_quiet = ax.swing_quiet + 1 if ax.swing.amplitude_m < SWING_DONE_M else 0
+        if ax.swing_quiet * PERIOD_S >= SWING_DONE_S:
+            ax.wall_hold_m, ax.swing_hold, ax.hold_push = None, False, 0
+    if ax.wall_hold_m is not None:
+        ax.hold_push = ax.hold_push + 1 if abs(push) >= config.cooperation.repush_force_N else 0
+        if ax.hold_push * PERIOD_S >= 2.5 * config.cooperation.release_time_s:
+            ax.wall_hold_m, ax.hold_push, ax.swing_hold = None, 0, False
+
+
+def _autonomous_left(ax, held_angle, mode_angle, target: float):
+    """What the autonomous law, blended out as the law by intent takes over, goes on with:
+    after a hold at ``wall_hold_m`` the angle and the observer's rate and the hold's position, as
+    it ran there; after the autonomous mode the control angle, the filter's rate and the
+    pendant's target. (Blended out to the pendant's old target, it pulled the cart 17 mm after a
+    swing hold.)"""
+    return (mode_angle, target) if ax.held is None else (held_angle, ax.held)
+
+
 def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_ctl, config: Config) -> list[float]:
     h, mode = config.horizontal, s.mode
     positions, speeds = est.cart_position_m, est.cart_velocity_mps
@@ -160,11 +199,7 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                 rate = ax.intent.rate
                 at_wall = (push > 0.0 and hi < v_max and ax.admittance.velocity_mps >= hi - 1e-9) or \
                     (push < 0.0 and -lo < v_max and ax.admittance.velocity_mps <= lo + 1e-9)
-                if ax.wall_hold_m is not None:
-                    # he pushes again, for a while (not the swing's reading as a force): his again
-                    ax.hold_push = ax.hold_push + 1 if abs(push) >= config.cooperation.repush_force_N else 0
-                    if ax.hold_push * PERIOD_S >= 2.5 * config.cooperation.release_time_s:
-                        ax.wall_hold_m, ax.hold_push = None, 0
+                _holds(ax, push, positions[i], config)
                 if ax.wall_hold_m is not None:
                     # let go at a wall: held there (the autonomous law on the cart's position)
                     # while the swing his push left dies out, instead of following it away
@@ -172,6 +207,7 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                                       ax.wall_hold_m, L)
                     adm.reset(0.0)
                     ax.rest_hold_m = None
+                    ax.held = ax.wall_hold_m
                     continue
                 # the payload's motion now (p = x + L theta, p_dd = f - g theta), where a stop
                 # starts from once he has let go (no force on it then, whatever the late estimate says)
@@ -187,9 +223,11 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                 hold = _rest_hold(ax, v_a, positions[i], (positions[i] + L * math.sin(theta), payload[0]), L)
                 lean = _lean(ax, v_a, a_a, payload[0], L)
                 lean_rate, lean_acc = -adm.jerk_mps3 / G, -adm.snap_mps4 / G
+                auto_angle, auto_target = _autonomous_left(ax, (theta, rate), (theta_ctl[i], est.theta_dot_radps[i]),
+                                                           targets[i])
                 cmd[i] = ctl.step(COOPERATION, coop, auto, theta - lean, rate - lean_rate, positions[i],
-                                  speeds[i], targets[i], L, v_a - L * lean_rate + hold, a_a - L * lean_acc,
-                                  (theta_ctl[i], est.theta_dot_radps[i]))
+                                  speeds[i], auto_target, L, v_a - L * lean_rate + hold, a_a - L * lean_acc,
+                                  auto_angle)
                 cmd[i] = _pinned(ax, cmd[i], at_wall, push, positions[i], config)
             else:
                 law = AUTONOMOUS if mode == FirmwareMode.AUTONOMOUS else COOPERATION

@@ -104,6 +104,33 @@ class ControlAngle:
         return self.limiter.step(theta_rad - zero, dt)
 
 
+class SwingAmplitude:
+    """How far the payload swings about the cart (m), from the cable's angle: the peak of the
+    angle, low-passed against the cable's vibration and the sensors' noise (two first-order
+    sections of ``corner_hz``, above the pendulum's 0.3-0.6 Hz), times the length, held over
+    about a pendulum's period and decaying after it. (From the angle and the observer's rate the
+    amplitude read 0-30 mm on a still 10 kg on 2.8 m: the rate carries the vibration; the
+    filter's angle alone peaks at 5-6 mm there.) O(1) a period."""
+
+    def __init__(self, corner_hz: float, dt_s: float):
+        self._alpha = 1.0 - math.exp(-2.0 * math.pi * corner_hz * dt_s)
+        self.dt_s = dt_s
+        self.reset()
+
+    def reset(self) -> None:
+        self._lp = [0.0, 0.0]
+        self.amplitude_m = 0.0
+
+    def step(self, theta_rad: float, length_m: float) -> float:
+        lp, a = self._lp, self._alpha
+        lp[0] += a * (theta_rad - lp[0])
+        lp[1] += a * (lp[0] - lp[1])
+        period_s = 2.0 * math.pi * math.sqrt(max(length_m, 0.1) / G)
+        held = self.amplitude_m * math.exp(-self.dt_s / period_s)
+        self.amplitude_m = max(abs(lp[1]) * length_m, held)
+        return self.amplitude_m
+
+
 class EncoderHoming:
     """Zero of an incremental encoder from the Hall average while the cable is still."""
 
