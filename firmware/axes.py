@@ -36,9 +36,9 @@ def homing_cycles(config: Config) -> int:
     return max(1, round(config.angle_sensor.homing_time_s / PERIOD_S))
 
 
-#: the swing's amplitude is of the angle low-passed at this corner (two sections; Hz): above the
-#: pendulum's 0.3-0.6 Hz, below the cable's vibration
-SWING_CORNER_HZ = 2.0
+#: the swing's amplitude is of the angle low-passed at this corner (two sections; Hz): about the
+#: pendulum's 0.3-0.6 Hz (its gain there divided out), well below the cable's vibration
+SWING_CORNER_HZ = 1.0
 
 
 class CartAxis:
@@ -71,6 +71,7 @@ class CartAxis:
         self.entering = True  # the next period of the law by intent is its first (from another mode)
         self.swing_hold = False  # the hold at wall_hold_m is of a swing cooperation was taken over with
         self.swing_quiet = 0  # periods that swing has stayed below SWING_DONE_M
+        self.hold_force_N = 0.0  # his force, averaged, while held at a swing's centre
         #: where the autonomous law last ran in a hold at wall_hold_m (on the angle and the observer's
         #: rate), None where it last ran in its mode
         self.held: float | None = None
@@ -122,6 +123,7 @@ class CartAxis:
         """Out of the cooperation law by intent: no wall hold, no pinning, no rest hold."""
         self.wall_hold_m, self.pinned, self.rest_hold_m = None, 0, None
         self.entering, self.swing_hold, self.swing_quiet, self.held = True, False, 0, None
+        self.hold_force_N = 0.0
 
     def rehome(self) -> None:
         """Forget the encoder's zero (after a fault reset): it is homed again from the Hall."""

@@ -183,3 +183,31 @@ def test_a_push_during_the_swing_hold_is_followed():
     t, x, px, k, _ = _after_a_stopped_move(45, 1.6, 4, operator=push)
     t2, x2, px2, k2, _ = _after_a_stopped_move(45, 1.6, 4)
     assert px[-1] - px2[-1] > 0.3  # followed, where untouched it stays
+
+
+@pytest.mark.parametrize("length_m", [0.8, 1.6, 2.8])
+def test_the_swing_amplitude_is_a_swings_not_a_leans_nor_the_vibrations(length_m):
+    """SwingAmplitude: a swing at the pendulum's frequency reads its amplitude (within 20 %); a
+    steady lean (a hand, an offset) reads nothing once a pendulum's period or two has passed; the
+    cable's 9 Hz vibration of 0.05 deg and a Hall's noise read millimetres at most."""
+    from firmware.estimation.cable_angle import SwingAmplitude
+    from firmware.units import G
+    w = math.sqrt(G / length_m)
+    rng = np.random.default_rng(3)
+    period = 2 * math.pi / w
+    for kind in ("swing", "lean", "noise"):
+        amp = SwingAmplitude(1.0, DT)
+        reads = []
+        for k in range(round(6 * period / DT)):
+            t = k * DT
+            theta = {"swing": 0.05 / length_m * math.sin(w * t),  # 50 mm
+                     "lean": 0.03 / length_m,  # 30 mm of lean
+                     "noise": 0.05 * math.pi / 180 * math.sin(2 * math.pi * 9.0 * t) + 0.0005 * rng.standard_normal()}[kind]
+            reads.append(amp.step(theta, length_m))
+        late = np.array(reads[round(3 * period / DT):])
+        if kind == "swing":
+            assert 0.04 < late.min() and late.max() < 0.06, (late.min(), late.max())
+        elif kind == "lean":
+            assert late.max() < 0.003
+        else:
+            assert late.max() < 0.003

@@ -113,12 +113,14 @@ def _pinned(ax, cmd: float, at_wall: bool, push: float, x: float, config: Config
 
 #: cooperation taken over at rest with the payload swinging about the cart by more than this (m,
 #: the swing's amplitude) holds the cart at the swing's centre on the autonomous law until the
-#: swing is below SWING_DONE_M for SWING_DONE_S (or he pushes): the law by intent has no position,
-#: and its sway loop alone brought a 150-200 mm swing (an autonomous move's stop left it) to rest
-#: 170-310 mm from where it swung about, the cart travelling as far by itself
-SWING_HOLD_M = 0.02
-SWING_DONE_M = 0.004
+#: swing is below SWING_DONE_M for SWING_DONE_S, or his force, averaged over SWING_PUSH_TAU_S,
+#: passes repush_force_N: the law by intent has no position, and its sway loop alone brought a
+#: 150-200 mm swing (an autonomous move's stop left it) to rest 170-310 mm from where it swung
+#: about, the cart travelling as far by itself
+SWING_HOLD_M = 0.01
+SWING_DONE_M = 0.005
 SWING_DONE_S = 0.5
+SWING_PUSH_TAU_S = 0.2
 
 
 #: in a stop and while held after it, the lean also brakes the payload's speed error against
@@ -157,11 +159,15 @@ def _holds(ax, push: float, x: float, config: Config) -> None:
         ax.entering = False
         if ax.admittance.velocity_mps == 0.0 and ax.swing.amplitude_m > SWING_HOLD_M:
             # held where it swings about: under the cart (a hand on it is refused at the start)
-            ax.wall_hold_m, ax.swing_hold, ax.swing_quiet = x, True, 0
-    if ax.swing_hold:  # until the swing has died out
+            ax.wall_hold_m, ax.swing_hold, ax.swing_quiet, ax.hold_force_N = x, True, 0, 0.0
+    if ax.swing_hold:  # until the swing has died out, or he pushes: on his force's mean (on a
+        # light payload its noise, +-2 N on 10 kg at 2.8 m, broke any run of samples past the
+        # threshold, and a steady 4 N push was held for 3 s, the cart pulling it back after)
         ax.swing_quiet = ax.swing_quiet + 1 if ax.swing.amplitude_m < SWING_DONE_M else 0
-        if ax.swing_quiet * PERIOD_S >= SWING_DONE_S:
+        ax.hold_force_N += (push - ax.hold_force_N) * PERIOD_S / SWING_PUSH_TAU_S
+        if ax.swing_quiet * PERIOD_S >= SWING_DONE_S or abs(ax.hold_force_N) >= config.cooperation.repush_force_N:
             ax.wall_hold_m, ax.swing_hold, ax.hold_push = None, False, 0
+        return
     if ax.wall_hold_m is not None:
         ax.hold_push = ax.hold_push + 1 if abs(push) >= config.cooperation.repush_force_N else 0
         if ax.hold_push * PERIOD_S >= 2.5 * config.cooperation.release_time_s:

@@ -105,29 +105,42 @@ class ControlAngle:
 
 
 class SwingAmplitude:
-    """How far the payload swings about the cart (m), from the cable's angle: the peak of the
-    angle, low-passed against the cable's vibration and the sensors' noise (two first-order
-    sections of ``corner_hz``, above the pendulum's 0.3-0.6 Hz), times the length, held over
-    about a pendulum's period and decaying after it. (From the angle and the observer's rate the
-    amplitude read 0-30 mm on a still 10 kg on 2.8 m: the rate carries the vibration; the
-    filter's angle alone peaks at 5-6 mm there.) O(1) a period."""
+    """How far the payload swings about where it hangs (m), from the cable's angle: the angle less
+    its mean over about a pendulum's period (a lean is no swing), low-passed against the cable's
+    vibration and the sensors' noise (two first-order sections of ``corner_hz``), and its
+    amplitude from that angle and its rate, sqrt(theta^2 + (theta'/w)^2) L, divided by the
+    low-pass's gain at the pendulum's w. (From the angle and the observer's rate it read 0-30 mm
+    on a still 10 kg on 2.8 m, the rate carrying the vibration; this reads 0.2-1 mm there, and
+    0.1-4.6 mm at rest on 10-45 kg on 0.8-2.8 m.) O(1) a period."""
 
     def __init__(self, corner_hz: float, dt_s: float):
-        self._alpha = 1.0 - math.exp(-2.0 * math.pi * corner_hz * dt_s)
+        self.w_c = 2.0 * math.pi * corner_hz
+        self._alpha = 1.0 - math.exp(-self.w_c * dt_s)
         self.dt_s = dt_s
         self.reset()
 
     def reset(self) -> None:
+        self._mean: float | None = None
         self._lp = [0.0, 0.0]
+        self._prev = 0.0
+        self._rate = 0.0
         self.amplitude_m = 0.0
 
     def step(self, theta_rad: float, length_m: float) -> float:
+        L = max(length_m, 0.1)
+        w = math.sqrt(G / L)
+        if self._mean is None:
+            self._mean = theta_rad
+        self._mean += (theta_rad - self._mean) * self.dt_s * w / (2.0 * math.pi)
         lp, a = self._lp, self._alpha
-        lp[0] += a * (theta_rad - lp[0])
+        lp[0] += a * (theta_rad - self._mean - lp[0])
         lp[1] += a * (lp[0] - lp[1])
-        period_s = 2.0 * math.pi * math.sqrt(max(length_m, 0.1) / G)
-        held = self.amplitude_m * math.exp(-self.dt_s / period_s)
-        self.amplitude_m = max(abs(lp[1]) * length_m, held)
+        # its rate, of the same low-passed angle (one more low-pass on the rate alone put it behind
+        # the angle: a 50 mm swing read 32-57 mm)
+        self._rate = (lp[1] - self._prev) / self.dt_s
+        self._prev = lp[1]
+        gain = 1.0 / (1.0 + (w / self.w_c) ** 2)
+        self.amplitude_m = L * math.hypot(lp[1], self._rate / w) / gain
         return self.amplitude_m
 
 
