@@ -158,7 +158,7 @@ def _holds(ax, push: float, x: float, config: Config) -> None:
     if ax.entering:
         ax.entering = False
         if ax.admittance.velocity_mps == 0.0 and ax.swing.amplitude_m > SWING_HOLD_M:
-            # held where it swings about: under the cart (a hand on it is refused at the start)
+            # held where it swings about: under the cart (a hand on it ends the hold, below)
             ax.wall_hold_m, ax.swing_hold, ax.swing_quiet, ax.hold_force_N = x, True, 0, 0.0
     if ax.swing_hold:  # until the swing has died out, or he pushes: on his force's mean (on a
         # light payload its noise, +-2 N on 10 kg at 2.8 m, broke any run of samples past the
