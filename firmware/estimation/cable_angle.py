@@ -123,24 +123,32 @@ class SwingAmplitude:
         self._mean: float | None = None
         self._lp = [0.0, 0.0]
         self._prev = 0.0
-        self._rate = 0.0
+        self._length_m = -1.0
         self.amplitude_m = 0.0
 
-    def step(self, theta_rad: float, length_m: float) -> float:
+    def _set_length(self, length_m: float) -> None:
+        """The pendulum's w for the length, and what follows from it (only when it changes)."""
         L = max(length_m, 0.1)
+        self._length_m = length_m
         w = math.sqrt(G / L)
+        self._inv_w = 1.0 / w
+        self._mean_alpha = self.dt_s * w / (2.0 * math.pi)  # a mean over about a period
+        self._scale = L * (1.0 + (w / self.w_c) ** 2)  # L over the low-pass's gain at w
+
+    def step(self, theta_rad: float, length_m: float) -> float:
+        if abs(length_m - self._length_m) > 1e-3:
+            self._set_length(length_m)
         if self._mean is None:
             self._mean = theta_rad
-        self._mean += (theta_rad - self._mean) * self.dt_s * w / (2.0 * math.pi)
+        self._mean += (theta_rad - self._mean) * self._mean_alpha
         lp, a = self._lp, self._alpha
         lp[0] += a * (theta_rad - self._mean - lp[0])
         lp[1] += a * (lp[0] - lp[1])
         # its rate, of the same low-passed angle (one more low-pass on the rate alone put it behind
         # the angle: a 50 mm swing read 32-57 mm)
-        self._rate = (lp[1] - self._prev) / self.dt_s
+        rate = (lp[1] - self._prev) / self.dt_s
         self._prev = lp[1]
-        gain = 1.0 / (1.0 + (w / self.w_c) ** 2)
-        self.amplitude_m = L * math.hypot(lp[1], self._rate / w) / gain
+        self.amplitude_m = self._scale * math.hypot(lp[1], rate * self._inv_w)
         return self.amplitude_m
 
 
