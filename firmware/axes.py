@@ -72,9 +72,9 @@ class CartAxis:
         self.swing_hold = False  # the hold at wall_hold_m is of a swing cooperation was taken over with
         self.swing_quiet = 0  # periods that swing has stayed below SWING_DONE_M
         self.hold_force_N = 0.0  # his force, averaged, while held at a swing's centre
-        #: where the autonomous law last ran in a hold at wall_hold_m (on the angle and the observer's
-        #: rate), None where it last ran in its mode
-        self.held: float | None = None
+        #: the autonomous law last ran in a hold at wall_hold_m (on the angle and the observer's rate),
+        #: not in its mode (on the control angle and the filter's rate)
+        self.held = False
         self.intent = IntentObserver(c.observer_hz, dt, nominal_length_m(config), c.prefilter_hz)
         # the let-go's own, faster observer (None: the one above decides it)
         self.release = (IntentObserver(c.release_observer_hz, dt, nominal_length_m(config), c.release_prefilter_hz)
@@ -122,7 +122,7 @@ class CartAxis:
     def release_holds(self) -> None:
         """Out of the cooperation law by intent: no wall hold, no pinning, no rest hold."""
         self.wall_hold_m, self.pinned, self.rest_hold_m = None, 0, None
-        self.entering, self.swing_hold, self.swing_quiet, self.held = True, False, 0, None
+        self.entering, self.swing_hold, self.swing_quiet, self.held = True, False, 0, False
         self.hold_force_N = 0.0
 
     def rehome(self) -> None:

@@ -174,15 +174,6 @@ def _holds(ax, push: float, x: float, config: Config) -> None:
             ax.wall_hold_m, ax.hold_push, ax.swing_hold = None, 0, False
 
 
-def _autonomous_left(ax, held_angle, mode_angle, target: float):
-    """What the autonomous law, blended out as the law by intent takes over, goes on with:
-    after a hold at ``wall_hold_m`` the angle and the observer's rate and the hold's position, as
-    it ran there; after the autonomous mode the control angle, the filter's rate and the
-    pendant's target. (Blended out to the pendant's old target, it pulled the cart 17 mm after a
-    swing hold.)"""
-    return (mode_angle, target) if ax.held is None else (held_angle, ax.held)
-
-
 def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_ctl, config: Config) -> list[float]:
     h, mode = config.horizontal, s.mode
     positions, speeds = est.cart_position_m, est.cart_velocity_mps
@@ -213,7 +204,7 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                                       ax.wall_hold_m, L)
                     adm.reset(0.0)
                     ax.rest_hold_m = None
-                    ax.held = ax.wall_hold_m
+                    ax.held = True
                     continue
                 # the payload's motion now (p = x + L theta, p_dd = f - g theta), where a stop
                 # starts from once he has let go (no force on it then, whatever the late estimate says)
@@ -229,10 +220,11 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                 hold = _rest_hold(ax, v_a, positions[i], (positions[i] + L * math.sin(theta), payload[0]), L)
                 lean = _lean(ax, v_a, a_a, payload[0], L)
                 lean_rate, lean_acc = -adm.jerk_mps3 / G, -adm.snap_mps4 / G
-                auto_angle, auto_target = _autonomous_left(ax, (theta, rate), (theta_ctl[i], est.theta_dot_radps[i]),
-                                                           targets[i])
+                # (the autonomous law, blended out, on the angle and rate it ran on: in a hold here
+                # the observer's, in its mode the control angle and the filter's rate)
+                auto_angle = (theta, rate) if ax.held else (theta_ctl[i], est.theta_dot_radps[i])
                 cmd[i] = ctl.step(COOPERATION, coop, auto, theta - lean, rate - lean_rate, positions[i],
-                                  speeds[i], auto_target, L, v_a - L * lean_rate + hold, a_a - L * lean_acc,
+                                  speeds[i], targets[i], L, v_a - L * lean_rate + hold, a_a - L * lean_acc,
                                   auto_angle)
                 cmd[i] = _pinned(ax, cmd[i], at_wall, push, positions[i], config)
             else:

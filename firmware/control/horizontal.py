@@ -56,6 +56,7 @@ class AxisController:
         self._blend = 1.0
         self.reference_m = 0.0
         self.reference_mps = 0.0
+        self._target_m = 0.0  # the target the autonomous law last ran to
         self.reset(0.0, 0.0)
 
     def reset(self, position_m: float, velocity_mps: float) -> None:
@@ -111,7 +112,10 @@ class AxisController:
             self._u_sample = self.a_d - self._a_mean
         if law == AUTONOMOUS or (self._blend < 1.0 and self._law_from == AUTONOMOUS):
             # (the autonomous law is still blended out on its own reference)
-            self._lowpassed_m += self.ref_alpha * (target_m - self._lowpassed_m)
+            if law == AUTONOMOUS:
+                self._target_m = target_m
+            # (blended out, to the target it had: the pendant's, or a hold's the caller ran it to)
+            self._lowpassed_m += self.ref_alpha * (self._target_m - self._lowpassed_m)
             reference = self.shaper.step(self._lowpassed_m, length_m)
             self.reference_mps, self.reference_m = (reference - self.reference_m) / self.dt_s, reference
         else:
