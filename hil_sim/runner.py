@@ -145,6 +145,20 @@ def run(sim: Simulator, port, clock: str, duration_s: float, truth: TruthWriter,
             continue
         if msg.arbitration_id == sync_id and not msg.is_extended_id:
             synced(msg)
+            deadline = _locked_to_sync(deadline, time.monotonic())
         else:
             received(msg)
     return "stopped"
+
+
+def _locked_to_sync(deadline: float, answered: float) -> float:
+    """The physics' next period, moved to just after this SYNC's answers.
+
+    The drives take their commands at SYNC (an RPDO takes effect at the next SYNC), so
+    the period the plant runs next uses what the answer just latched, wherever in the
+    period it runs. Run at a phase of its own, it would sooner or later meet a SYNC
+    (the firmware late by a fraction of a period is enough) and hold that SYNC's
+    answers for a whole physics step, which made the firmware later still. Moved by at
+    most half a period, to the grid of this answer: no period is lost or run twice
+    (the plant keeps real time; without SYNCs it runs on its own clock)."""
+    return answered + round((deadline - answered) / PERIOD_S) * PERIOD_S

@@ -2,6 +2,7 @@
 virtual bus: what the firmware would receive), and lockstep repeatability."""
 import dataclasses
 import hashlib
+import random
 
 import can
 import numpy as np
@@ -398,3 +399,49 @@ def test_an_event_due_while_the_firmware_is_idle_already_makes_the_script_no_lat
     truth = []
     _pendant_run([{"at_s": 0.8001, "mode": "cooperation", "when_ready": True}], seconds=1.0, truth=truth)
     assert truth[-1]["t_s"] == truth[-1]["script_t_s"]
+
+
+# -- the real-time simulator's physics, locked to the SYNCs ----------------------------------
+
+ANSWER_S = 300e-6  # a SYNC's answers take about this long to go out
+
+
+def _physics_times(sync_times, until_s):
+    """When the real-time loop's physics periods run, for SYNCs arriving at
+    ``sync_times`` (its rule: its own clock, re-phased after each answer)."""
+    from hil_sim.runner import _locked_to_sync
+    syncs = list(sync_times)
+    now = syncs.pop(0) + ANSWER_S
+    deadline, runs = now + PERIOD_S, []
+    while now < until_s:
+        if syncs and syncs[0] <= deadline:
+            now = syncs.pop(0) + ANSWER_S  # a SYNC waiting is answered first
+            deadline = _locked_to_sync(deadline, now)
+        else:
+            now = max(now, deadline)
+            runs.append(now)
+            deadline += PERIOD_S
+    return runs
+
+
+@pytest.mark.parametrize("late_s", [0.0, 0.3e-3, 0.7e-3, 1.2e-3, 1.9e-3])
+def test_the_physics_runs_just_after_each_answer_and_never_loses_or_repeats_a_period(late_s):
+    """One SYNC in 7 late by a fraction of a period: the physics moves with the SYNCs
+    instead of staying where a late one met it, so the SYNCs after it find the physics
+    idle (at its own phase it had held every answer there for a physics step, and made
+    the firmware later still). In the long run the plant runs one period per period."""
+    rng = random.Random(3)
+    syncs = [k * PERIOD_S + rng.uniform(0, 50e-6) + (late_s if k % 7 == 3 else 0.0) for k in range(2000)]
+    runs = _physics_times(syncs, syncs[-1])
+    assert abs(len(runs) - (len(syncs) - 1)) <= 1
+    for k, s in enumerate(syncs[:-1]):
+        if k > 3 and k % 7 in (5, 6, 0):  # two periods and more after a late one
+            met = [r - s for r in runs if -150e-6 < r - s < ANSWER_S - 1e-9]
+            assert not met, (k, met)
+            assert any(abs(r - s - ANSWER_S) < 1e-9 for r in runs), k  # the period right after its answer
+
+
+def test_without_syncs_the_physics_keeps_its_own_clock():
+    runs = _physics_times([0.0], 0.1)
+    assert len(runs) == round((0.1 - ANSWER_S) / PERIOD_S)
+    assert runs[:2] == pytest.approx([ANSWER_S + PERIOD_S, ANSWER_S + 2 * PERIOD_S])
