@@ -235,17 +235,41 @@ def summarise(result: PairResult) -> list[str]:
     return lines
 
 
+#: The firmware's timing limits on the bench, as in the HIL tests (tests/data/hil_firmware.toml,
+#: where each is argued): a shared two-core virtual machine takes the CPU from both programs at
+#: times. Measured here with the product's limits (make run, session 39): the loop overran in
+#: streaks of up to 35 periods when the host was busy, the simulator's answers then came after the
+#: collection window and the sources timed out. The product's limits are
+#: for a crane PC; make bench-realtime measures the loop against them.
+BENCH_TIMING = """[safety]
+overrun_limit = 100
+late_wakeup_limit_s = 0.15
+pendant_timeout_cycles = 150
+sensor_timeout_cycles = 100
+
+[drives]
+drive_consumer_s = 0.2
+"""
+
+
 def _as_deployed(out: Path) -> dict:
     """As root, both programs run as on a crane PC: the firmware under SCHED_FIFO 80 with
     locked memory (what the systemd unit grants), the simulator one priority below; a
-    shared machine's scheduling stalls otherwise stop the demo under control."""
-    if os.geteuid() != 0:
-        return {}
+    shared machine's scheduling stalls otherwise stop the demo under control. Root or not,
+    the timing limits are the bench's (BENCH_TIMING), said on the console."""
     out.mkdir(parents=True, exist_ok=True)
     cfg = out / "firmware.toml"
-    cfg.write_text("# the bench: the product's configuration, run as deployed\n"
-                   "[service]\nrealtime_priority = 80\nlock_memory = true\n")
-    return {"config": str(cfg), "sim_priority": 79}
+    text = "# the bench: the product's configuration, run as deployed\n"
+    if os.geteuid() == 0:
+        text += "[service]\nrealtime_priority = 80\nlock_memory = true\n\n"
+    text += "# the bench's timing limits (hil_sim.bench.BENCH_TIMING): this machine is shared\n" + BENCH_TIMING
+    cfg.write_text(text)
+    product = cfgmod.Config()
+    print(f"bench: the HIL tests' timing limits (a shared machine; a crane PC keeps the product's): "
+          f"a fault after 100 loop overruns in a row (product {product.safety.overrun_limit}), "
+          f"a source silent 200 ms ({product.safety.sensor_timeout_cycles * 2} ms), "
+          f"a late wake-up of 150 ms ({product.safety.late_wakeup_limit_s * 1e3:g} ms)", flush=True)
+    return {"config": str(cfg), "sim_priority": 79} if os.geteuid() == 0 else {"config": str(cfg)}
 
 
 def _commissioned(out: Path, scenario_name: str, deployed: dict) -> dict:
