@@ -72,8 +72,9 @@ class CartAxis:
         self.swing_hold = False  # the hold at wall_hold_m is of a swing cooperation was taken over with
         self.swing_quiet = 0  # periods that swing has stayed below SWING_DONE_M
         self.hold_force_N = 0.0  # his force, averaged, while held at a swing's centre
-        #: in a stop after a let-go: the furthest the payload has gone along the motion (a swing the
-        #: stop leaves is held there, ``control._stop_ended``), and the motion's sign
+        #: the furthest the payload has gone along the present motion, pushed or in a stop and for a
+        #: while after it (fallen back from it at rest, it is held there: ``control._stop_ended``),
+        #: and the motion's sign
         self.stop_furthest_m: float | None = None
         self.stop_sign = 1.0
         self.stop_watch = 0  # periods left to watch after the stop's end

@@ -935,12 +935,12 @@ def test_untouched_the_force_loop_does_not_ring_at_rest(mass_kg, length_m, obser
 
 _SLOW_RETURN = pytest.mark.known_violation(
     "intent", "the autonomous law brings the payload back to its furthest point over about 3 s: "
-              "settled under the cart 5.3-7.4 mm short of it on the way (README)")
+              "settled under the cart 6.7-7.4 mm short of it on the way (README)")
 
 
 @pytest.mark.parametrize("mass_kg,length_m,force_N,seconds,seed", [
     pytest.param(10.0, 2.8, 20.0, 1.2, 1, marks=_SLOW_RETURN), pytest.param(10.0, 2.8, 20.0, 1.2, 2, marks=_SLOW_RETURN),
-    (12.0, 2.8, 24.0, 1.0, 3), (10.0, 2.4, 20.0, 1.2, 3), pytest.param(10.0, 2.8, 16.0, 1.5, 7, marks=_SLOW_RETURN)])
+    (12.0, 2.8, 24.0, 1.0, 3), (10.0, 2.4, 20.0, 1.2, 3), (10.0, 2.8, 16.0, 1.5, 7)])
 def test_pushed_past_the_carts_speed_limit_it_comes_to_rest_where_it_went_furthest(mass_kg, length_m, force_N,
                                                                                  seconds, seed):
     """A light payload pushed faster than the cart may go (1.2 m/s against its 1 m/s) runs
