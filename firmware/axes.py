@@ -72,14 +72,6 @@ class CartAxis:
         self.swing_hold = False  # the hold at wall_hold_m is of a swing cooperation was taken over with
         self.swing_quiet = 0  # periods that swing has stayed below SWING_DONE_M
         self.hold_force_N = 0.0  # his force, averaged, while held at a swing's centre
-        #: the furthest the payload has gone along the present motion, pushed or in a stop and for a
-        #: while after it (fallen back from it at rest, it is held there: ``control._stop_ended``),
-        #: and the motion's sign
-        self.stop_furthest_m: float | None = None
-        self.stop_sign = 1.0
-        self.stop_watch = 0  # periods left to watch after the stop's end
-        self.hold_payload: float | None = None  # where that hold brings the payload to (None: other holds)
-        self.payload_lp_m = 0.0  # the payload's position, low-passed (the cable's vibration out of it)
         #: the autonomous law last ran in a hold at wall_hold_m (on the angle and the observer's rate),
         #: not in its mode (on the control angle and the filter's rate)
         self.held = False
@@ -129,8 +121,7 @@ class CartAxis:
 
     def release_holds(self) -> None:
         """Out of the cooperation law by intent: no wall hold, no pinning, no rest hold."""
-        self.wall_hold_m, self.pinned, self.rest_hold_m, self.stop_furthest_m = None, 0, None, None
-        self.hold_payload = None
+        self.wall_hold_m, self.pinned, self.rest_hold_m = None, 0, None
         self.entering, self.swing_hold, self.swing_quiet, self.held = True, False, 0, False
         self.hold_force_N = 0.0
 

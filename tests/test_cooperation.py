@@ -931,29 +931,3 @@ def test_untouched_the_force_loop_does_not_ring_at_rest(mass_kg, length_m, obser
     # 2.8 m, 96 % of it a 4.5 Hz limit cycle of the encoder's count, the cart 0.15 mm either way:
     # the cable's vibration, larger than half a count, dithers it when on)
     assert 1e-5 < np.std(v) < (0.005 if observer_angle == "encoder" else 0.003)
-
-
-_SLOW_RETURN = pytest.mark.known_violation(
-    "intent", "the autonomous law brings the payload back to its furthest point over about 3 s: "
-              "settled under the cart 6.7-7.4 mm short of it on the way (README)")
-
-
-@pytest.mark.parametrize("mass_kg,length_m,force_N,seconds,seed", [
-    pytest.param(10.0, 2.8, 20.0, 1.2, 1, marks=_SLOW_RETURN), pytest.param(10.0, 2.8, 20.0, 1.2, 2, marks=_SLOW_RETURN),
-    (12.0, 2.8, 24.0, 1.0, 3), (10.0, 2.4, 20.0, 1.2, 3), (10.0, 2.8, 16.0, 1.5, 7)])
-def test_pushed_past_the_carts_speed_limit_it_comes_to_rest_where_it_went_furthest(mass_kg, length_m, force_N,
-                                                                                 seconds, seed):
-    """A light payload pushed faster than the cart may go (1.2 m/s against its 1 m/s) runs
-    ahead of it, 12 deg of lean, which brakes it to rest at the let-go before the cart is under
-    it; the cart then arrives there and the payload swings back about it: 82 mm walked back,
-    the rest hold latched where it swung to. Now the payload fallen back 5 mm from the furthest
-    it went is held there by the autonomous law, and ends within millimetres of it (without:
-    13.0 / 20.6 / 10.2 mm back on the last three cases)."""
-    push = [{"kind": "steady", "start_s": 2.0, "duration_s": seconds, "force_x_N": force_N}]
-    tr = _run(length_m, push, 9.0, mass_kg, x0=0.3, seed=seed)
-    rel = _after(tr, 2.0 + seconds)
-    px, vx = tr.truth["px_m"][rel], tr.truth["vx_mps"][rel]
-    assert np.max(np.abs(vx)) >= 0.99  # (the case: the cart at its limit)
-    assert np.max(px) - px[-1] <= 0.008  # at rest where it went (82 mm back before)
-    assert np.max(px) - px[-1] >= 0.0
-    assert abs(_smoothed(tr.truth["vpx_mps"])[rel][-60]) < 0.005

@@ -121,18 +121,6 @@ SWING_HOLD_M = 0.01
 SWING_DONE_M = 0.005
 SWING_DONE_S = 0.5
 SWING_PUSH_TAU_S = 0.2
-#: after a stop, the payload fallen back this far from the furthest it went (m) is held there, if it
-#: does within STOP_WATCH_S of the stop's end at rest (``_stop_ended``)
-STOP_WALKBACK_M = 0.005
-STOP_WATCH_S = 3.0
-#: and that hold ends (the swing below SWING_DONE_M for SWING_DONE_S) only with the payload this near it
-HOLD_ARRIVED_M = 0.005
-#: (for SWING_DONE_S: the swing amplitude the takeover's hold ends on, from the angle less its mean
-#: over a period, still read 20-45 mm 5 s after the payload had come to rest there, and held it
-#: 14 s; the swing from the observer's angle and rate read 15 mm rms of noise at rest on 10 kg at 2.8 m)
-#: the payload's position where a stop's furthest point is taken from, low-passed at 2 Hz
-#: (the cable's 9 Hz vibration, several millimetres on a light payload, out of its maximum)
-PAYLOAD_LP_ALPHA = 1.0 - math.exp(-2.0 * math.pi * 2.0 * PERIOD_S)
 
 
 #: in a stop and while held after it, the lean also brakes the payload's speed error against
@@ -175,50 +163,15 @@ def _holds(ax, push: float, x: float, config: Config) -> None:
     if ax.swing_hold:  # until the swing has died out, or he pushes: on his force's mean (on a
         # light payload its noise, +-2 N on 10 kg at 2.8 m, broke any run of samples past the
         # threshold, and a steady 4 N push was held for 3 s, the cart pulling it back after)
-        # (a stop's hold at the payload's furthest point also waits for the payload to be there:
-        # the swing dies out before the autonomous law has brought it back, and held at rest
-        # short of it, it stayed short)
-        if ax.hold_payload is None:
-            quiet = ax.swing.amplitude_m < SWING_DONE_M
-        else:  # (staying there SWING_DONE_S: a swing of more than about 2.5 times it passes through)
-            quiet = abs(ax.payload_lp_m - ax.hold_payload) < HOLD_ARRIVED_M
-        ax.swing_quiet = ax.swing_quiet + 1 if quiet else 0
+        ax.swing_quiet = ax.swing_quiet + 1 if ax.swing.amplitude_m < SWING_DONE_M else 0
         ax.hold_force_N += (push - ax.hold_force_N) * PERIOD_S / SWING_PUSH_TAU_S
         if ax.swing_quiet * PERIOD_S >= SWING_DONE_S or abs(ax.hold_force_N) >= config.cooperation.repush_force_N:
-            ax.wall_hold_m, ax.swing_hold, ax.hold_push, ax.hold_payload = None, False, 0, None
+            ax.wall_hold_m, ax.swing_hold, ax.hold_push = None, False, 0
         return
     if ax.wall_hold_m is not None:
         ax.hold_push = ax.hold_push + 1 if abs(push) >= config.cooperation.repush_force_N else 0
         if ax.hold_push * PERIOD_S >= 2.5 * config.cooperation.release_time_s:
             ax.wall_hold_m, ax.hold_push, ax.swing_hold = None, 0, False
-
-
-def _stop_ended(ax) -> None:
-    """A stop after a let-go, watched: the furthest the payload goes (``payload_lp_m``) along
-    the motion, pushed and in the stop, and for STOP_WATCH_S at rest after it. Should the
-    payload fall back from that point by more than STOP_WALKBACK_M at rest (one that ran
-    ahead of a cart at its speed limit, whose lean then stopped it short of where the cart
-    arrives), it is held by the autonomous law at that point, where he sent it, as the swing
-    hold at a takeover (``_holds``): about the cart's position it swung back and came to rest
-    there."""
-    adm, v = ax.admittance, ax.admittance.velocity_mps
-    if v != 0.0:  # moving (pushed, or in the stop): the furthest along this motion
-        sign = 1.0 if v > 0.0 else -1.0
-        if ax.stop_furthest_m is None or sign != ax.stop_sign:
-            ax.stop_sign, ax.stop_furthest_m = sign, ax.payload_lp_m
-        ax.stop_watch = round(STOP_WATCH_S / PERIOD_S) if adm.stopping else 0
-    elif ax.stop_furthest_m is None or ax.stop_watch <= 0 or ax.wall_hold_m is not None:
-        ax.stop_furthest_m = None  # (at rest for STOP_WATCH_S after a stop, or from a push with none)
-        return
-    else:
-        ax.stop_watch -= 1
-    sign = ax.stop_sign
-    ax.stop_furthest_m = sign * max(sign * ax.stop_furthest_m, sign * ax.payload_lp_m)
-    if v == 0.0 and sign * (ax.stop_furthest_m - ax.payload_lp_m) > STOP_WALKBACK_M:
-        target = ax.limits.clamp_target(ax.stop_furthest_m)  # (a payload ahead of a cart at a wall: the wall)
-        ax.wall_hold_m, ax.swing_hold, ax.swing_quiet, ax.hold_force_N = target, True, 0, 0.0
-        ax.hold_payload = target
-        ax.stop_furthest_m = None
 
 
 def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_ctl, config: Config) -> list[float]:
@@ -243,8 +196,6 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                 rate = ax.intent.rate
                 at_wall = (push > 0.0 and hi < v_max and ax.admittance.velocity_mps >= hi - 1e-9) or \
                     (push < 0.0 and -lo < v_max and ax.admittance.velocity_mps <= lo + 1e-9)
-                # the payload's position, low-passed (where a stop's furthest point is taken from)
-                ax.payload_lp_m += (positions[i] + L * math.sin(theta) - ax.payload_lp_m) * PAYLOAD_LP_ALPHA
                 _holds(ax, push, positions[i], config)
                 if ax.wall_hold_m is not None:
                     # let go at a wall: held there (the autonomous law on the cart's position)
@@ -266,7 +217,6 @@ def _carts(s, inp: CycleInputs, est: Estimates, coop: Gains, auto: Gains, theta_
                                     partial(ax.track.state, speeds[i], L) if ax.track.ready else None)
                 # the cable angle that moves the payload as the reference does, and the cart
                 # speed and acceleration that give it
-                _stop_ended(ax)
                 hold = _rest_hold(ax, v_a, positions[i], (positions[i] + L * math.sin(theta), payload[0]), L)
                 lean = _lean(ax, v_a, a_a, payload[0], L)
                 lean_rate, lean_acc = -adm.jerk_mps3 / G, -adm.snap_mps4 / G
