@@ -30,6 +30,7 @@ from pathlib import Path
 from drivers import netns
 from drivers.bus import UDP_MULTICAST_GROUP, BusConfig, open_bus
 from drivers.cli import ArgumentParser
+from drivers.dbc import PERIOD_S
 from drivers.tracelog import TraceWriter
 from firmware import config as cfgmod
 from firmware import service
@@ -264,12 +265,23 @@ def _as_deployed(out: Path) -> dict:
         text += "[service]\nrealtime_priority = 80\nlock_memory = true\n\n"
     text += "# the bench's timing limits (hil_sim.bench.BENCH_TIMING): this machine is shared\n" + BENCH_TIMING
     cfg.write_text(text)
-    product = cfgmod.Config()
+    _say_timing(cfgmod.load(str(cfg)).safety, cfgmod.Config().safety)
+    deployed = {"config": str(cfg)}
+    if os.geteuid() == 0:
+        deployed["sim_priority"] = 79
+    return deployed
+
+
+def _say_timing(bench, product) -> None:
+    """The bench's timing limits against the product's, on the console (both from the
+    configurations themselves: nothing restated by hand)."""
+    def ms(periods: int) -> str:
+        return f"{periods * PERIOD_S * 1e3:g} ms"
     print(f"bench: the HIL tests' timing limits (a shared machine; a crane PC keeps the product's): "
-          f"a fault after 100 loop overruns in a row (product {product.safety.overrun_limit}), "
-          f"a source silent 200 ms ({product.safety.sensor_timeout_cycles * 2} ms), "
-          f"a late wake-up of 150 ms ({product.safety.late_wakeup_limit_s * 1e3:g} ms)", flush=True)
-    return {"config": str(cfg), "sim_priority": 79} if os.geteuid() == 0 else {"config": str(cfg)}
+          f"a fault after {bench.overrun_limit} loop overruns in a row (product {product.overrun_limit}), "
+          f"a source silent {ms(bench.sensor_timeout_cycles)} ({ms(product.sensor_timeout_cycles)}), "
+          f"a late wake-up of {bench.late_wakeup_limit_s * 1e3:g} ms ({product.late_wakeup_limit_s * 1e3:g} ms)",
+          flush=True)
 
 
 def _commissioned(out: Path, scenario_name: str, deployed: dict) -> dict:
